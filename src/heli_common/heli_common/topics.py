@@ -1,0 +1,26 @@
+"""Topic names and message types of the heli-sil graph (one place, used by nodes, bringup, analysis)."""
+from __future__ import annotations
+
+MEASUREMENT = "/heli/measurement"
+PLANT_TRUTH = "/heli/plant_truth"
+COMMAND = "/heli/command"
+ESTIMATE = "/heli/estimate"
+TRACKING = "/heli/tracking"
+CLOCK = "/clock"
+SHADOW_PREFIX = "/heli/shadow"
+
+MSG_TYPES = {
+    MEASUREMENT: "heli_msgs/msg/Measurement",
+    PLANT_TRUTH: "heli_msgs/msg/PlantTruth",
+    COMMAND: "heli_msgs/msg/Command",
+    ESTIMATE: "heli_msgs/msg/Estimate",
+    TRACKING: "heli_msgs/msg/Tracking",
+    CLOCK: "rosgraph_msgs/msg/Clock",
+}
+
+HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking")
+
+
+def shadow_estimate_topic(estimator_name: str) -> str:
+    """Topic of an estimator running in shadow (recorded, never read by the controller)."""
+    return f"{SHADOW_PREFIX}/{estimator_name}/estimate"

@@ -1,0 +1,1 @@
+"""heli_estimator: friction/velocity estimators (pure cores in :mod:`heli_estimator.core`, one ROS node)."""

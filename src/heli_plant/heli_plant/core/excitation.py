@@ -1,0 +1,41 @@
+"""Scripted open-loop PWM excitation (no feedback): the commander of the open-loop demo and a source of
+identification data. A profile is a pure function of time.
+
+``hover_multisine``: U_θ = hover PWM at ``theta_bias_rad`` (k_pp U_θ = m g L cos θ) plus a sum of sines;
+U_ψ = a sum of sines. With θ below the horizontal the pitch axis hangs like a damped pendulum about the
+bias, so the excitation stays bounded without feedback.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from heli_common.params import HeliParams, hover_pwm
+
+DEFAULT_THETA_BIAS_RAD = -0.3
+DEFAULT_THETA_AMPLITUDES_PWM = (0.35, 0.25, 0.15)
+DEFAULT_THETA_FREQUENCIES_HZ = (0.05, 0.23, 0.71)
+DEFAULT_PSI_AMPLITUDES_PWM = (0.12, 0.08, 0.05)
+DEFAULT_PSI_FREQUENCIES_HZ = (0.03, 0.17, 0.53)
+
+
+@dataclass(frozen=True)
+class HoverMultisine:
+    theta_bias_rad: float = DEFAULT_THETA_BIAS_RAD
+    theta_amplitudes_pwm: tuple[float, ...] = DEFAULT_THETA_AMPLITUDES_PWM
+    theta_frequencies_hz: tuple[float, ...] = DEFAULT_THETA_FREQUENCIES_HZ
+    psi_amplitudes_pwm: tuple[float, ...] = DEFAULT_PSI_AMPLITUDES_PWM
+    psi_frequencies_hz: tuple[float, ...] = DEFAULT_PSI_FREQUENCIES_HZ
+
+    def __post_init__(self) -> None:
+        if len(self.theta_amplitudes_pwm) != len(self.theta_frequencies_hz):
+            raise ValueError("HoverMultisine: theta amplitudes and frequencies differ in length")
+        if len(self.psi_amplitudes_pwm) != len(self.psi_frequencies_hz):
+            raise ValueError("HoverMultisine: psi amplitudes and frequencies differ in length")
+
+    def pwm(self, t_s: float, params: HeliParams) -> tuple[float, float]:
+        u_theta = hover_pwm(self.theta_bias_rad, params) + sum(
+            a * math.sin(2.0 * math.pi * f * t_s) for a, f in zip(self.theta_amplitudes_pwm, self.theta_frequencies_hz)
+        )
+        u_psi = sum(a * math.sin(2.0 * math.pi * f * t_s) for a, f in zip(self.psi_amplitudes_pwm, self.psi_frequencies_hz))
+        return u_theta, u_psi

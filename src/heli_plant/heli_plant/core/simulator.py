@@ -1,0 +1,128 @@
+"""The sampled plant: eq. (6) integrated with RK4 at ``dt_s`` (1 ms), the command held over each control
+period ``ts_s`` (10 ms default, 1 ms works), PWM saturated before it is applied.
+
+:class:`PlantSimulator` is the one object both the ROS plant node and the in-process loop drive, so the two
+produce the same numbers. Timing convention: see :mod:`heli_common.signals`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from heli_common.params import HeliParams, nominal_torques_nm, torques_nm
+from heli_common.signals import Measurement, NonFiniteSignal, PlantTruth
+from heli_plant.core.disturbance import Disturbance, NoDisturbance
+from heli_plant.core.dynamics import heli_rhs, rk4_step
+
+DEFAULT_TS_S = 0.010
+DEFAULT_DT_S = 0.001
+DEFAULT_PWM_LIMIT = 100.0
+INITIAL_THETA_RAD = 0.92  # Section IV-B
+INITIAL_PSI_RAD = 0.0
+GRID_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Saturation:
+    """Symmetric-or-not PWM limits [%PWM]."""
+
+    u_theta_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_theta_max_pwm: float = DEFAULT_PWM_LIMIT
+    u_psi_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_psi_max_pwm: float = DEFAULT_PWM_LIMIT
+
+    def __post_init__(self) -> None:
+        if not self.u_theta_min_pwm < self.u_theta_max_pwm:
+            raise ValueError("Saturation: u_theta_min_pwm must be < u_theta_max_pwm")
+        if not self.u_psi_min_pwm < self.u_psi_max_pwm:
+            raise ValueError("Saturation: u_psi_min_pwm must be < u_psi_max_pwm")
+
+    def apply(self, u_theta_pwm: float, u_psi_pwm: float) -> tuple[float, float]:
+        return (
+            min(max(u_theta_pwm, self.u_theta_min_pwm), self.u_theta_max_pwm),
+            min(max(u_psi_pwm, self.u_psi_min_pwm), self.u_psi_max_pwm),
+        )
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    ts_s: float = DEFAULT_TS_S
+    dt_s: float = DEFAULT_DT_S
+    theta0_rad: float = INITIAL_THETA_RAD
+    psi0_rad: float = INITIAL_PSI_RAD
+    theta_dot0_rad_s: float = 0.0
+    psi_dot0_rad_s: float = 0.0
+    saturation: Saturation = field(default_factory=Saturation)
+
+    def __post_init__(self) -> None:
+        if not (self.dt_s > 0.0 and self.ts_s > 0.0):
+            raise ValueError("PlantConfig: ts_s and dt_s must be > 0")
+        ratio = self.ts_s / self.dt_s
+        if abs(ratio - round(ratio)) > GRID_TOLERANCE * max(1.0, ratio) or round(ratio) < 1:
+            raise ValueError(f"PlantConfig: ts_s ({self.ts_s}) must be a whole multiple of dt_s ({self.dt_s})")
+        for name in ("theta0_rad", "psi0_rad", "theta_dot0_rad_s", "psi_dot0_rad_s"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"PlantConfig: {name} must be finite")
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.ts_s / self.dt_s))
+
+
+class PlantSimulator:
+    """Sampled plant. Call :meth:`measurement`/:meth:`truth` for sample k, then :meth:`advance` with the
+    command for sample k to move to k + 1."""
+
+    def __init__(self, params: HeliParams, config: PlantConfig, disturbance: Disturbance | None = None):
+        self.params = params
+        self.config = config
+        self.disturbance = disturbance if disturbance is not None else NoDisturbance()
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.config
+        self.step = 0
+        self.state = (c.theta0_rad, c.psi0_rad, c.theta_dot0_rad_s, c.psi_dot0_rad_s)
+        self.u_applied_pwm = (0.0, 0.0)
+
+    @property
+    def t_s(self) -> float:
+        return self.step * self.config.ts_s
+
+    def measurement(self) -> Measurement:
+        """What a real rig measures at t_k: angles and the PWM applied over the last period."""
+        u_theta, u_psi = self.u_applied_pwm
+        tau_theta, tau_psi = nominal_torques_nm(u_theta, u_psi, self.params)
+        return Measurement(self.step, self.t_s, self.state[0], self.state[1], u_theta, u_psi, tau_theta, tau_psi)
+
+    def truth(self) -> PlantTruth:
+        """Ground truth at t_k, for evaluation only (velocities, friction torques, φ, true torques)."""
+        p = self.params
+        theta, psi, theta_dot, psi_dot = self.state
+        phi = self.disturbance.phi_rad(self.t_s)
+        tau_theta, tau_psi = torques_nm(*self.u_applied_pwm, phi, p)
+        return PlantTruth(
+            self.step, self.t_s, theta, psi, theta_dot, psi_dot,
+            p.b_theta_nms_rad * theta_dot, p.b_psi_nms_rad * psi_dot, phi, tau_theta, tau_psi,
+        )
+
+    def advance(self, u_theta_pwm: float, u_psi_pwm: float) -> tuple[float, float]:
+        """Saturate the command for sample k, integrate [t_k, t_{k+1}) with RK4, return the applied PWM.
+
+        Raises :class:`NonFiniteSignal` (and leaves the state untouched) for NaN/inf commands.
+        """
+        if not (math.isfinite(u_theta_pwm) and math.isfinite(u_psi_pwm)):
+            raise NonFiniteSignal(f"command for step {self.step} is not finite: ({u_theta_pwm!r}, {u_psi_pwm!r})")
+        u = self.config.saturation.apply(u_theta_pwm, u_psi_pwm)
+        dt = self.config.dt_s
+        t0 = self.t_s
+        x = self.state
+        phi = self.disturbance.phi_rad
+        for i in range(self.config.substeps):
+            x = rk4_step(heli_rhs, t0 + i * dt, x, dt, u, self.params, phi)
+        if not all(math.isfinite(v) for v in x):
+            raise FloatingPointError(f"plant state diverged to a non-finite value at step {self.step + 1}: {x}")
+        self.state = x
+        self.u_applied_pwm = u
+        self.step += 1
+        return u
