@@ -29,7 +29,7 @@ def heli_msg_dir() -> Path:
             share = Path(get_package_share_directory("heli_msgs")) / "msg"
             if share.is_dir():
                 return share
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # not installed, or no ament prefix in this environment
             pass
     if SOURCE_MSG_DIR.is_dir():
         return SOURCE_MSG_DIR

@@ -30,16 +30,34 @@ class Estimator(Protocol):
 
 EstimatorFactory = Callable[..., Estimator]
 ESTIMATOR_FACTORIES: dict[str, EstimatorFactory] = {}
+ESTIMATORS_NEEDING_TRUTH: set[str] = set()
 
 
-def register(name: str) -> Callable[[EstimatorFactory], EstimatorFactory]:
-    """Decorator: register a factory ``f(ts_s: float, params: HeliParams, **options) -> Estimator``."""
+def register(name: str, *, needs_truth: bool = False) -> Callable[[EstimatorFactory], EstimatorFactory]:
+    """Decorator: register a factory ``f(ts_s: float, params: HeliParams, **options) -> Estimator``.
+
+    ``needs_truth`` marks the oracle, so that the graph can be wired (plant truth subscription) without
+    building the estimator."""
 
     def deco(factory: EstimatorFactory) -> EstimatorFactory:
         ESTIMATOR_FACTORIES[name] = factory
+        if needs_truth:
+            ESTIMATORS_NEEDING_TRUTH.add(name)
         return factory
 
     return deco
+
+
+def known_estimators() -> dict[str, EstimatorFactory]:
+    """All registered estimator factories by name."""
+    from heli_estimator.core import registry  # noqa: F401  (registers built-in estimators)
+
+    return dict(ESTIMATOR_FACTORIES)
+
+
+def needs_truth(name: str) -> bool:
+    known_estimators()
+    return name in ESTIMATORS_NEEDING_TRUTH
 
 
 def make_estimator(name: str, *, ts_s: float, params, options: Mapping[str, Any] | None = None) -> Estimator:

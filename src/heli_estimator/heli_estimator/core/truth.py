@@ -27,7 +27,7 @@ class TruthEstimator:
                         truth.theta_dot_rad_s, truth.psi_dot_rad_s, NAME, True)
 
 
-@register(NAME)
+@register(NAME, needs_truth=True)
 def make_truth(ts_s: float, params: HeliParams, **options) -> TruthEstimator:
     if options:
         raise ValueError(f"estimator 'truth' takes no options, got {sorted(options)}")

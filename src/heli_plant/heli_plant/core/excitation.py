@@ -2,7 +2,8 @@
 identification data. A profile is a pure function of time.
 
 ``hover_multisine``: U_θ = hover PWM at ``theta_bias_rad`` (k_pp U_θ = m g L cos θ) plus a sum of sines;
-U_ψ = a sum of sines. With θ below the horizontal the pitch axis hangs like a damped pendulum about the
+U_ψ = the PWM that cancels the main rotor's yaw torque (k_yp U_θ + k_yy U_ψ = 0 for the bias) plus a sum of
+sines, so that yaw does not spin up. With θ below the horizontal the pitch axis hangs like a damped pendulum about the
 bias, so the excitation stays bounded without feedback.
 """
 from __future__ import annotations
@@ -12,10 +13,10 @@ from dataclasses import dataclass
 
 from heli_common.params import HeliParams, hover_pwm
 
-DEFAULT_THETA_BIAS_RAD = -0.3
-DEFAULT_THETA_AMPLITUDES_PWM = (0.35, 0.25, 0.15)
+DEFAULT_THETA_BIAS_RAD = -0.6
+DEFAULT_THETA_AMPLITUDES_PWM = (0.10, 0.07, 0.05)
 DEFAULT_THETA_FREQUENCIES_HZ = (0.05, 0.23, 0.71)
-DEFAULT_PSI_AMPLITUDES_PWM = (0.12, 0.08, 0.05)
+DEFAULT_PSI_AMPLITUDES_PWM = (0.04, 0.03, 0.02)
 DEFAULT_PSI_FREQUENCIES_HZ = (0.03, 0.17, 0.53)
 
 
@@ -37,5 +38,6 @@ class HoverMultisine:
         u_theta = hover_pwm(self.theta_bias_rad, params) + sum(
             a * math.sin(2.0 * math.pi * f * t_s) for a, f in zip(self.theta_amplitudes_pwm, self.theta_frequencies_hz)
         )
-        u_psi = sum(a * math.sin(2.0 * math.pi * f * t_s) for a, f in zip(self.psi_amplitudes_pwm, self.psi_frequencies_hz))
+        u_psi_bias = -params.k_yp * hover_pwm(self.theta_bias_rad, params) / params.k_yy
+        u_psi = u_psi_bias + sum(a * math.sin(2.0 * math.pi * f * t_s) for a, f in zip(self.psi_amplitudes_pwm, self.psi_frequencies_hz))
         return u_theta, u_psi

@@ -1,0 +1,23 @@
+# heli-sil: `make test` and `make demo` do all set-up first (idempotent, quick when already set up).
+SHELL := /bin/bash
+ENV := source ./env.sh &&
+
+.PHONY: setup test test-core demo bench clean
+
+setup:
+	@./tools/setup.sh
+
+test: setup
+	@$(ENV) python -m pytest tests
+
+test-core: setup
+	@$(ENV) python -m pytest tests -m "not graph"
+
+demo: setup
+	@$(ENV) python bringup/demo.py
+
+bench: setup
+	@$(ENV) python bringup/bench_lockstep.py
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

@@ -1,0 +1,118 @@
+"""ROS 2 node ``recorder``: writes every topic of a run to a rosbag2 directory with MCAP storage.
+
+* rosbag2 layout (``metadata.yaml`` version 9 + ``.mcap``), CDR serialization, message definitions embedded
+  (heli_msgs registered from their ``.msg`` files), written with rosbags.
+* Subscriptions are raw (the CDR bytes go to the bag unchanged), reliable and keep-all: nothing is dropped.
+  Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
+* With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages.
+  On Ctrl-C/SIGINT (the bringup's stop) or a fault it closes the bag, so what was written stays readable.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from rclpy.clock import Clock, ClockType
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import Qos  # noqa: F401  (documented type of offered_qos_profiles)
+
+from heli_common.bags import heli_typestore
+from heli_common.ros import (
+    EXIT_OK, EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParamSpec, ParameterValidationError,
+    RunFault, declare_parameters, run_node,
+)
+
+BAG_VERSION = 9
+PROGRESS_PERIOD_S = 5.0
+CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
+
+RECORDER_PARAMS = [
+    ParamSpec("bag_path", "", "rosbag2 directory to create (must not exist)"),
+    ParamSpec("topics", [""], "topics to record"),
+    ParamSpec("types", [""], "message type of each topic, e.g. heli_msgs/msg/Measurement"),
+    ParamSpec("expected_messages", 0, "finish once every topic has this many messages (0: until stopped)",
+              0, 100_000_000),
+    ParamSpec("scenario_yaml", "", "scenario text stored in metadata.yaml custom_data"),
+]
+
+
+def _python_type(msgtype: str):
+    """'heli_msgs/msg/Measurement' -> the rclpy message class."""
+    import importlib
+
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class Recorder(FinishableNode):
+    def __init__(self):
+        super().__init__("recorder")
+        self.p = declare_parameters(self, RECORDER_PARAMS)
+        topics, types = list(self.p["topics"]), list(self.p["types"])
+        if not self.p["bag_path"]:
+            raise ParameterValidationError("parameter 'bag_path' must name the bag directory to create")
+        if not topics or topics == [""] or len(topics) != len(types):
+            raise ParameterValidationError("parameters 'topics' and 'types' must be non-empty and of equal length")
+        bag = Path(self.p["bag_path"])
+        if bag.exists():
+            raise ParameterValidationError(f"parameter 'bag_path': {bag} exists already; bags are never overwritten")
+        typestore = heli_typestore()
+        self.writer = Writer(bag, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        if self.p["scenario_yaml"]:
+            self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+        self._closed = False
+        self.counts: dict[str, int] = {}
+        self._subs = []
+        try:
+            for topic, msgtype in zip(topics, types):
+                conn = self.writer.add_connection(topic, msgtype, typestore=typestore)
+                self.counts[topic] = 0
+                self._subs.append(self.create_subscription(
+                    _python_type(msgtype), topic, self._make_callback(topic, conn), STEP_DATA_QOS, raw=True))
+        except (KeyError, ValueError, ImportError, AttributeError) as exc:
+            self.close_bag()
+            raise RunFault(f"recorder: cannot record {topic!r} as {msgtype!r}: {exc}") from exc
+        self.expected = self.p["expected_messages"]
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.progress_timer = self.create_timer(PROGRESS_PERIOD_S, self._on_progress, clock=self._wall)
+        self.get_logger().info(f"recording {len(topics)} topics to {bag}")
+
+    def _make_callback(self, topic: str, conn):
+        writer = self.writer
+        counts = self.counts
+
+        def on_message(raw: bytes) -> None:
+            if self._closed:
+                self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
+                return
+            writer.write(conn, time.time_ns(), raw)
+            counts[topic] += 1
+            if self.expected and counts[topic] == self.expected and all(
+                    c >= self.expected for c in counts.values()):
+                self.close_bag()
+                self.finish(EXIT_OK, f"all {len(counts)} topics complete with {self.expected} messages each")
+
+        return on_message
+
+    def _on_progress(self) -> None:
+        self.get_logger().info("recorded: " + ", ".join(f"{t}={c}" for t, c in self.counts.items()))
+
+    def close_bag(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.writer.close()
+
+    def destroy_node(self):
+        self.close_bag()
+        return super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    code = run_node(Recorder, argv)
+    return code if code is not None else EXIT_RUNTIME_FAULT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,15 @@
+# Section V, case 2: random tail-rotor incidence steps (seeded). The paper's scheme (feedforward (25) + GPI (26)) fed by the truth oracle,
+# the upper bound of every estimator. Swap the estimator with --estimator cnn|mlp|dnn|reconstructor.
+name: case2_feedforward_truth
+description: "case 2, feedforward_estimates scheme, truth estimator"
+duration_s: 120.0
+ts_s: 0.01
+dt_s: 0.001
+mode: lockstep
+seed: 2007
+plant:
+  disturbance_case: 2
+loop: controller
+controller:
+  scheme: feedforward_estimates
+estimator: truth

@@ -1,0 +1,159 @@
+"""Tracking, estimation and actuation metrics — pure functions, arrays in, numbers out.
+
+Tracking metrics of Section V (Tables 5–7), with e = γ − γ*:
+
+    IE = ∫ e dt,   IAE = ∫ |e| dt,   MSE = mean(e²).
+
+Integration rule (used by every integral here): the *rectangle rule matching the sampled, zero-order-hold
+loop* — sample k stands for its interval [t_k, t_{k+1}), i.e. weight Δt_k = t_{k+1} − t_k, and the last
+sample gets the median spacing (= Ts for a uniformly sampled run). For uniform sampling IE = Ts·Σ e_k. A
+window [start, end) keeps the samples with start ≤ t_k < end and their full weights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_TRACKING_WINDOW_START_S = 45.0  # Table 3: the first reference motion starts at 45 s
+DEFAULT_VELOCITY_WARMUP_S = 1.0
+DEFAULT_CONVERGENCE_TOLERANCE_RAD_S = 0.05
+DEFAULT_PWM_LIMIT = 100.0
+SATURATION_TOLERANCE_PWM = 1e-9
+
+
+def _as_1d(name: str, values) -> np.ndarray:
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
+    return arr
+
+
+def _pair(t_s, values) -> tuple[np.ndarray, np.ndarray]:
+    t, v = _as_1d("t_s", t_s), _as_1d("values", values)
+    if t.shape != v.shape:
+        raise ValueError(f"t_s and values differ in length ({t.size} vs {v.size})")
+    if t.size > 1 and np.any(np.diff(t) <= 0.0):
+        raise ValueError("t_s must be strictly increasing")
+    return t, v
+
+
+def sample_weights_s(t_s) -> np.ndarray:
+    """Rectangle-rule weights Δt_k = t_{k+1} − t_k; the last sample gets the median spacing [s]."""
+    t = _as_1d("t_s", t_s)
+    if t.size == 0:
+        return t.copy()
+    if t.size == 1:
+        return np.zeros(1)
+    dt = np.diff(t)
+    return np.append(dt, np.median(dt))
+
+
+def window_mask(t_s, start_s: float | None = None, end_s: float | None = None) -> np.ndarray:
+    """Samples with start_s ≤ t < end_s (None = unbounded)."""
+    t = _as_1d("t_s", t_s)
+    mask = np.ones(t.shape, dtype=bool)
+    if start_s is not None:
+        mask &= t >= start_s
+    if end_s is not None:
+        mask &= t < end_s
+    return mask
+
+
+def integral_error(t_s, e, start_s: float | None = None, end_s: float | None = None) -> float:
+    """IE = ∫ e dt over the window [rad·s]."""
+    t, v = _pair(t_s, e)
+    mask = window_mask(t, start_s, end_s)
+    return float(np.sum(v[mask] * sample_weights_s(t)[mask]))
+
+
+def integral_absolute_error(t_s, e, start_s: float | None = None, end_s: float | None = None) -> float:
+    """IAE = ∫ |e| dt over the window [rad·s]."""
+    t, v = _pair(t_s, e)
+    mask = window_mask(t, start_s, end_s)
+    return float(np.sum(np.abs(v[mask]) * sample_weights_s(t)[mask]))
+
+
+def mean_squared_error(t_s, e, start_s: float | None = None, end_s: float | None = None) -> float:
+    """MSE = mean of e² over the window's samples [rad²] (NaN for an empty window)."""
+    t, v = _pair(t_s, e)
+    selected = v[window_mask(t, start_s, end_s)]
+    return float(np.mean(selected**2)) if selected.size else float("nan")
+
+
+def cumulative_integral_error(t_s, e) -> np.ndarray:
+    """IE(t_k) = Σ_{j<k} e_j Δt_j, same rule (IE(t_0) = 0): the curve of the paper's Fig. 10."""
+    t, v = _pair(t_s, e)
+    return np.concatenate(([0.0], np.cumsum(v * sample_weights_s(t))[:-1])) if t.size else t.copy()
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    ie_rad_s: float
+    iae_rad_s: float
+    mse_rad2: float
+
+
+def tracking_metrics(t_s, e, start_s: float | None = None, end_s: float | None = None) -> TrackingMetrics:
+    """IE, IAE, MSE of one error signal over one window."""
+    return TrackingMetrics(integral_error(t_s, e, start_s, end_s), integral_absolute_error(t_s, e, start_s, end_s),
+                           mean_squared_error(t_s, e, start_s, end_s))
+
+
+@dataclass(frozen=True)
+class VelocityErrorStats:
+    """Statistics of (estimate − truth) after the warm-up [rad/s]."""
+
+    rmse_rad_s: float
+    max_abs_rad_s: float
+    mean_rad_s: float
+    n_samples: int
+
+
+def velocity_error_stats(t_s, estimate_rad_s, truth_rad_s, warmup_s: float = DEFAULT_VELOCITY_WARMUP_S) -> VelocityErrorStats:
+    """RMSE, max |error|, mean error of a velocity estimate for t ≥ t_0 + warmup_s (NaN if no sample)."""
+    t, est = _pair(t_s, estimate_rad_s)
+    _, tru = _pair(t_s, truth_rad_s)
+    if t.size == 0:
+        return VelocityErrorStats(float("nan"), float("nan"), float("nan"), 0)
+    err = (est - tru)[t >= t[0] + warmup_s]
+    if err.size == 0:
+        return VelocityErrorStats(float("nan"), float("nan"), float("nan"), 0)
+    return VelocityErrorStats(float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err))), float(np.mean(err)),
+                              int(err.size))
+
+
+def convergence_time_s(t_s, estimate_rad_s, truth_rad_s, tolerance_rad_s: float = DEFAULT_CONVERGENCE_TOLERANCE_RAD_S,
+                       start_s: float | None = None) -> float:
+    """First time t_c (≥ start_s) after which |estimate − truth| < tolerance for every later sample, measured
+    from the first considered sample; NaN if the last sample is still outside the tolerance."""
+    t, est = _pair(t_s, estimate_rad_s)
+    _, tru = _pair(t_s, truth_rad_s)
+    mask = window_mask(t, start_s)
+    t, err = t[mask], np.abs(est - tru)[mask]
+    if t.size == 0:
+        return float("nan")
+    outside = np.nonzero(~(err < tolerance_rad_s))[0]
+    if outside.size == 0:
+        return 0.0
+    last = outside[-1]
+    return float("nan") if last == t.size - 1 else float(t[last + 1] - t[0])
+
+
+@dataclass(frozen=True)
+class PwmStats:
+    mean_pwm: float
+    std_pwm: float
+    min_pwm: float
+    max_pwm: float
+    fraction_saturated: float
+
+
+def pwm_stats(u_pwm, u_min_pwm: float = -DEFAULT_PWM_LIMIT, u_max_pwm: float = DEFAULT_PWM_LIMIT) -> PwmStats:
+    """Mean, std, min, max of a PWM signal and the fraction of samples at or beyond a limit."""
+    u = _as_1d("u_pwm", u_pwm)
+    if u.size == 0:
+        nan = float("nan")
+        return PwmStats(nan, nan, nan, nan, nan)
+    at_limit = (u >= u_max_pwm - SATURATION_TOLERANCE_PWM) | (u <= u_min_pwm + SATURATION_TOLERANCE_PWM)
+    return PwmStats(float(np.mean(u)), float(np.std(u)), float(np.min(u)), float(np.max(u)), float(np.mean(at_limit)))

@@ -1,0 +1,53 @@
+"""Parameter specifications (name, default, unit, range) shared by ROS nodes and scenario validation.
+
+Pure Python: the bringup validates a scenario file with the same specs the nodes declare, so a bad value is
+named the same way whether it comes from a scenario file or from ``--ros-args -p``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+class ParameterValidationError(ValueError):
+    """A parameter or scenario field is out of range or inconsistent; the message names it."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """A node parameter: name, default, description with unit, optional numeric range or choices."""
+
+    name: str
+    default: object
+    description: str
+    min_value: float | None = None
+    max_value: float | None = None
+    choices: tuple[str, ...] = ()
+
+
+def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> object:
+    """Check a value against its spec; returns it (ints promoted to float where the spec is float)."""
+    if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if type(value) is not type(spec.default) and not (
+            isinstance(spec.default, list) and isinstance(value, list)):
+        raise ParameterValidationError(
+            f"{where} '{spec.name}' must be of type {type(spec.default).__name__}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ParameterValidationError(f"{where} '{spec.name}' must be finite, got {value!r}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if spec.min_value is not None and value < spec.min_value:
+            raise ParameterValidationError(
+                f"{where} '{spec.name}' = {value!r} is below its minimum {spec.min_value!r} ({spec.description})")
+        if spec.max_value is not None and value > spec.max_value:
+            raise ParameterValidationError(
+                f"{where} '{spec.name}' = {value!r} is above its maximum {spec.max_value!r} ({spec.description})")
+    if spec.choices and value not in spec.choices:
+        raise ParameterValidationError(f"{where} '{spec.name}' = {value!r} is not one of {list(spec.choices)}")
+    return value
+
+
+def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamSpec]:
+    return [ParamSpec(f"min_subscribers.{label}", default,
+                      f"matched subscriptions required on the {label} publisher before the node reports ready",
+                      0, 64) for label in labels]

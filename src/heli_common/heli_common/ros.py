@@ -1,0 +1,295 @@
+"""ROS 2 shell helpers shared by the heli-sil nodes: QoS profiles, message <-> record conversion, parameter
+declaration with descriptors, the readiness gate, executors and the node ``main`` wrapper.
+
+Only node modules import this (it imports rclpy); cores never do.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Callable, Iterable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from std_srvs.srv import Trigger
+
+from heli_common.paramspec import ParamSpec, ParameterValidationError, min_subscriber_specs, validate_value
+from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
+
+# Per-step data topics: reliable and keep-all, so that neither the loop nor the recorder can lose a sample
+# (a slow reader applies back-pressure instead of being overwritten). Compatible with `ros2 topic echo`.
+STEP_DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+# /clock: one sample per step, recorded like the data topics (ClockQoS subscribers are compatible).
+CLOCK_QOS = STEP_DATA_QOS
+
+EXIT_OK = 0
+EXIT_RUNTIME_FAULT = 1
+EXIT_BAD_PARAMETER = 2
+ACK_TIMEOUT_S = 2.0
+SPIN_SLICE_S = 0.5
+NS_PER_S = 1_000_000_000
+
+
+class RunFault(RuntimeError):
+    """A fault that must stop the run with a non-zero exit (the message names the cause)."""
+
+
+# ---------------------------------------------------------------------------------------------- time
+def t_s_to_time_msg(t_s: float):
+    from builtin_interfaces.msg import Time
+
+    ns = int(round(t_s * NS_PER_S))
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def time_msg_to_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+# ---------------------------------------------------------------------------------------- conversion
+def measurement_to_msg(m: Measurement):
+    from heli_msgs.msg import Measurement as MeasurementMsg
+
+    msg = MeasurementMsg()
+    msg.header.stamp = t_s_to_time_msg(m.t_s)
+    msg.step = m.step
+    msg.theta_rad = m.theta_rad
+    msg.psi_rad = m.psi_rad
+    msg.u_theta_pwm = m.u_theta_pwm
+    msg.u_psi_pwm = m.u_psi_pwm
+    msg.tau_theta_nominal_nm = m.tau_theta_nominal_nm
+    msg.tau_psi_nominal_nm = m.tau_psi_nominal_nm
+    return msg
+
+
+def measurement_from_msg(msg, ts_s: float) -> Measurement:
+    """Record from a message; time is k·Ts (exactly as the core computes it), not the rounded stamp."""
+    return Measurement(msg.step, msg.step * ts_s, msg.theta_rad, msg.psi_rad, msg.u_theta_pwm, msg.u_psi_pwm,
+                       msg.tau_theta_nominal_nm, msg.tau_psi_nominal_nm)
+
+
+def truth_to_msg(t: PlantTruth):
+    from heli_msgs.msg import PlantTruth as PlantTruthMsg
+
+    msg = PlantTruthMsg()
+    msg.header.stamp = t_s_to_time_msg(t.t_s)
+    msg.step = t.step
+    for name in ("theta_rad", "psi_rad", "theta_dot_rad_s", "psi_dot_rad_s", "friction_theta_nm",
+                 "friction_psi_nm", "phi_rad", "tau_theta_nm", "tau_psi_nm"):
+        setattr(msg, name, getattr(t, name))
+    return msg
+
+
+def truth_from_msg(msg, ts_s: float) -> PlantTruth:
+    return PlantTruth(msg.step, msg.step * ts_s, msg.theta_rad, msg.psi_rad, msg.theta_dot_rad_s,
+                      msg.psi_dot_rad_s, msg.friction_theta_nm, msg.friction_psi_nm, msg.phi_rad,
+                      msg.tau_theta_nm, msg.tau_psi_nm)
+
+
+def estimate_to_msg(e: Estimate):
+    from heli_msgs.msg import Estimate as EstimateMsg
+
+    msg = EstimateMsg()
+    msg.header.stamp = t_s_to_time_msg(e.t_s)
+    msg.step = e.step
+    msg.beta_theta_nm = e.beta_theta_nm
+    msg.beta_psi_nm = e.beta_psi_nm
+    msg.theta_dot_rad_s = e.theta_dot_rad_s
+    msg.psi_dot_rad_s = e.psi_dot_rad_s
+    msg.warmed_up = bool(e.warmed_up)
+    msg.estimator = e.estimator
+    return msg
+
+
+def estimate_from_msg(msg, ts_s: float) -> Estimate:
+    return Estimate(msg.step, msg.step * ts_s, msg.beta_theta_nm, msg.beta_psi_nm, msg.theta_dot_rad_s,
+                    msg.psi_dot_rad_s, msg.estimator, msg.warmed_up)
+
+
+def command_to_msg(c: Command, source: str):
+    from heli_msgs.msg import Command as CommandMsg
+
+    msg = CommandMsg()
+    msg.header.stamp = t_s_to_time_msg(c.t_s)
+    msg.step = c.step
+    msg.u_theta_pwm = c.u_theta_pwm
+    msg.u_psi_pwm = c.u_psi_pwm
+    msg.v_theta_rad_s2 = c.v_theta_rad_s2
+    msg.v_psi_rad_s2 = c.v_psi_rad_s2
+    msg.u_theta_unsat_pwm = c.u_theta_unsat_pwm
+    msg.u_psi_unsat_pwm = c.u_psi_unsat_pwm
+    msg.source = source
+    return msg
+
+
+def tracking_to_msg(t: Tracking):
+    from heli_msgs.msg import Tracking as TrackingMsg
+
+    msg = TrackingMsg()
+    msg.header.stamp = t_s_to_time_msg(t.t_s)
+    msg.step = t.step
+    for name in ("theta_ref_rad", "theta_ref_dot_rad_s", "theta_ref_ddot_rad_s2", "psi_ref_rad",
+                 "psi_ref_dot_rad_s", "psi_ref_ddot_rad_s2", "e_theta_rad", "e_psi_rad"):
+        setattr(msg, name, getattr(t, name))
+    return msg
+
+
+# ---------------------------------------------------------------------------------------- parameters
+def declare_parameters(node: Node, specs: Iterable[ParamSpec]) -> dict[str, object]:
+    """Declare parameters with descriptors (ranges shown by `ros2 param describe`) and validate them.
+
+    rclpy enforces descriptor ranges only on later ``set``; values given at start-up (params file,
+    ``-p``) are validated here, and a bad one raises :class:`ParameterValidationError` naming it.
+    """
+    values: dict[str, object] = {}
+    for spec in specs:
+        descriptor = ParameterDescriptor(description=spec.description)
+        if spec.choices:
+            descriptor.additional_constraints = f"one of {list(spec.choices)}"
+        if isinstance(spec.default, bool):
+            pass
+        elif isinstance(spec.default, int) and (spec.min_value is not None or spec.max_value is not None):
+            descriptor.integer_range = [IntegerRange(
+                from_value=int(spec.min_value if spec.min_value is not None else -(2**63)),
+                to_value=int(spec.max_value if spec.max_value is not None else 2**63 - 1), step=1)]
+        elif isinstance(spec.default, float) and (spec.min_value is not None or spec.max_value is not None):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.min_value if spec.min_value is not None else -sys.float_info.max),
+                to_value=float(spec.max_value if spec.max_value is not None else sys.float_info.max), step=0.0)]
+        try:
+            param = node.declare_parameter(spec.name, spec.default, descriptor)
+        except (rclpy.exceptions.InvalidParameterTypeException,
+                rclpy.exceptions.InvalidParameterValueException) as exc:
+            raise ParameterValidationError(f"parameter '{spec.name}': {exc}") from exc
+        value = param.value
+        validate_value(spec, value)
+        values[spec.name] = value
+    return values
+
+
+# ------------------------------------------------------------------------------------ readiness gate
+class ReadinessGate:
+    """Answers ``~/ready`` (std_srvs/Trigger): success once every listed publisher has at least its
+    required number of *matched* subscriptions. The bringup starts the plant only when every node's gate
+    is open, so no per-step message can be published before its readers (recorder included) are matched.
+    """
+
+    def __init__(self, node: Node, requirements: dict[str, tuple[object, int]]):
+        self._requirements = requirements  # label -> (publisher, min matched subscriptions)
+        self._service = node.create_service(Trigger, "~/ready", self._on_ready)
+
+    def status(self) -> tuple[bool, str]:
+        missing = []
+        for label, (publisher, needed) in self._requirements.items():
+            have = publisher.get_subscription_count()
+            if have < needed:
+                missing.append(f"{label}: {have}/{needed} subscribers matched")
+        return (not missing, "ready" if not missing else "; ".join(missing))
+
+    def _on_ready(self, request, response):
+        response.success, response.message = self.status()
+        return response
+
+
+# ----------------------------------------------------------------------------------------- executors
+EXECUTOR_CHOICES = ("events", "single_threaded")
+
+
+def make_executor(kind: str = "events"):
+    """EventsExecutor (rclpy.experimental, ~2x lower latency here) or the SingleThreadedExecutor."""
+    if kind == "events":
+        import rclpy.experimental
+
+        return rclpy.experimental.EventsExecutor()
+    if kind == "single_threaded":
+        return SingleThreadedExecutor()
+    raise ValueError(f"executor must be one of {EXECUTOR_CHOICES}, got {kind!r}")
+
+
+class FinishableNode(Node):
+    """A node that can end its own run: :meth:`finish` records an exit code and reason and stops spinning."""
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.exit_code: int | None = None
+        self.exit_reason = ""
+        self._finish_future = rclpy.task.Future()
+
+    def finish(self, exit_code: int, reason: str) -> None:
+        if self.exit_code is not None:
+            return
+        self.exit_code = exit_code
+        self.exit_reason = reason
+        if exit_code == EXIT_OK:
+            self.get_logger().info(f"finished: {reason}")
+        else:
+            self.get_logger().error(f"stopping the run: {reason}")
+        self._finish_future.set_result(exit_code)
+
+    @property
+    def finish_future(self):
+        return self._finish_future
+
+
+def executor_kind_from_argv(argv: list[str]) -> str:
+    """The executor is chosen before the node exists: ``--executor=single_threaded`` (before --ros-args)."""
+    for arg in argv:
+        if arg.startswith("--executor="):
+            return arg.split("=", 1)[1]
+    return "events"
+
+
+def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None = None) -> int:
+    """The standard node ``main``: init, build, spin until the node finishes or Ctrl-C, clean up.
+
+    Returns the process exit code: 0 on success or Ctrl-C, 1 on a run fault, 2 on bad parameters.
+    """
+    argv = sys.argv if argv is None else argv
+    rclpy.init(args=argv)
+    node = None
+    code = EXIT_OK
+    try:
+        try:
+            node = node_factory()
+        except ParameterValidationError as exc:
+            print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETER
+        except RunFault as exc:
+            print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
+            return EXIT_RUNTIME_FAULT
+        executor = make_executor(executor_kind_from_argv(argv))
+        executor.add_node(node)
+        # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete.
+        while rclpy.ok() and not node.finish_future.done():
+            executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
+        code = node.exit_code if node.exit_code is not None else EXIT_OK
+        if code != EXIT_OK:
+            print(f"[ERROR] {node.get_name()}: {node.exit_reason}", file=sys.stderr, flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_OK if node is None or node.exit_code is None else node.exit_code
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def wait_for_acks(publishers: Iterable[object], timeout_s: float = ACK_TIMEOUT_S) -> bool:
+    """Before a node exits: wait (bounded) until reliable readers acknowledged everything published."""
+    from rclpy.duration import Duration
+
+    ok = True
+    for publisher in publishers:
+        ok = publisher.wait_for_all_acked(Duration(seconds=timeout_s)) and ok
+    return ok
+
+
+__all__ = [name for name in dir() if not name.startswith("_")] + ["Parameter"]

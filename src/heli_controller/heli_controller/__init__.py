@@ -1,0 +1,1 @@
+"""heli_controller: feedforward-GPI controller (core in :mod:`heli_controller.core`) and the scripted commander."""

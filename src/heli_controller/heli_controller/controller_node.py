@@ -1,0 +1,109 @@
+"""ROS 2 node ``controller``: the feedforward-GPI controller of Section III (core in
+:mod:`heli_controller.core`).
+
+Subscribes to ``/heli/measurement`` and, in scheme ``feedforward_estimates``, to ``/heli/estimate``;
+publishes ``/heli/command`` and ``/heli/tracking`` once per step. Command(k) is computed only from
+Measurement(k) and Estimate(k) (paired by step index). An estimate that is NaN/inf, for another step, or
+missing is a fault: nothing is published for that step and the node stops with exit code 1 naming the
+cause (the lockstep plant then cannot advance either, so the run stops).
+"""
+from __future__ import annotations
+
+import sys
+
+import yaml
+
+from heli_common import topics
+from heli_common.params import HeliParams
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.ros import (
+    EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParameterValidationError, ReadinessGate,
+    command_to_msg, declare_parameters, estimate_from_msg, measurement_from_msg, run_node, tracking_to_msg,
+)
+from heli_controller.core.controller import Controller, ControllerConfig, EstimateFault
+
+CONTROLLER_PARAMS = [
+    ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
+    ParamSpec("options_yaml", "", "controller options as a YAML mapping (scheme, gains, references, limits); "
+              "see heli_controller.core.controller.ControllerConfig"),
+    ParamSpec("max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]",
+              1, 1_000_000),
+] + min_subscriber_specs(("command", "tracking"))
+
+
+def controller_config(options_yaml: str, ts_s: float) -> ControllerConfig:
+    """The controller configuration from the node parameters (shared with the in-process reference)."""
+    try:
+        options = yaml.safe_load(options_yaml) if options_yaml else {}
+    except yaml.YAMLError as exc:
+        raise ParameterValidationError(f"parameter 'options_yaml' is not valid YAML: {exc}") from exc
+    if not isinstance(options or {}, dict):
+        raise ParameterValidationError("parameter 'options_yaml' must be a YAML mapping")
+    try:
+        return ControllerConfig.from_mapping(dict(options or {}) | {"ts_s": ts_s}, where="parameter 'options_yaml'")
+    except ValueError as exc:
+        raise ParameterValidationError(str(exc)) from exc
+
+
+class ControllerNode(FinishableNode):
+    def __init__(self):
+        super().__init__("controller")
+        self.p = declare_parameters(self, CONTROLLER_PARAMS)
+        self.config = controller_config(self.p["options_yaml"], self.p["ts_s"])
+        self.core = Controller(self.config, HeliParams())
+        self.source = self.config.scheme
+        from heli_msgs.msg import Command as CommandMsg, Estimate as EstimateMsg, Measurement as MeasurementMsg
+        from heli_msgs.msg import Tracking as TrackingMsg
+
+        self._measurements: dict[int, object] = {}
+        self._estimates: dict[int, object] = {}
+        self.pub_command = self.create_publisher(CommandMsg, topics.COMMAND, STEP_DATA_QOS)
+        self.pub_tracking = self.create_publisher(TrackingMsg, topics.TRACKING, STEP_DATA_QOS)
+        self.sub_measurement = self.create_subscription(MeasurementMsg, topics.MEASUREMENT, self._on_measurement,
+                                                        STEP_DATA_QOS)
+        self.sub_estimate = None
+        if self.config.needs_estimate:
+            self.sub_estimate = self.create_subscription(EstimateMsg, topics.ESTIMATE, self._on_estimate,
+                                                         STEP_DATA_QOS)
+        self.gate = ReadinessGate(self, {"command": (self.pub_command, self.p["min_subscribers.command"]),
+                                         "tracking": (self.pub_tracking, self.p["min_subscribers.tracking"])})
+        self.get_logger().info(f"controller scheme {self.config.scheme!r}")
+
+    def _on_measurement(self, msg) -> None:
+        self._measurements[msg.step] = msg
+        self._try_step(msg.step)
+
+    def _on_estimate(self, msg) -> None:
+        self._estimates[msg.step] = msg
+        self._try_step(msg.step)
+
+    def _try_step(self, step: int) -> None:
+        if self.exit_code is not None or step not in self._measurements:
+            return
+        if self.sub_estimate is not None and step not in self._estimates:
+            if len(self._measurements) > self.p["max_pending_steps"]:
+                self.finish(EXIT_RUNTIME_FAULT, f"no estimate on {topics.ESTIMATE} for {len(self._measurements)} "
+                                                f"buffered measurements (oldest step {min(self._measurements)})")
+            return
+        m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
+        est_msg = self._estimates.pop(step, None)
+        est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])
+        try:
+            command, tracking = self.core.step(m, est)
+            command.check_finite()
+        except EstimateFault as exc:
+            self.finish(EXIT_RUNTIME_FAULT, f"invalid estimate on {topics.ESTIMATE}: {exc}")
+            return
+        except ValueError as exc:
+            self.finish(EXIT_RUNTIME_FAULT, f"controller fault at step {step}: {exc}")
+            return
+        self.pub_command.publish(command_to_msg(command, self.source))
+        self.pub_tracking.publish(tracking_to_msg(tracking))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(ControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,259 @@
+"""The feedforward + GPI controller of Section III, in two schemes (pure Python, no rclpy).
+
+``feedforward_estimates`` — the paper's scheme: eq. (25) with φ = 0, the friction estimates β̂_θ, β̂_ψ and
+the estimated velocities θ̇̂, ψ̇̂ (from the estimator: CNN, truth oracle, ...) in the friction and
+Coriolis/centripetal terms, and the estimated velocities in ê̇ of eq. (26). With the truth oracle this is an
+exact linearisation (up to the zero-order hold), θ̈ = V_θ, ψ̈ = V_ψ, and the error obeys (31)/(32).
+
+``integral_reconstructor`` — the comparison scheme of Section V (the paper's [15]): the same GPI (26), but
+ê̇ uses velocities from the integral reconstructor :class:`heli_estimator.core.reconstructor.IntegralReconstructor`
+(generalised-momentum form, friction dropped; see that module), used *only* inside the GPI; the
+feedforward keeps inertia·V + gravity and the coupling through K(0), with no friction and no
+velocity-dependent terms (:func:`~heli_controller.core.feedforward.model_torques_nm` only). The estimate
+argument of :meth:`Controller.step` is ignored in this scheme.
+
+Saturation and anti-windup: the command is clipped to ``pwm_limits`` (default ±100 %PWM, the plant's
+default saturation), and both the saturated and the unsaturated value are reported in the Command. When
+``anti_windup`` is on, the integrators (I1, I2) of axis γ are not advanced at step k if U_γ(k) is
+saturated *and* their update would push U_γ further into the limit — conditional integration (clamping;
+Åström & Hägglund, *Advanced PID Control*, 2006, §3.5). "Further" is judged with ∂U_γ/∂V_γ of the
+feedforward (:func:`~heli_controller.core.feedforward.input_sensitivity`), ignoring the cross-coupling of K(0)
+(|k_py k_yp| / |k_pp k_yy| ≈ 1.2 %). With Table 1 gains and the default limits the command stays far from
+saturation (|U| < ~25 %PWM in every case we ran), so anti-windup is a safeguard, tested with tight limits.
+
+Sequencing: the first measurement after :meth:`Controller.reset` may have any step; after that steps must be
+consecutive (the integrators and the reconstructor assume Ts between calls), else :class:`StepSequenceError`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from heli_common.params import HeliParams
+from heli_common.signals import Command, Estimate, Measurement, NonFiniteSignal, Tracking
+from heli_controller.core.feedforward import (
+    input_sensitivity,
+    model_torques_nm,
+    solve_nominal_inputs,
+    velocity_torques_nm,
+)
+from heli_controller.core.gpi import PSI_GAINS_TABLE1, THETA_GAINS_TABLE1, GpiAxis, GpiGains
+from heli_controller.core.reference import ReferenceConfig, ReferencePoint, evaluate_reference
+from heli_estimator.core.reconstructor import IntegralReconstructor, ReconstructorConfig, StepSequenceError
+
+SCHEME_FEEDFORWARD_ESTIMATES = "feedforward_estimates"
+SCHEME_INTEGRAL_RECONSTRUCTOR = "integral_reconstructor"
+SCHEMES = (SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR)
+DEFAULT_TS_S = 0.010
+DEFAULT_PWM_LIMIT = 100.0  # same as heli_plant.core.simulator.DEFAULT_PWM_LIMIT (checked in tests)
+
+__all__ = [
+    "Controller", "ControllerConfig", "EstimateFault", "PwmLimits", "StepSequenceError",
+    "SCHEME_FEEDFORWARD_ESTIMATES", "SCHEME_INTEGRAL_RECONSTRUCTOR", "SCHEMES",
+]
+
+
+class EstimateFault(ValueError):
+    """The estimate the ``feedforward_estimates`` scheme needs is missing, for another step, or not finite."""
+
+
+@dataclass(frozen=True)
+class PwmLimits:
+    """Controller output limits [%PWM]."""
+
+    u_theta_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_theta_max_pwm: float = DEFAULT_PWM_LIMIT
+    u_psi_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_psi_max_pwm: float = DEFAULT_PWM_LIMIT
+
+    def __post_init__(self) -> None:
+        if not self.u_theta_min_pwm < self.u_theta_max_pwm:
+            raise ValueError("PwmLimits: u_theta_min_pwm must be < u_theta_max_pwm")
+        if not self.u_psi_min_pwm < self.u_psi_max_pwm:
+            raise ValueError("PwmLimits: u_psi_min_pwm must be < u_psi_max_pwm")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller needs besides the plant parameters. Defaults: Tables 1 and 3."""
+
+    scheme: str = SCHEME_FEEDFORWARD_ESTIMATES
+    ts_s: float = DEFAULT_TS_S
+    theta_gains: GpiGains = THETA_GAINS_TABLE1
+    psi_gains: GpiGains = PSI_GAINS_TABLE1
+    reference: ReferenceConfig = ReferenceConfig()
+    pwm_limits: PwmLimits = PwmLimits()
+    anti_windup: bool = True
+    # Constants of integration of the integral reconstructor (scheme integral_reconstructor only).
+    theta_dot0_rad_s: float = 0.0
+    psi_dot0_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"ControllerConfig.scheme must be one of {list(SCHEMES)}, got {self.scheme!r}")
+        if not (self.ts_s > 0.0 and math.isfinite(self.ts_s)):
+            raise ValueError(f"ControllerConfig.ts_s must be finite and > 0, got {self.ts_s!r}")
+
+    @property
+    def needs_estimate(self) -> bool:
+        """True when Command(k) needs Estimate(k) (scheme feedforward_estimates)."""
+        return self.scheme == SCHEME_FEEDFORWARD_ESTIMATES
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any] | None, where: str = "controller") -> "ControllerConfig":
+        """Build from a scenario-file / ROS-parameter mapping. Nested dataclass fields take a nested mapping
+        or dotted keys (``"theta_gains.k3"``, ``"reference.theta.t_start_s"``); only the keys given change
+        (the rest keep their defaults). Unknown keys and wrongly typed values are a ``ValueError`` naming the
+        field, prefixed by ``where``."""
+        return _replace_from_mapping(cls(), _unflatten(dict(values or {}), where), where)
+
+
+def _unflatten(values: dict[str, Any], where: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        head, _, rest = str(key).partition(".")
+        if not rest:
+            if head in out:
+                raise ValueError(f"{where}: key {head!r} given twice")
+            out[head] = value
+            continue
+        sub = out.setdefault(head, {})
+        if not isinstance(sub, dict):
+            raise ValueError(f"{where}: key {key!r} conflicts with a value given for {head!r}")
+        sub[rest] = value
+    return {k: _unflatten(v, f"{where}.{k}") if isinstance(v, dict) else v for k, v in out.items()}
+
+
+def _coerce(default: Any, value: Any, where: str) -> Any:
+    if dataclasses.is_dataclass(default):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        return _replace_from_mapping(default, dict(value), where)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    raise TypeError(f"{where}: unsupported field type {type(default).__name__}")
+
+
+def _replace_from_mapping(instance: Any, values: dict[str, Any], where: str) -> Any:
+    known = [f.name for f in dataclasses.fields(instance)]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; known: {known}")
+    changes = {k: _coerce(getattr(instance, k), v, f"{where}.{k}") for k, v in values.items()}
+    try:
+        return dataclasses.replace(instance, **changes)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from exc
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
+
+
+def _pushes_into_limit(u_unsat: float, low: float, high: float, du_from_integrators: float) -> bool:
+    return (u_unsat > high and du_from_integrators > 0.0) or (u_unsat < low and du_from_integrators < 0.0)
+
+
+def check_estimate(estimate: Estimate | None, measurement: Measurement) -> Estimate:
+    """The estimate for Measurement(k), or :class:`EstimateFault`."""
+    if estimate is None:
+        raise EstimateFault(f"scheme {SCHEME_FEEDFORWARD_ESTIMATES!r} needs an estimate for step {measurement.step}, got None")
+    if estimate.step != measurement.step:
+        raise EstimateFault(f"estimate is for step {estimate.step}, measurement for step {measurement.step}")
+    try:
+        estimate.check_finite()
+    except NonFiniteSignal as exc:
+        raise EstimateFault(f"step {measurement.step}: {exc}") from exc
+    return estimate
+
+
+class Controller:
+    """Feedforward (25) + GPI (26). Call :meth:`step` once per sample k, in order."""
+
+    def __init__(self, config: ControllerConfig, params: HeliParams):
+        self.config = config
+        self.params = params
+        self.theta_gpi = GpiAxis(config.theta_gains, config.ts_s)
+        self.psi_gpi = GpiAxis(config.psi_gains, config.ts_s)
+        self.reconstructor: IntegralReconstructor | None = None
+        if config.scheme == SCHEME_INTEGRAL_RECONSTRUCTOR:
+            self.reconstructor = IntegralReconstructor(params, ReconstructorConfig(
+                ts_s=config.ts_s, theta_dot0_rad_s=config.theta_dot0_rad_s, psi_dot0_rad_s=config.psi_dot0_rad_s))
+        self.reset()
+
+    def reset(self) -> None:
+        self.theta_gpi.reset()
+        self.psi_gpi.reset()
+        if self.reconstructor is not None:
+            self.reconstructor.reset()
+        self._last_step: int | None = None
+        self.velocity_used_rad_s = (0.0, 0.0)  # (θ̇, ψ̇) that entered ê̇ at the last step, for inspection
+
+    def step(self, measurement: Measurement, estimate: Estimate | None) -> tuple[Command, Tracking]:
+        """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates)."""
+        measurement.check_finite()
+        self._check_sequence(measurement)
+        ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
+        e_theta = measurement.theta_rad - ref_theta.pos_rad
+        e_psi = measurement.psi_rad - ref_psi.pos_rad
+        tau_extra, (theta_dot, psi_dot) = self._velocity_terms(measurement, estimate)
+        self.velocity_used_rad_s = (theta_dot, psi_dot)
+        v_theta = self.theta_gpi.output(e_theta, theta_dot - ref_theta.vel_rad_s, ref_theta.acc_rad_s2)
+        v_psi = self.psi_gpi.output(e_psi, psi_dot - ref_psi.vel_rad_s, ref_psi.acc_rad_s2)
+        tau_theta, tau_psi = model_torques_nm(self.params, measurement.theta_rad, v_theta, v_psi)
+        u_theta_unsat, u_psi_unsat = solve_nominal_inputs(
+            self.params, tau_theta + tau_extra[0], tau_psi + tau_extra[1])
+        lim = self.config.pwm_limits
+        u_theta = _clip(u_theta_unsat, lim.u_theta_min_pwm, lim.u_theta_max_pwm)
+        u_psi = _clip(u_psi_unsat, lim.u_psi_min_pwm, lim.u_psi_max_pwm)
+        self._integrate(measurement.theta_rad, e_theta, e_psi, u_theta_unsat, u_psi_unsat)
+        command = Command(measurement.step, measurement.t_s, u_theta, u_psi, v_theta, v_psi, u_theta_unsat, u_psi_unsat)
+        command.check_finite()
+        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+
+    def _check_sequence(self, measurement: Measurement) -> None:
+        if self._last_step is not None and measurement.step != self._last_step + 1:
+            raise StepSequenceError(
+                f"controller: got step {measurement.step} after step {self._last_step} (need consecutive steps)")
+        self._last_step = measurement.step
+
+    def _velocity_terms(self, measurement: Measurement,
+                        estimate: Estimate | None) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(friction + Coriolis torques of (25) [N·m], velocities for ê̇ [rad/s]) for the configured scheme."""
+        if self.reconstructor is not None:
+            return (0.0, 0.0), self.reconstructor.update(measurement)
+        est = check_estimate(estimate, measurement)
+        extra = velocity_torques_nm(self.params, measurement.theta_rad, est.beta_theta_nm, est.beta_psi_nm,
+                                    est.theta_dot_rad_s, est.psi_dot_rad_s)
+        return extra, (est.theta_dot_rad_s, est.psi_dot_rad_s)
+
+    def _integrate(self, theta_rad: float, e_theta: float, e_psi: float,
+                   u_theta_unsat: float, u_psi_unsat: float) -> None:
+        freeze_theta = freeze_psi = False
+        if self.config.anti_windup:
+            lim = self.config.pwm_limits
+            sens_theta, sens_psi = input_sensitivity(self.params, theta_rad)
+            freeze_theta = _pushes_into_limit(u_theta_unsat, lim.u_theta_min_pwm, lim.u_theta_max_pwm,
+                                              sens_theta * self.theta_gpi.integral_action_change(e_theta))
+            freeze_psi = _pushes_into_limit(u_psi_unsat, lim.u_psi_min_pwm, lim.u_psi_max_pwm,
+                                            sens_psi * self.psi_gpi.integral_action_change(e_psi))
+        self.theta_gpi.integrate(e_theta, freeze=freeze_theta)
+        self.psi_gpi.integrate(e_psi, freeze=freeze_psi)
+
+    @staticmethod
+    def _tracking(m: Measurement, ref_theta: ReferencePoint, ref_psi: ReferencePoint,
+                  e_theta: float, e_psi: float) -> Tracking:
+        return Tracking(m.step, m.t_s, ref_theta.pos_rad, ref_theta.vel_rad_s, ref_theta.acc_rad_s2,
+                        ref_psi.pos_rad, ref_psi.vel_rad_s, ref_psi.acc_rad_s2, e_theta, e_psi)

@@ -1,0 +1,30 @@
+"""Scripted open-loop commander core (pure): parameters and Command(k) as a function of t_k."""
+from __future__ import annotations
+
+from heli_common.params import HeliParams
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.signals import Command
+from heli_plant.core.excitation import DEFAULT_THETA_BIAS_RAD, HoverMultisine
+from heli_plant.core.simulator import DEFAULT_TS_S
+
+SOURCE = "scripted"
+
+COMMANDER_PARAMS = [
+    ParamSpec("ts_s", DEFAULT_TS_S, "control sample period Ts [s]", 1e-4, 1.0),
+    ParamSpec("theta_bias_rad", DEFAULT_THETA_BIAS_RAD, "pitch angle whose hover PWM biases U_theta [rad]",
+              -1.5, 1.5),
+    ParamSpec("fail_at_step", -1, "fault injection for tests: publish a NaN command at this step (-1: never)",
+              -1, 10_000_000),
+    ParamSpec("stop_at_step", -1, "fault injection for tests: stop answering from this step on, like a hung "
+              "node (-1: never)", -1, 10_000_000),
+] + min_subscriber_specs(("command",))
+
+
+def make_profile(p: dict) -> HoverMultisine:
+    return HoverMultisine(theta_bias_rad=p["theta_bias_rad"])
+
+
+def scripted_command(profile: HoverMultisine, params: HeliParams, step: int, t_s: float) -> Command:
+    """Command(k) of the open-loop excitation (shared with the in-process reference)."""
+    u_theta, u_psi = profile.pwm(t_s, params)
+    return Command(step, t_s, u_theta, u_psi, 0.0, 0.0, u_theta, u_psi)

@@ -1,0 +1,50 @@
+"""ROS 2 node ``scripted_commander``: open-loop PWM excitation (no feedback), one Command(k) per Measurement(k).
+
+The PWM is a pure function of t_k (:class:`heli_plant.core.excitation.HoverMultisine`); the node only answers
+each measurement with the command for the same step, which is what keeps the lockstep plant going.
+"""
+from __future__ import annotations
+
+import sys
+
+from heli_common import topics
+from heli_common.params import HeliParams
+from heli_common.ros import (
+    STEP_DATA_QOS, FinishableNode, ReadinessGate, command_to_msg, declare_parameters, measurement_from_msg,
+    run_node,
+)
+from heli_controller.scripted import COMMANDER_PARAMS, SOURCE, make_profile, scripted_command
+
+class ScriptedCommander(FinishableNode):
+    def __init__(self):
+        super().__init__("scripted_commander")
+        self.p = declare_parameters(self, COMMANDER_PARAMS)
+        self.profile = make_profile(self.p)
+        self.params = HeliParams()
+        from heli_msgs.msg import Command as CommandMsg, Measurement as MeasurementMsg
+
+        self.pub_command = self.create_publisher(CommandMsg, topics.COMMAND, STEP_DATA_QOS)
+        self.sub_measurement = self.create_subscription(MeasurementMsg, topics.MEASUREMENT, self._on_measurement,
+                                                        STEP_DATA_QOS)
+        self.gate = ReadinessGate(self, {"command": (self.pub_command, self.p["min_subscribers.command"])})
+
+    def _on_measurement(self, msg) -> None:
+        m = measurement_from_msg(msg, self.p["ts_s"])
+        if 0 <= self.p["stop_at_step"] <= m.step:
+            if m.step == self.p["stop_at_step"]:
+                self.get_logger().warning(f"fault injection: no longer answering from step {m.step}")
+            return
+        cmd = scripted_command(self.profile, self.params, m.step, m.t_s)
+        out = command_to_msg(cmd, SOURCE)
+        if m.step == self.p["fail_at_step"]:
+            out.u_theta_pwm = float("nan")
+            self.get_logger().warning(f"fault injection: NaN command at step {m.step}")
+        self.pub_command.publish(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(ScriptedCommander, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

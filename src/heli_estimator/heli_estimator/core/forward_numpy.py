@@ -1,0 +1,241 @@
+"""Fast per-step inference of a :class:`~heli_estimator.core.model.NarxNet` without torch autograd overhead.
+
+:class:`NumpyForward` compiles the network once into a short list of float64 numpy operations:
+
+* every ``Conv1d`` (eq. 11) becomes the equivalent dense (Toeplitz) matrix acting on the flattened,
+  channel-major feature maps, so a conv layer is one matmul;
+* ReLU (eq. 12) is ``np.maximum(·, 0)``; max-pool (eq. 13) a reshape + ``max``; the flattening of eq. (15) is
+  free (the maps are already kept flat, in torch's ``flatten(1)`` order);
+* the fixed preprocessing D and the input standardisation are folded into the first layer and the target de-standardisation into the last
+  (V, eq. 14), so the compiled pass maps raw eq. (10) regressors to β̂ [N·m] directly.
+
+It equals torch eager run in float64 to ~1e-12 N·m (tests: ≤ 1e-9), and the float32 training-precision
+net to float32 rounding (~1e-6 N·m, tests: ≤ 1e-5). The 'torch'/'torchscript' per-step backends of
+:func:`make_predictor` run a float64 copy, so all three backends agree to ≤ 1e-9 N·m. :func:`trace_torchscript`
+gives a TorchScript (``torch.jit.trace``) module; :func:`benchmark_backends` times all three at batch 1.
+"""
+from __future__ import annotations
+
+import copy
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from heli_estimator.core.model import NarxNet
+
+BACKEND_NUMPY = "numpy"
+BACKEND_TORCH = "torch"
+BACKEND_TORCHSCRIPT = "torchscript"
+BACKENDS = (BACKEND_NUMPY, BACKEND_TORCH, BACKEND_TORCHSCRIPT)
+BENCHMARK_WARMUP_CALLS = 200
+
+
+@dataclass
+class _Affine:
+    weight_t: np.ndarray  # (in, out)
+    bias: np.ndarray  # (out,)
+
+
+@dataclass
+class _Pool:
+    channels: int
+    length: int
+    size: int
+
+
+class _Relu:
+    pass
+
+
+def _conv_as_dense(conv: nn.Conv1d, length_in: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Dense matrix W (C_out·L_out, C_in·L_in) and bias of a stride-1 Conv1d (zero padding)."""
+    if conv.stride != (1,) or conv.dilation != (1,) or conv.groups != 1:
+        raise ValueError("NumpyForward supports stride-1, dilation-1, groups-1 Conv1d only")
+    w = conv.weight.detach().double().numpy()  # (C_out, C_in, K)
+    c_out, c_in, k = w.shape
+    pad = int(conv.padding[0]) if isinstance(conv.padding, tuple) else int(conv.padding)
+    length_out = length_in + 2 * pad - k + 1
+    dense = np.zeros((c_out, length_out, c_in, length_in))
+    for j in range(length_out):
+        for a in range(k):
+            src = j + a - pad
+            if 0 <= src < length_in:
+                dense[:, j, :, src] = w[:, :, a]
+    bias = conv.bias.detach().double().numpy() if conv.bias is not None else np.zeros(c_out)
+    return dense.reshape(c_out * length_out, c_in * length_in), np.repeat(bias, length_out), length_out
+
+
+def _linear(layer: nn.Linear) -> tuple[np.ndarray, np.ndarray]:
+    w = layer.weight.detach().double().numpy()
+    b = layer.bias.detach().double().numpy() if layer.bias is not None else np.zeros(w.shape[0])
+    return w, b
+
+
+class NumpyForward:
+    """Compiled float64 forward pass of a NarxNet: ``__call__(x (N, d)) -> (N,)``, ``predict_one(row) -> float``."""
+
+    def __init__(self, net: NarxNet):
+        core = net.core
+        modules = list(core.blocks) + [core.output] if hasattr(core, "blocks") else list(core.net)
+        n_inputs = net.cfg.n_inputs
+        ops: list = []
+        channels, length = 1, n_inputs
+        dense_layers: list[tuple[np.ndarray, np.ndarray]] = []
+        for m in modules:
+            if isinstance(m, nn.Conv1d):
+                w, b, length = _conv_as_dense(m, length)
+                channels = m.out_channels
+                ops.append(("affine", len(dense_layers)))
+                dense_layers.append((w, b))
+            elif isinstance(m, nn.Linear):
+                w, b = _linear(m)
+                ops.append(("affine", len(dense_layers)))
+                dense_layers.append((w, b))
+                channels, length = 1, w.shape[0]
+            elif isinstance(m, nn.ReLU):
+                ops.append(("relu", None))
+            elif isinstance(m, nn.Tanh):
+                ops.append(("tanh", None))
+            elif isinstance(m, nn.MaxPool1d):
+                size = int(m.kernel_size if isinstance(m.kernel_size, int) else m.kernel_size[0])
+                stride = int(m.stride if isinstance(m.stride, int) else m.stride[0])
+                if stride != size or m.padding not in (0, (0,)) or m.ceil_mode:
+                    raise ValueError("NumpyForward supports non-overlapping, unpadded, floor max-pool only")
+                ops.append(("pool", _Pool(channels, length, size)))
+                length //= size
+            else:
+                raise ValueError(f"NumpyForward: unsupported layer {type(m).__name__}")
+        # Fold x̃ = (x − μ)/σ into the first affine layer and y = ỹ σ_y + μ_y into the last.
+        d_t = net.x_transform.detach().double().numpy()  # Dᵀ
+        x_mean = net.x_mean.detach().double().numpy()
+        x_std = net.x_std.detach().double().numpy()
+        y_mean, y_std = float(net.y_mean.double()), float(net.y_std.double())
+        w0, b0 = dense_layers[0]
+        dense_layers[0] = ((w0 / x_std) @ d_t.T, b0 - (w0 / x_std) @ x_mean)
+        wl, bl = dense_layers[-1]
+        dense_layers[-1] = (wl * y_std, bl * y_std + y_mean)
+        affines = [_Affine(np.ascontiguousarray(w.T), b.copy()) for w, b in dense_layers]
+        self._ops = [(kind, affines[arg] if kind == "affine" else arg) for kind, arg in ops]
+        self.n_inputs = n_inputs
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        h = np.asarray(x, dtype=np.float64).reshape(-1, self.n_inputs)
+        for kind, arg in self._ops:
+            if kind == "affine":
+                h = h @ arg.weight_t + arg.bias
+            elif kind == "relu":
+                h = np.maximum(h, 0.0)
+            elif kind == "tanh":
+                h = np.tanh(h)
+            else:  # pool
+                n = h.shape[0]
+                keep = (arg.length // arg.size) * arg.size
+                h = h.reshape(n, arg.channels, arg.length)[:, :, :keep]
+                h = h.reshape(n, arg.channels, keep // arg.size, arg.size).max(axis=3).reshape(n, -1)
+        return h[:, 0]
+
+    def predict_one(self, row: np.ndarray) -> float:
+        return float(self(row)[0])
+
+
+def float64_copy(net: NarxNet) -> NarxNet:
+    """An eval-mode float64 copy (the per-step torch paths run in float64: float32 rounding of the raw
+    angles, amplified by the 1/σ of the small 'delta' columns, alone is ~1e-6 N·m)."""
+    return copy.deepcopy(net).double().eval()
+
+
+def trace_torchscript(net: NarxNet) -> torch.jit.ScriptModule:
+    """``torch.jit.trace`` of the eval-mode net with a (1, d) example, frozen (deprecation warning silenced:
+    TorchScript still works in torch 2.x and is the optional third path). Traced in the net's dtype."""
+    example = torch.zeros(1, net.cfg.n_inputs, dtype=net.x_mean.dtype)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(net.eval(), example)
+        return torch.jit.freeze(traced)
+
+
+def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
+    """A per-step callable: raw eq. (10) row (float64, (d,)) → β̂ [N·m] (float). All backends compute in
+    float64 and agree to ~1e-12 N·m."""
+    if backend == BACKEND_NUMPY:
+        return NumpyForward(net).predict_one
+    if backend in (BACKEND_TORCH, BACKEND_TORCHSCRIPT):
+        net64 = float64_copy(net)
+        module = net64 if backend == BACKEND_TORCH else trace_torchscript(net64)
+
+        def predict(row: np.ndarray) -> float:
+            with torch.inference_mode():
+                return float(module(torch.from_numpy(np.asarray(row, dtype=np.float64)).unsqueeze(0))[0])
+
+        return predict
+    raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
+
+
+def benchmark_backends(net: NarxNet, *, n_calls: int = 2000, seed: int = 0) -> dict[str, float]:
+    """Mean µs per step (batch 1, one torch thread) of each backend on random rows, incl. conversion."""
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        rows = np.random.default_rng(seed).normal(size=(n_calls, net.cfg.n_inputs))
+        result = {}
+        for backend in BACKENDS:
+            predict = make_predictor(net, backend)
+            for row in rows[:BENCHMARK_WARMUP_CALLS]:
+                predict(row)
+            t0 = time.perf_counter()
+            for row in rows:
+                predict(row)
+            result[backend] = (time.perf_counter() - t0) / n_calls * 1e6
+        return result
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def main(argv=None) -> None:
+    """``python -m heli_estimator.core.forward_numpy [--model-dir DIR] [--calls N]``: µs per step of each
+    backend for every checkpoint found (network only, then the whole estimator update incl. the NARX buffer)."""
+    import argparse
+
+    from heli_common.params import HeliParams
+    from heli_common.signals import Measurement
+    from heli_estimator.core.checkpoint import load_checkpoint
+    from heli_estimator.core.learned import make_learned
+    from heli_estimator.core.paths import default_model_dir
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--model-dir", default=None)
+    ap.add_argument("--calls", type=int, default=5000)
+    args = ap.parse_args(argv)
+    model_dir = Path(args.model_dir) if args.model_dir else default_model_dir()
+    torch.set_num_threads(1)
+    print(f"µs per step, batch 1, 1 thread ({args.calls} calls); model dir {model_dir}")
+    for path in sorted(model_dir.glob("*.pt")):
+        ck = load_checkpoint(path)
+        res = benchmark_backends(ck.net, n_calls=args.calls)
+        print(f"  network {path.name:14s} " + "  ".join(f"{b} {v:7.1f}" for b, v in res.items()))
+    rng = np.random.default_rng(0)
+    for kind in ("cnn", "mlp", "dnn"):
+        if not (model_dir / f"{kind}_theta.pt").is_file() or not (model_dir / f"{kind}_psi.pt").is_file():
+            continue
+        line = []
+        for backend in BACKENDS:
+            est = make_learned(kind, 0.01, HeliParams(), model_dir=str(model_dir), backend=backend)
+            meas = [Measurement(k, k * 0.01, *rng.normal(size=6)) for k in range(args.calls)]
+            for m in meas[:BENCHMARK_WARMUP_CALLS]:
+                est.update(m)
+            est.reset()
+            t0 = time.perf_counter()
+            for m in meas:
+                est.update(m)
+            line.append(f"{backend} {(time.perf_counter() - t0) / args.calls * 1e6:7.1f}")
+        print(f"  estimator update {kind} (θ + ψ nets, buffers, Estimate): " + "  ".join(line))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""NARX regressors of eq. (10), built two ways that must agree row for row:
+
+* :func:`build_regressors` — a whole recorded/simulated run at once (data-set building, training);
+* :class:`NarxHistory` — a fixed-size ring buffer updated once per control step (online inference).
+
+Layout (eq. 10, newest first, one flat vector per sample k):
+
+    φ(k) = [τ(k), τ(k−1), …, τ(k−r₁), γ(k), γ(k−1), …, γ(k−r₂)]        (length r₁ + 1 + r₂ + 1)
+
+where, with the timing convention of :mod:`heli_common.signals`, τ(k) is ``Measurement(k).tau_*_nominal_nm``
+(the nominal torque of the PWM applied over [t_{k−1}, t_k)) and γ(k) is ``Measurement(k).theta_rad`` or
+``psi_rad``. The regression target at k is β(k) = B θ̇_k (``PlantTruth(k).friction_*_nm``).
+
+Warm-up (the first r = max(r₁, r₂) samples after a reset, i.e. k < r when the run starts at k = 0): the
+history is not yet full. Both builders then PAD the missing past with the first sample seen (τ(0), γ(0)),
+i.e. they assume the rig was at rest with that torque before the first sample, and report
+``warmed_up = False``. Whether the estimator publishes the network output on padded rows or zeros is the
+estimator's policy (see :mod:`heli_estimator.core.learned`); training uses only full rows (k ≥ r).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+AXIS_THETA = "theta"
+AXIS_PSI = "psi"
+AXES = (AXIS_THETA, AXIS_PSI)
+
+# Section IV-A: regression orders (r₁ torques, r₂ angles).
+THETA_R1 = 4
+THETA_R2 = 4
+PSI_R1 = 18
+PSI_R2 = 10
+
+# Field names (Measurement / PlantTruth, also the column names of data sets and bag arrays).
+ANGLE_FIELD = {AXIS_THETA: "theta_rad", AXIS_PSI: "psi_rad"}
+TAU_FIELD = {AXIS_THETA: "tau_theta_nominal_nm", AXIS_PSI: "tau_psi_nominal_nm"}
+TARGET_FIELD = {AXIS_THETA: "friction_theta_nm", AXIS_PSI: "friction_psi_nm"}
+
+
+@dataclass(frozen=True)
+class NarxOrder:
+    """Regression orders of eq. (10) for one axis: r₁ past torques and r₂ past angles (plus the current)."""
+
+    r1: int
+    r2: int
+
+    def __post_init__(self) -> None:
+        if self.r1 < 0 or self.r2 < 0:
+            raise ValueError(f"NarxOrder: r1, r2 must be >= 0, got {self.r1}, {self.r2}")
+
+    @property
+    def n_inputs(self) -> int:
+        return self.r1 + 1 + self.r2 + 1
+
+    @property
+    def warmup_steps(self) -> int:
+        """Samples after a reset before the history is full: rows k < warmup_steps are padded."""
+        return max(self.r1, self.r2)
+
+    def as_dict(self) -> dict[str, int]:
+        return {"r1": self.r1, "r2": self.r2}
+
+
+DEFAULT_ORDERS = {AXIS_THETA: NarxOrder(THETA_R1, THETA_R2), AXIS_PSI: NarxOrder(PSI_R1, PSI_R2)}
+
+
+def build_regressors(tau_nm: np.ndarray, angle_rad: np.ndarray, order: NarxOrder, *,
+                     pad_warmup: bool = False) -> np.ndarray:
+    """Eq. (10) rows for one contiguous run; returns float64 (n_rows, r₁ + r₂ + 2).
+
+    With ``pad_warmup=False`` the rows are for k = r … N−1 (r = max(r₁, r₂)); with ``True`` for every
+    k = 0 … N−1, the missing past padded with sample 0 (the convention of :class:`NarxHistory`).
+    """
+    tau = np.asarray(tau_nm, dtype=np.float64).ravel()
+    angle = np.asarray(angle_rad, dtype=np.float64).ravel()
+    if tau.shape != angle.shape:
+        raise ValueError(f"build_regressors: tau and angle lengths differ ({tau.size} vs {angle.size})")
+    r = order.warmup_steps
+    if pad_warmup:
+        if tau.size == 0:
+            return np.empty((0, order.n_inputs))
+        tau = np.concatenate([np.full(r, tau[0]), tau])
+        angle = np.concatenate([np.full(r, angle[0]), angle])
+    n_rows = tau.size - r
+    if n_rows <= 0:
+        return np.empty((0, order.n_inputs))
+    k = np.arange(r, tau.size)
+    tau_cols = np.stack([tau[k - lag] for lag in range(order.r1 + 1)], axis=1)
+    angle_cols = np.stack([angle[k - lag] for lag in range(order.r2 + 1)], axis=1)
+    return np.concatenate([tau_cols, angle_cols], axis=1)
+
+
+def contiguous_segments(step: np.ndarray) -> list[slice]:
+    """Slices of ``step`` where it increases by exactly 1 (bags may miss samples; a regressor must not span
+    a gap)."""
+    step = np.asarray(step, dtype=np.int64).ravel()
+    if step.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(step) != 1) + 1
+    edges = np.concatenate([[0], breaks, [step.size]])
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+class NarxHistory:
+    """Ring buffer of the last r₁ + 1 torques and r₂ + 1 angles of one axis (O(1) per :meth:`push`).
+
+    :meth:`regressor` returns the eq. (10) row for the newest sample, padded with the first sample during
+    warm-up, identical to :func:`build_regressors` (``pad_warmup=True``) for the same run.
+    """
+
+    def __init__(self, order: NarxOrder):
+        self.order = order
+        self._tau = np.zeros(order.r1 + 1)
+        self._angle = np.zeros(order.r2 + 1)
+        # Index arrays reading each ring newest-first, one per head position (precomputed: no per-step
+        # allocation besides the output row).
+        self._tau_idx = [(h - np.arange(order.r1 + 1)) % (order.r1 + 1) for h in range(order.r1 + 1)]
+        self._angle_idx = [(h - np.arange(order.r2 + 1)) % (order.r2 + 1) for h in range(order.r2 + 1)]
+        self._row = np.zeros(order.n_inputs)
+        self.reset()
+
+    def reset(self) -> None:
+        self.count = 0
+        self._tau_head = -1
+        self._angle_head = -1
+
+    @property
+    def warmed_up(self) -> bool:
+        """True once the newest row needs no padding (r = max(r₁, r₂) samples after the first)."""
+        return self.count > self.order.warmup_steps
+
+    def push(self, tau_nm: float, angle_rad: float) -> None:
+        if self.count == 0:
+            self._tau.fill(tau_nm)
+            self._angle.fill(angle_rad)
+            self._tau_head = 0
+            self._angle_head = 0
+        else:
+            self._tau_head = (self._tau_head + 1) % self._tau.size
+            self._angle_head = (self._angle_head + 1) % self._angle.size
+            self._tau[self._tau_head] = tau_nm
+            self._angle[self._angle_head] = angle_rad
+        self.count += 1
+
+    def regressor(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The eq. (10) row of the newest sample (float64, length r₁ + r₂ + 2). Reuses an internal buffer
+        unless ``out`` is given: copy it if you keep it."""
+        if self.count == 0:
+            raise RuntimeError("NarxHistory.regressor() called before any push()")
+        row = self._row if out is None else out
+        n1 = self.order.r1 + 1
+        np.take(self._tau, self._tau_idx[self._tau_head], out=row[:n1])
+        np.take(self._angle, self._angle_idx[self._angle_head], out=row[n1:])
+        return row

@@ -1,0 +1,163 @@
+"""ROS 2 node ``plant``: the simulated 2-DOF helicopter.
+
+Publishes, once per control step k: ``/heli/measurement`` (what a rig measures), ``/heli/plant_truth``
+(evaluation only) and ``/clock`` (simulated time t_k). Subscribes to ``/heli/command``.
+
+* ``lockstep`` (default): sample k → k+1 only after a valid Command(k) arrived; if none arrives within
+  ``command_timeout_s`` of wall-clock time the run stops with exit code 1 and an error naming the topic.
+* ``realtime``: a wall-clock timer at Ts advances the plant with the latest valid command held.
+
+A command that is non-finite or for another step is rejected (logged, counted, never integrated); more than
+``max_rejected_commands`` rejections stop the run. All physics is in :mod:`heli_plant.core`.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from heli_common import topics
+from heli_common.ros import (
+    CLOCK_QOS, EXIT_OK, EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ReadinessGate, declare_parameters,
+    measurement_to_msg, run_node, t_s_to_time_msg,
+    truth_to_msg, wait_for_acks,
+)
+from heli_plant.plant_config import PLANT_PARAMS, WATCHDOG_PERIOD_S, build_simulator
+
+class PlantNode(FinishableNode):
+    def __init__(self):
+        super().__init__("plant")
+        self.p = declare_parameters(self, PLANT_PARAMS)
+        self.sim = build_simulator(self.p)
+        self.n_steps = self.p["n_steps"]
+        self.lockstep = self.p["mode"] == "lockstep"
+        self.rejected_commands = 0
+        self.started = False
+        self._latest_u = (0.0, 0.0)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self.pub_measurement = self.create_publisher(self._msg("Measurement"), topics.MEASUREMENT, STEP_DATA_QOS)
+        self.pub_truth = self.create_publisher(self._msg("PlantTruth"), topics.PLANT_TRUTH, STEP_DATA_QOS)
+        self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
+        self.sub_command = self.create_subscription(self._msg("Command"), topics.COMMAND, self._on_command,
+                                                    STEP_DATA_QOS)
+        self.gate = ReadinessGate(self, {
+            "measurement": (self.pub_measurement, self.p["min_subscribers.measurement"]),
+            "truth": (self.pub_truth, self.p["min_subscribers.truth"]),
+            "clock": (self.pub_clock, self.p["min_subscribers.clock"]),
+        })
+        self.srv_start = self.create_service(Trigger, "~/start", self._on_start)
+        self._last_progress_wall_s = self._now_wall_s()
+        self.watchdog = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=self._wall)
+        self.realtime_timer = None
+        self.get_logger().info(
+            f"plant ready to start: {self.n_steps} steps, Ts={self.p['ts_s']} s, dt={self.p['dt_s']} s, "
+            f"mode={self.p['mode']}, disturbance case {self.p['disturbance_case']}")
+
+    @staticmethod
+    def _msg(name: str):
+        import heli_msgs.msg
+
+        return getattr(heli_msgs.msg, name)
+
+    def _now_wall_s(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------------------------ start
+    def _on_start(self, request, response):
+        ready, why = self.gate.status()
+        if self.started:
+            response.success, response.message = True, "already started"
+        elif not ready:
+            response.success, response.message = False, f"not ready: {why}"
+        else:
+            self._start()
+            response.success, response.message = True, "started"
+        return response
+
+    def _start(self) -> None:
+        self.started = True
+        self.wall_start_s = time.perf_counter()
+        self._publish_sample()
+        if not self.lockstep:
+            self.realtime_timer = self.create_timer(self.p["ts_s"], self._on_realtime_tick, clock=self._wall)
+
+    # --------------------------------------------------------------------------------- stepping
+    def _publish_sample(self) -> None:
+        self.pub_measurement.publish(measurement_to_msg(self.sim.measurement()))
+        self.pub_truth.publish(truth_to_msg(self.sim.truth()))
+        clock = ClockMsg()
+        clock.clock = t_s_to_time_msg(self.sim.t_s)
+        self.pub_clock.publish(clock)
+        self._last_progress_wall_s = self._now_wall_s()
+
+    def _advance(self, u_theta_pwm: float, u_psi_pwm: float) -> None:
+        try:
+            self.sim.advance(u_theta_pwm, u_psi_pwm)
+        except FloatingPointError as exc:
+            self.finish(EXIT_RUNTIME_FAULT, str(exc))
+            return
+        if self.sim.step >= self.n_steps:
+            self._complete()
+        else:
+            self._publish_sample()
+
+    def _complete(self) -> None:
+        wall = time.perf_counter() - self.wall_start_s
+        wait_for_acks((self.pub_measurement, self.pub_truth, self.pub_clock))
+        self.finish(EXIT_OK, f"{self.n_steps} steps simulated in {wall:.3f} s wall "
+                             f"({self.n_steps * self.p['ts_s'] / wall:.1f}x real time); "
+                             f"{self.rejected_commands} commands rejected")
+
+    def _reject(self, why: str) -> None:
+        self.rejected_commands += 1
+        self.get_logger().error(f"rejected command on {topics.COMMAND}: {why} "
+                                f"({self.rejected_commands} rejected so far)")
+        if self.rejected_commands > self.p["max_rejected_commands"]:
+            self.finish(EXIT_RUNTIME_FAULT, f"rejected command on {topics.COMMAND}: {why}")
+
+    def _on_command(self, msg) -> None:
+        if not self.started or self.exit_code is not None:
+            return
+        u = (msg.u_theta_pwm, msg.u_psi_pwm)
+        if not all(math.isfinite(v) for v in u):
+            self._reject(f"non-finite PWM (u_theta_pwm={u[0]!r}, u_psi_pwm={u[1]!r}) for step {msg.step}")
+            return
+        if self.lockstep:
+            if msg.step != self.sim.step:
+                self._reject(f"command for step {msg.step} while waiting for step {self.sim.step}")
+                return
+            self._advance(*u)
+        elif msg.step <= self.sim.step:
+            self._latest_u = u
+        else:
+            self._reject(f"command for future step {msg.step} (plant at step {self.sim.step})")
+
+    def _on_realtime_tick(self) -> None:
+        if self.exit_code is None:
+            self._advance(*self._latest_u)
+
+    def _on_watchdog(self) -> None:
+        if self.exit_code is not None:
+            return
+        if not self.started:
+            if self.p["autostart"] and self.gate.status()[0]:
+                self._start()
+            return
+        if self.lockstep and self._now_wall_s() - self._last_progress_wall_s > self.p["command_timeout_s"]:
+            self.finish(EXIT_RUNTIME_FAULT,
+                        f"timed out after {self.p['command_timeout_s']} s waiting on {topics.COMMAND} "
+                        f"for the command of step {self.sim.step} "
+                        f"({self.rejected_commands} commands rejected so far)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(PlantNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

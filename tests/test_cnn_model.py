@@ -1,0 +1,156 @@
+"""CNN of Fig. 3 / baselines: shapes, Algorithm 1 init, numpy/TorchScript forward = torch eager, checkpoints."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from heli_estimator.core.checkpoint import CheckpointError, load_checkpoint, read_checkpoint_dict, save_checkpoint
+from heli_estimator.core.forward_numpy import (BACKENDS, NumpyForward, benchmark_backends, make_predictor,
+                                               trace_torchscript)
+from heli_estimator.core.model import CNN, KINDS, CNNConfig, NarxNet, paper_config
+from heli_estimator.core.narx import AXES, DEFAULT_ORDERS
+from heli_estimator.core.paths import default_model_dir
+from heli_estimator.core.scaling import TRANSFORMS, Scaling
+
+FLOAT32_TOLERANCE_NM = 1e-5  # numpy (float64) vs the float32 net: float32 rounding of the inputs
+FLOAT64_TOLERANCE_NM = 1e-9  # numpy vs torch eager in float64 (what the 'torch' backend runs); brief: 1e-6
+N_ROWS = 256
+
+
+def _fake_xy(axis: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Regressor-like rows: torques ~ 1 N·m, angles ~ 0.5 rad with small sample-to-sample changes."""
+    order = DEFAULT_ORDERS[axis]
+    rng = np.random.default_rng(seed)
+    n1, n2 = order.r1 + 1, order.r2 + 1
+    base = rng.normal(0.0, 0.5, size=(N_ROWS, 1))
+    angles = base + np.cumsum(rng.normal(0.0, 0.01, size=(N_ROWS, n2)), axis=1)
+    torques = rng.normal(1.0, 1.0, size=(N_ROWS, n1))
+    x = np.concatenate([torques, angles], axis=1)
+    return x, 0.8 * (angles[:, 0] - angles[:, 1]) / 0.01
+
+
+def _net(kind: str, axis: str, transform: str = "delta", seed: int = 0) -> NarxNet:
+    x, y = _fake_xy(axis, seed)
+    torch.manual_seed(seed)
+    scaling = Scaling.fit(x, y, transform=transform, n_tau=DEFAULT_ORDERS[axis].r1 + 1)
+    net = NarxNet(paper_config(kind, axis, x.shape[1]), scaling)
+    if kind == "cnn":  # Algorithm 1's V ∈ [0, 1] gives a large initial output; shrink it to a trained-like scale
+        with torch.no_grad():
+            net.core.output.weight.mul_(0.05)
+    return net.eval()
+
+
+def test_cnn_shapes_match_section_iv_a():
+    assert CNNConfig(10, n_filters=10).feature_length() == 1  # θ: 10 → 8 → 4 → 2 → 1
+    assert CNNConfig(30, n_filters=18).feature_length() == 6  # ψ: 30 → 28 → 14 → 12 → 6
+    for axis, n_rho in (("theta", 10), ("psi", 108)):
+        n_in = DEFAULT_ORDERS[axis].n_inputs
+        cnn = CNN(paper_config("cnn", axis, n_in))
+        assert cnn.output.in_features == n_rho
+        assert cnn(torch.zeros(3, n_in)).shape == (3,)
+    with pytest.raises(ValueError):
+        CNNConfig(4).feature_length()
+
+
+def test_algorithm1_initialisation_ranges():
+    torch.manual_seed(1)
+    cnn = CNN(paper_config("cnn", "psi", 30, init="algorithm1"))
+    convs = [m for m in cnn.modules() if isinstance(m, torch.nn.Conv1d)]
+    assert len(convs) == 2
+    for c in convs:
+        assert c.weight.min() >= -1.0 and c.weight.max() <= 1.0 and c.weight.std() > 0.4
+        assert torch.all(c.bias == 0)
+    assert cnn.output.weight.min() >= 0.0 and cnn.output.weight.max() <= 1.0
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("axis", AXES)
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_numpy_forward_equals_torch_eager(kind, axis, transform):
+    net = _net(kind, axis, transform)
+    x, _ = _fake_xy(axis, seed=9)
+    with torch.no_grad():
+        eager32 = net(torch.from_numpy(x.astype(np.float32))).double().numpy()
+    fast = NumpyForward(net)(x)
+    assert np.max(np.abs(fast - eager32)) <= FLOAT32_TOLERANCE_NM * max(1.0, np.abs(eager32).max())
+    net64 = _net(kind, axis, transform).double()
+    with torch.no_grad():
+        eager64 = net64(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(fast, eager64, rtol=0, atol=FLOAT64_TOLERANCE_NM)
+    # the per-step predictors (torch paths in float64) agree to the float64 tolerance
+    for backend in BACKENDS if transform == "delta" else ():
+        predict = make_predictor(net, backend)
+        assert abs(predict(x[0]) - eager64[0]) <= FLOAT64_TOLERANCE_NM
+
+
+def test_torchscript_equals_eager():
+    net = _net("cnn", "psi")
+    x, _ = _fake_xy("psi", seed=4)
+    xt = torch.from_numpy(x.astype(np.float32))
+    with torch.no_grad():
+        np.testing.assert_allclose(trace_torchscript(net)(xt).numpy(), net(xt).numpy(), atol=1e-6)
+
+
+def test_benchmark_reports_every_backend():
+    result = benchmark_backends(_net("cnn", "theta"), n_calls=300)
+    assert set(result) == set(BACKENDS) and all(v > 0.0 for v in result.values())
+
+
+def test_checkpoint_roundtrip(tmp_path):
+    net = _net("cnn", "theta")
+    path = save_checkpoint(tmp_path / "cnn_theta.pt", net, axis="theta", order=DEFAULT_ORDERS["theta"], ts_s=0.01,
+                           train_config={"epochs": 3, "hidden": (1, 2)}, metrics={"test_mse_nm2": np.float64(1e-4)},
+                           datasets={"train": ["a"], "test": ["b"]})
+    raw = torch.load(path, weights_only=True)  # plain types only
+    assert raw["kind"] == "cnn" and raw["metrics"]["test_mse_nm2"] == pytest.approx(1e-4)
+    assert raw["train_config"]["hidden"] == [1, 2]
+    loaded = load_checkpoint(path, expect_axis="theta", expect_kind="cnn")
+    x, _ = _fake_xy("theta", seed=2)
+    xt = torch.from_numpy(x.astype(np.float32))
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.net(xt), net(xt), rtol=0, atol=0)
+    assert loaded.order == DEFAULT_ORDERS["theta"] and loaded.ts_s == 0.01 and loaded.test_mse_nm2 == pytest.approx(1e-4)
+    assert loaded.net.scaling() == net.scaling()
+    with pytest.raises(CheckpointError, match="cnn_theta.pt.*axis"):
+        load_checkpoint(path, expect_axis="psi")
+
+
+def test_missing_and_corrupt_checkpoints_name_the_file(tmp_path):
+    with pytest.raises(CheckpointError, match="nowhere.pt"):
+        load_checkpoint(tmp_path / "nowhere.pt")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00\x01 this is not a checkpoint")
+    with pytest.raises(CheckpointError, match="garbage.pt"):
+        load_checkpoint(garbage)
+    good = save_checkpoint(tmp_path / "good.pt", _net("mlp", "psi"), axis="psi", order=DEFAULT_ORDERS["psi"], ts_s=0.01)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated.pt"):
+        load_checkpoint(truncated)
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(CheckpointError, match="empty.pt"):
+        load_checkpoint(empty)
+    wrong = tmp_path / "wrong.pt"
+    torch.save({"format": "something else"}, wrong)
+    with pytest.raises(CheckpointError, match="wrong.pt"):
+        read_checkpoint_dict(wrong)
+    tampered = tmp_path / "tampered.pt"
+    ck = torch.load(good, weights_only=True)
+    ck["state_dict"].pop(next(iter(ck["state_dict"])))
+    torch.save(ck, tampered)
+    with pytest.raises(CheckpointError, match="tampered.pt"):
+        load_checkpoint(tampered)
+
+
+def test_committed_checkpoints_are_small_and_loadable():
+    model_dir = default_model_dir()
+    for kind in KINDS:
+        for axis in AXES:
+            path = model_dir / f"{kind}_{axis}.pt"
+            assert path.is_file(), f"missing committed checkpoint {path}"
+            assert path.stat().st_size < 500_000
+            ck = load_checkpoint(path, expect_axis=axis, expect_kind=kind)
+            assert ck.order == DEFAULT_ORDERS[axis] and ck.ts_s == pytest.approx(0.01)
+            assert ck.meta["metrics"]["test_mse_nm2"] > 0.0
