@@ -19,12 +19,15 @@ from rosbags.rosbag2.metadata import Qos  # noqa: F401  (documented type of offe
 
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
-    EXIT_OK, EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParamSpec, ParameterValidationError,
+    EXIT_OK, STEP_DATA_QOS, FinishableNode, ParamSpec, ParameterValidationError,
     RunFault, declare_parameters, run_node,
 )
 
 BAG_VERSION = 9
 PROGRESS_PERIOD_S = 5.0
+DRAIN_QUIET_S = 0.5
+DRAIN_MAX_S = 20.0
+DRAIN_SLICE_S = 0.05
 CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
 
 RECORDER_PARAMS = [
@@ -109,9 +112,23 @@ class Recorder(FinishableNode):
         return super().destroy_node()
 
 
+def drain(executor, node: Recorder) -> None:
+    """On SIGINT/SIGTERM: keep writing what the publishers already delivered until the topics have been
+    quiet for ``DRAIN_QUIET_S`` (at most ``DRAIN_MAX_S``), then the bag is closed by ``destroy_node``."""
+    deadline = time.monotonic() + DRAIN_MAX_S
+    last_total, quiet_since = -1, time.monotonic()
+    while time.monotonic() < deadline and not node.finish_future.done():
+        executor.spin_once(timeout_sec=DRAIN_SLICE_S)
+        total = sum(node.counts.values())
+        if total != last_total:
+            last_total, quiet_since = total, time.monotonic()
+        elif time.monotonic() - quiet_since >= DRAIN_QUIET_S:
+            break
+    node.get_logger().info("stopped; bag closed with " + ", ".join(f"{t}={c}" for t, c in node.counts.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
-    code = run_node(Recorder, argv)
-    return code if code is not None else EXIT_RUNTIME_FAULT
+    return run_node(Recorder, argv, drain_on_interrupt=drain)
 
 
 if __name__ == "__main__":

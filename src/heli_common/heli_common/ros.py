@@ -5,7 +5,7 @@ Only node modules import this (it imports rclpy); cores never do.
 """
 from __future__ import annotations
 
-import math
+import signal
 import sys
 from typing import Callable, Iterable
 
@@ -247,13 +247,27 @@ def executor_kind_from_argv(argv: list[str]) -> str:
     return "events"
 
 
-def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None = None) -> int:
+def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None = None,
+             drain_on_interrupt: Callable[[object, FinishableNode], None] | None = None) -> int:
     """The standard node ``main``: init, build, spin until the node finishes or Ctrl-C, clean up.
+
+    Before a node that finished by itself exits, it waits (bounded) until its reliable readers acknowledged
+    everything it published, so a fault never costs the recorder the last samples. With
+    ``drain_on_interrupt`` the node handles SIGINT/SIGTERM itself: the callback gets the executor and the
+    node and may keep spinning briefly (the recorder drains what is already queued) before the shutdown.
 
     Returns the process exit code: 0 on success or Ctrl-C, 1 on a run fault, 2 on bad parameters.
     """
     argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
+    interrupted = []
+    if drain_on_interrupt is None:
+        rclpy.init(args=argv)
+    else:
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: interrupted.append(True))
     node = None
     code = EXIT_OK
     try:
@@ -268,8 +282,12 @@ def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None 
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete.
-        while rclpy.ok() and not node.finish_future.done():
+        while rclpy.ok() and not node.finish_future.done() and not interrupted:
             executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
+        if interrupted and not node.finish_future.done():
+            drain_on_interrupt(executor, node)
+        elif node.finish_future.done():
+            wait_for_acks(node.publishers)
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
             print(f"[ERROR] {node.get_name()}: {node.exit_reason}", file=sys.stderr, flush=True)

@@ -24,7 +24,7 @@ from heli_common import topics
 from heli_common.ros import (
     CLOCK_QOS, EXIT_OK, EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ReadinessGate, declare_parameters,
     measurement_to_msg, run_node, t_s_to_time_msg,
-    truth_to_msg, wait_for_acks,
+    truth_to_msg,
 )
 from heli_plant.plant_config import PLANT_PARAMS, WATCHDOG_PERIOD_S, build_simulator
 
@@ -108,7 +108,6 @@ class PlantNode(FinishableNode):
 
     def _complete(self) -> None:
         wall = time.perf_counter() - self.wall_start_s
-        wait_for_acks((self.pub_measurement, self.pub_truth, self.pub_clock))
         self.finish(EXIT_OK, f"{self.n_steps} steps simulated in {wall:.3f} s wall "
                              f"({self.n_steps * self.p['ts_s'] / wall:.1f}x real time); "
                              f"{self.rejected_commands} commands rejected")

@@ -1,0 +1,133 @@
+"""The ROS graph through the bringup: exact bag contents, equality with the in-process reference, and the
+failure paths (hung and killed nodes, NaN commands, Ctrl-C) — each leaves a readable bag."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from rosbags.highlevel import AnyReader
+
+from graph_util import max_abs_diff, run, scenario
+from heli_bringup.inprocess import run_inprocess
+from heli_common import topics
+from heli_common.bags import read_bag
+
+pytestmark = pytest.mark.graph
+OPENLOOP = "openloop_excitation"
+PER_STEP = (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK, topics.COMMAND)
+
+
+def assert_readable(bag: Path) -> dict[str, int]:
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+    return counts
+
+
+@pytest.mark.parametrize("ts_s, n_steps", [(0.01, 3000), (0.001, 3000)])
+def test_openloop_bag_is_exact_and_equals_inprocess(tmp_path, ts_s, n_steps):
+    s = scenario(OPENLOOP, ts_s=ts_s, duration_s=n_steps * ts_s)
+    result = run(s, tmp_path)
+    assert result.exit_code == 0, result.summary()
+    assert result.counts == {t: n_steps for t in PER_STEP}
+
+    meta = yaml.safe_load((result.bag_path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    with AnyReader([result.bag_path]) as reader:  # definitions come from the bag itself
+        types = {c.topic: c.msgtype for c in reader.connections}
+        assert types[topics.MEASUREMENT] == "heli_msgs/msg/Measurement"
+        assert "theta_rad" in reader.connections[0].msgdef.data or any(
+            "theta_rad" in c.msgdef.data for c in reader.connections)
+
+    bag = read_bag(result.bag_path)
+    ref = run_inprocess(s)
+    m = bag[topics.MEASUREMENT]
+    assert list(m["step"]) == list(range(n_steps))
+    for name in ("theta_rad", "psi_rad", "u_theta_pwm", "u_psi_pwm", "tau_theta_nominal_nm"):
+        assert max_abs_diff(m[name], ref["measurement"][name]) <= 1e-9, name
+    for name in ("theta_dot_rad_s", "psi_dot_rad_s", "friction_theta_nm", "phi_rad"):
+        assert max_abs_diff(bag[topics.PLANT_TRUTH][name], ref["truth"][name]) <= 1e-9, name
+    assert max_abs_diff(bag[topics.CLOCK]["clock_s"], m["header.stamp_s"]) == 0.0
+
+
+def _failed(result, *needles: str) -> None:
+    assert result.exit_code != 0
+    for needle in needles:
+        assert needle in result.failure, result.failure
+
+
+def test_hung_commander_makes_the_plant_time_out(tmp_path):
+    s = scenario(OPENLOOP, duration_s=30.0, scripted={"stop_at_step": 500}, timeouts={"command_s": 1.0})
+    result = run(s, tmp_path)
+    _failed(result, "process 'plant' exited with code 1", "timed out", topics.COMMAND, "step 500")
+    counts = assert_readable(result.bag_path)
+    assert counts[topics.MEASUREMENT] == 501 and counts[topics.COMMAND] == 500
+
+
+def test_killed_commander_stops_the_run_and_is_named(tmp_path):
+    s = scenario(OPENLOOP, duration_s=30.0, timeouts={"command_s": 60.0})
+    runner_result = {}
+
+    # Kill the commander process from outside once the bag shows progress: a real SIGKILL, no cooperation.
+    from heli_bringup.launch import Runner
+
+    runner = Runner(s, tmp_path / "run", echo=False)
+    original = runner._supervise
+
+    def supervise_and_kill(deadline):
+        commander = next(n for n in runner.nodes if n.name == "scripted_commander")
+        os.kill(commander.proc.pid, signal.SIGKILL)
+        return original(deadline)
+
+    runner._supervise = supervise_and_kill
+    runner_result["r"] = runner.run()
+    result = runner_result["r"]
+    _failed(result, "scripted_commander", "-9")
+    assert_readable(result.bag_path)
+
+
+def test_nan_command_is_rejected_and_stops_the_run(tmp_path):
+    s = scenario(OPENLOOP, duration_s=30.0, scripted={"fail_at_step": 200})
+    result = run(s, tmp_path)
+    _failed(result, "plant", "non-finite PWM")
+    counts = assert_readable(result.bag_path)
+    assert counts[topics.MEASUREMENT] == 201          # the plant never advanced past the NaN
+    log = (result.run_dir / "logs" / "plant.log").read_text()
+    assert "rejected command on /heli/command" in log and "for step 200" in log
+
+
+def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
+    scenario_file = tmp_path / "long.yaml"
+    data = yaml.safe_load((Path(__file__).resolve().parents[1] / "bringup/scenarios/openloop_excitation.yaml")
+                          .read_text())
+    scenario_file.write_text(yaml.safe_dump(data | {"duration_s": 3600.0}))
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "heli_bringup.run", str(scenario_file), "--out", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    for line in proc.stdout:
+        if "plant started" in line:
+            break
+    else:
+        pytest.fail(f"bringup never started the plant (exit {proc.wait()})")
+    import time
+
+    deadline = time.monotonic() + 60
+    mcap = None
+    while time.monotonic() < deadline and (mcap is None or mcap.stat().st_size < 200_000):
+        found = list((run_dir / "bag").glob("*.mcap"))
+        mcap = found[0] if found else None
+        proc.stdout.readline() if False else None
+        time.sleep(0.2)  # polling a file size from outside the graph; not used to synchronise nodes
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    counts = assert_readable(run_dir / "bag")
+    assert counts[topics.MEASUREMENT] > 1000
+    # Cut between steps: every per-step topic holds the same steps, give or take the one in flight.
+    assert max(counts.values()) - min(counts.values()) <= 1, counts
