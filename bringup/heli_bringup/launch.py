@@ -95,6 +95,27 @@ def estimator_node_name(estimator: str, shadow: bool) -> str:
     return f"estimator_{estimator}" if shadow else "estimator"
 
 
+def estimator_process(choice, shadow: bool, ts_s: float, readers: int) -> NodeProcess:
+    """An estimator node: in the loop on /heli/estimate, or in shadow on /heli/shadow/<name>/estimate."""
+    return NodeProcess(estimator_node_name(choice.name, shadow), "heli_estimator.estimator_node", {
+        "estimator": choice.name,
+        "options_yaml": yaml.safe_dump(choice.options) if choice.options else "",
+        "output_topic": topics.shadow_estimate_topic(choice.name) if shadow else topics.ESTIMATE,
+        "ts_s": ts_s,
+        "min_subscribers.estimate": readers,
+    })
+
+
+def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str) -> NodeProcess:
+    return NodeProcess("recorder", "heli_bringup.recorder", {
+        "bag_path": str(bag_path),
+        "topics": list(recorded),
+        "types": list(recorded.values()),
+        "expected_messages": n_steps,
+        "scenario_yaml": source_text,
+    }, gated=False)
+
+
 def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[str, str]]:
     """Processes of a scenario with their parameters, and the recorded topics with their types."""
     from heli_estimator.core.base import needs_truth
@@ -121,16 +142,10 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
         "min_subscribers.clock": 1,
     }))
     for choice, shadow in estimators:
-        output = topics.shadow_estimate_topic(choice.name) if shadow else topics.ESTIMATE
-        recorded[output] = topics.MSG_TYPES[topics.ESTIMATE]
-        readers = 1 + (1 if (not shadow and controller_uses_estimate) else 0)
-        nodes.append(NodeProcess(estimator_node_name(choice.name, shadow), "heli_estimator.estimator_node", {
-            "estimator": choice.name,
-            "options_yaml": yaml.safe_dump(choice.options) if choice.options else "",
-            "output_topic": output,
-            "ts_s": s.ts_s,
-            "min_subscribers.estimate": readers,
-        }))
+        node = estimator_process(choice, shadow, s.ts_s,
+                                 readers=1 + (1 if (not shadow and controller_uses_estimate) else 0))
+        recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
+        nodes.append(node)
     if s.loop == "scripted":
         nodes.append(NodeProcess("scripted_commander", "heli_controller.scripted_commander",
                                  dict(s.scripted) | {"min_subscribers.command": 2}))
@@ -141,13 +156,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             "min_subscribers.command": 2,
             "min_subscribers.tracking": 1,
         }))
-    nodes.insert(0, NodeProcess("recorder", "heli_bringup.recorder", {
-        "bag_path": str(bag_path),
-        "topics": list(recorded),
-        "types": list(recorded.values()),
-        "expected_messages": s.n_steps,
-        "scenario_yaml": s.source_text,
-    }, gated=False))
+    nodes.insert(0, recorder_process(bag_path, recorded, s.n_steps, s.source_text))
     return nodes, recorded
 
 
@@ -185,11 +194,35 @@ class RunFailed(RuntimeError):
     pass
 
 
+@dataclass
+class RunPlan:
+    """What a run starts and expects: its processes, the recorded topics, N, and the node that drives the
+    steps (``plant`` for a scenario, ``player`` for a bag replay; it is started last via ``~/start``)."""
+
+    name: str
+    headline: str
+    nodes: list[NodeProcess]
+    recorded: dict[str, str]
+    n_steps: int
+    ts_s: float
+    executor: str
+    timeouts: dict[str, float]
+    source_text: str
+    driver: str = "plant"
+
+
+def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
+    nodes, recorded = build_graph(s, bag_path)
+    headline = (f"scenario '{s.name}': {s.n_steps} steps at Ts={s.ts_s} s, {s.mode}, loop={s.loop}, "
+                f"estimators={s.estimator_names() or 'none'}")
+    return RunPlan(s.name, headline, nodes, recorded, s.n_steps, s.ts_s, s.executor, s.timeouts, s.source_text)
+
+
 class Runner:
-    def __init__(self, scenario: Scenario, run_dir: Path, domain_id: int | None = None, echo: bool = True):
-        self.s = scenario
+    def __init__(self, plan: RunPlan | Scenario, run_dir: Path, domain_id: int | None = None, echo: bool = True):
         self.run_dir = run_dir
         self.bag_path = run_dir / "bag"
+        self.s = plan if isinstance(plan, RunPlan) else scenario_plan(plan, self.bag_path)
         self.echo = echo
         self.preferred_domain = domain_id
         self.nodes: list[NodeProcess] = []
@@ -274,12 +307,13 @@ class Runner:
                     elif response is not None:
                         last_reason[name] = response.message
                 rclpy.spin_once(node, timeout_sec=READY_POLL_S)
-            start = node.create_client(Trigger, "/plant/start")
+            start = node.create_client(Trigger, f"/{self.s.driver}/start")
             if not start.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
-                raise RunFailed("plant ~/start service not available")
+                raise RunFailed(f"{self.s.driver} ~/start service not available")
             response = self._call(node, start, deadline)
             if response is None or not response.success:
-                raise RunFailed(f"plant refused to start: {None if response is None else response.message}")
+                raise RunFailed(f"{self.s.driver} refused to start: "
+                                f"{None if response is None else response.message}")
         finally:
             node.destroy_node()
             rclpy.try_shutdown()
@@ -294,7 +328,7 @@ class Runner:
         return future.result() if future.done() else None
 
     def _supervise(self, run_deadline: float | None) -> None:
-        plant = next(n for n in self.nodes if n.name == "plant")
+        plant = next(n for n in self.nodes if n.name == self.s.driver)
         recorder = next(n for n in self.nodes if n.name == "recorder")
         while plant.proc.poll() is None:
             for n in self._dead():
@@ -307,7 +341,7 @@ class Runner:
                 raise RunFailed(f"run exceeded its wall-time limit of {self.s.timeouts['run_s']} s")
             self._wait_any_exit(1.0)
         if plant.proc.returncode != 0:
-            raise RunFailed(f"process 'plant' exited with code {plant.proc.returncode}; "
+            raise RunFailed(f"process '{plant.name}' exited with code {plant.proc.returncode}; "
                             f"its last log lines:\n{plant.tail()}")
         drain_deadline = time.monotonic() + self.s.timeouts["drain_s"]
         while recorder.proc.poll() is None and time.monotonic() < drain_deadline:
@@ -327,16 +361,14 @@ class Runner:
         for sub in ("params", "logs"):
             (self.run_dir / sub).mkdir(parents=True, exist_ok=True)
         (self.run_dir / "scenario.yaml").write_text(self.s.source_text, encoding="utf-8")
-        self.nodes, recorded = build_graph(self.s, self.bag_path)
+        self.nodes, recorded = self.s.nodes, self.s.recorded
         expected = {t: self.s.n_steps for t in recorded}
         lease = DomainLease(self.preferred_domain)
         env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    PYTHONUNBUFFERED="1")
         saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
         os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        self.log(f"scenario '{self.s.name}': {self.s.n_steps} steps at Ts={self.s.ts_s} s, {self.s.mode}, "
-                 f"loop={self.s.loop}, estimators={self.s.estimator_names() or 'none'}, "
-                 f"ROS_DOMAIN_ID={lease.domain_id}")
+        self.log(f"{self.s.headline}, ROS_DOMAIN_ID={lease.domain_id}")
         exit_code, failure = 0, ""
         t_start = time.monotonic()
         wall_s = 0.0
@@ -345,7 +377,7 @@ class Runner:
                 self._spawn(node, env)
             self._wait_ready_and_start(time.monotonic() + self.s.timeouts["startup_s"])
             t_start = time.monotonic()
-            self.log(f"graph connected; plant started (run directory {self.run_dir})")
+            self.log(f"graph connected; {self.s.driver} started (run directory {self.run_dir})")
             run_limit = self.s.timeouts["run_s"]
             self._supervise(t_start + run_limit if run_limit > 0 else None)
             wall_s = time.monotonic() - t_start
@@ -392,5 +424,6 @@ def default_run_dir(root: Path, scenario: Scenario) -> Path:
     return root / f"{scenario.name}-{stamp}"
 
 
-def run_scenario(scenario: Scenario, run_dir: Path, domain_id: int | None = None, echo: bool = True) -> RunResult:
+def run_scenario(scenario: Scenario | RunPlan, run_dir: Path, domain_id: int | None = None,
+                 echo: bool = True) -> RunResult:
     return Runner(scenario, run_dir, domain_id=domain_id, echo=echo).run()

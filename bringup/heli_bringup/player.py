@@ -1,0 +1,110 @@
+"""ROS 2 node ``player``: replays the measurements (and plant truth) of a recorded bag into a graph of
+estimators, in lockstep: step k+1 is published only once every estimator answered step k.
+
+The recorded CDR bytes are published unchanged, so an estimator sees exactly the messages it saw live; no
+plant and no controller run. Started by :mod:`heli_bringup.replay` (``~/start``, like the plant).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from rosbags.rosbag2 import Reader
+from std_srvs.srv import Trigger
+
+from heli_common import topics
+from heli_common.bags import heli_typestore
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.ros import (
+    EXIT_OK, EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParameterValidationError, ReadinessGate,
+    declare_parameters, run_node,
+)
+
+PLAYED_TOPICS = {"measurement": topics.MEASUREMENT, "truth": topics.PLANT_TRUTH}
+PLAYER_PARAMS = [
+    ParamSpec("source_bag", "", "bag directory whose measurements (and truth) are replayed"),
+    ParamSpec("wait_topics", [""], "estimate topics that must answer step k before step k+1 is published"),
+    ParamSpec("autostart", False, "start as soon as matched (false: wait for ~/start)"),
+] + min_subscriber_specs(PLAYED_TOPICS)
+
+
+def load_steps(bag: Path) -> dict[str, list[bytes]]:
+    """Raw CDR messages of the played topics, in step order (steps must be 0..N-1 without gaps)."""
+    store = heli_typestore()
+    out: dict[str, list[bytes]] = {}
+    with Reader(bag) as reader:
+        for label, topic in PLAYED_TOPICS.items():
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                raise ParameterValidationError(f"parameter 'source_bag': {bag} has no topic {topic}")
+            rows = []
+            for conn, _, raw in reader.messages(connections=conns):
+                rows.append((store.deserialize_cdr(raw, conn.msgtype).step, bytes(raw)))
+            rows.sort()
+            if [s for s, _ in rows] != list(range(len(rows))):
+                raise ParameterValidationError(f"parameter 'source_bag': {topic} in {bag} has gaps in its steps")
+            out[label] = [raw for _, raw in rows]
+    if len({len(v) for v in out.values()}) != 1:
+        raise ParameterValidationError(f"parameter 'source_bag': topics of {bag} differ in length")
+    return out
+
+
+class Player(FinishableNode):
+    def __init__(self):
+        super().__init__("player")
+        self.p = declare_parameters(self, PLAYER_PARAMS)
+        bag = Path(self.p["source_bag"])
+        if not (bag / "metadata.yaml").exists():
+            raise ParameterValidationError(f"parameter 'source_bag': {bag} is not a rosbag2 directory")
+        self.steps = load_steps(bag)
+        self.n_steps = len(self.steps["measurement"])
+        from heli_msgs.msg import Estimate, Measurement, PlantTruth
+
+        self.pubs = {"measurement": self.create_publisher(Measurement, topics.MEASUREMENT, STEP_DATA_QOS),
+                     "truth": self.create_publisher(PlantTruth, topics.PLANT_TRUTH, STEP_DATA_QOS)}
+        wait = [t for t in self.p["wait_topics"] if t]
+        self.answered = {t: -1 for t in wait}
+        self.subs = [self.create_subscription(Estimate, t, self._answer_callback(t), STEP_DATA_QOS) for t in wait]
+        self.gate = ReadinessGate(self, {label: (pub, self.p[f"min_subscribers.{label}"])
+                                         for label, pub in self.pubs.items()})
+        self.srv_start = self.create_service(Trigger, "~/start", self._on_start)
+        self.k = -1
+        self.get_logger().info(f"replaying {self.n_steps} steps of {bag}")
+
+    def _on_start(self, request, response):
+        ready, why = self.gate.status()
+        response.success = ready
+        response.message = "started" if ready else f"not ready: {why}"
+        if ready and self.k < 0:
+            self._publish_next()
+        return response
+
+    def _publish_next(self) -> None:
+        self.k += 1
+        if self.k >= self.n_steps:
+            self.finish(EXIT_OK, f"replayed {self.n_steps} steps")
+            return
+        for label, pub in self.pubs.items():
+            pub.publish(self.steps[label][self.k])
+        if not self.answered:
+            self._publish_next()
+
+    def _answer_callback(self, topic: str):
+        def on_estimate(msg) -> None:
+            if msg.step != self.answered[topic] + 1:
+                self.finish(EXIT_RUNTIME_FAULT, f"{topic}: estimate for step {msg.step} after step "
+                                                f"{self.answered[topic]}")
+                return
+            self.answered[topic] = msg.step
+            if all(v >= self.k for v in self.answered.values()):
+                self._publish_next()
+
+        return on_estimate
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Player, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Replay a recorded bag into one or more estimators (no plant, no controller) and record a new bag.
+
+    python -m heli_bringup.replay runs/<run>/bag --estimator cnn --shadow mlp --shadow dnn --out runs/replay-x
+
+The new bag holds the replayed measurements and plant truth (copied byte for byte) and every estimator's
+estimates (the first on /heli/estimate, the rest on /heli/shadow/<name>/estimate), so the analysis can
+compare estimators on the same recorded data.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+from heli_bringup.launch import (
+    EXIT_SETUP_FAILED, NodeProcess, RunPlan, bag_message_counts, estimator_process, recorder_process, run_scenario,
+)
+from heli_bringup.scenario import TIMEOUT_SPECS, EstimatorChoice, ScenarioError
+from heli_common import topics
+
+DEFAULT_TS_S = 0.01
+
+
+def replay_plan(source_bag: Path, estimators: list[EstimatorChoice], bag_path: Path, ts_s: float,
+                executor: str = "events") -> RunPlan:
+    counts = bag_message_counts(source_bag)
+    if topics.MEASUREMENT not in counts:
+        raise ScenarioError(f"replay: {source_bag} is not a readable heli-sil bag with {topics.MEASUREMENT}")
+    if not estimators:
+        raise ScenarioError("replay: name at least one estimator")
+    n_steps = counts[topics.MEASUREMENT]
+    recorded = {topics.MEASUREMENT: topics.MSG_TYPES[topics.MEASUREMENT],
+                topics.PLANT_TRUTH: topics.MSG_TYPES[topics.PLANT_TRUTH]}
+    est_nodes = []
+    for i, choice in enumerate(estimators):
+        node = estimator_process(choice, shadow=i > 0, ts_s=ts_s, readers=2)  # recorder + player
+        recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
+        est_nodes.append(node)
+    from heli_estimator.core.base import needs_truth
+
+    source_text = yaml.safe_dump(source_scenario(source_bag) | {
+        "replay_of": str(source_bag), "ts_s": ts_s,
+        "estimator": {"name": estimators[0].name, "options": estimators[0].options},
+        "shadow_estimators": [{"name": c.name, "options": c.options} for c in estimators[1:]]}, sort_keys=False)
+    player = NodeProcess("player", "heli_bringup.player", {
+        "source_bag": str(source_bag),
+        "wait_topics": [n.params["output_topic"] for n in est_nodes],
+        "min_subscribers.measurement": 1 + len(est_nodes),
+        "min_subscribers.truth": 1 + sum(needs_truth(c.name) for c in estimators),
+    })
+    nodes = [recorder_process(bag_path, recorded, n_steps, source_text), *est_nodes, player]
+    timeouts = {k: spec.default for k, spec in TIMEOUT_SPECS.items()}
+    names = ", ".join(c.name for c in estimators)
+    return RunPlan(f"replay-{estimators[0].name}", f"replay of {source_bag} ({n_steps} steps) into {names}",
+                   nodes, recorded, n_steps, ts_s, executor, timeouts, source_text, driver="player")
+
+
+def source_scenario(source_bag: Path) -> dict:
+    """The recorded run's scenario (``scenario.yaml`` beside the bag's metadata), or {}."""
+    scenario_file = source_bag / "scenario.yaml"
+    if not scenario_file.exists():
+        return {}
+    data = yaml.safe_load(scenario_file.read_text(encoding="utf-8"))
+    return data if isinstance(data, dict) else {}
+
+
+def source_ts_s(source_bag: Path) -> float:
+    """Ts of the recorded run (from its embedded scenario), default 10 ms."""
+    return float(source_scenario(source_bag).get("ts_s", DEFAULT_TS_S))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0])
+    ap.add_argument("source_bag", type=Path)
+    ap.add_argument("--estimator", required=True, help="estimator on /heli/estimate")
+    ap.add_argument("--shadow", action="append", default=[], help="further estimators (repeatable)")
+    ap.add_argument("--out", type=Path, required=True, help="run directory for the new bag")
+    args = ap.parse_args(argv)
+    try:
+        plan = replay_plan(args.source_bag, [EstimatorChoice(n) for n in [args.estimator, *args.shadow]],
+                           args.out / "bag", source_ts_s(args.source_bag))
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_SETUP_FAILED
+    result = run_scenario(plan, args.out)
+    print(result.summary(), flush=True)
+    return result.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
