@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup test test-core demo bench clean
+.PHONY: setup test test-core demo bench train clean
 
 setup:
 	@./tools/setup.sh
@@ -21,3 +21,6 @@ bench: setup
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
+
+train: setup
+	@$(ENV) python -m heli_estimator.train --model all --axis both --out src/heli_estimator/models

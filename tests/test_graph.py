@@ -102,7 +102,38 @@ def test_nan_command_is_rejected_and_stops_the_run(tmp_path):
     assert "rejected command on /heli/command" in log and "for step 200" in log
 
 
+def wait_for_step(domain_id: int, step: int, timeout_s: float) -> int:
+    """Subscribe to /heli/measurement in the run's domain (like `ros2 topic echo`) until `step` is seen."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from heli_common.ros import STEP_DATA_QOS
+    from heli_msgs.msg import Measurement
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    seen = [-1]
+    try:
+        node = rclpy.create_node("probe", context=context)
+        node.create_subscription(Measurement, topics.MEASUREMENT, lambda m: seen.__setitem__(0, m.step),
+                                 STEP_DATA_QOS)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout_s
+        while seen[0] < step and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.5)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    return seen[0]
+
+
 def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
+    import re
+
     scenario_file = tmp_path / "long.yaml"
     data = yaml.safe_load((Path(__file__).resolve().parents[1] / "bringup/scenarios/openloop_excitation.yaml")
                           .read_text())
@@ -110,24 +141,19 @@ def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "heli_bringup.run", str(scenario_file), "--out", str(run_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    domain_id = None
     for line in proc.stdout:
+        found = re.search(r"ROS_DOMAIN_ID=(\d+)", line)
+        domain_id = int(found.group(1)) if found else domain_id
         if "plant started" in line:
             break
     else:
         pytest.fail(f"bringup never started the plant (exit {proc.wait()})")
-    import time
-
-    deadline = time.monotonic() + 60
-    mcap = None
-    while time.monotonic() < deadline and (mcap is None or mcap.stat().st_size < 200_000):
-        found = list((run_dir / "bag").glob("*.mcap"))
-        mcap = found[0] if found else None
-        proc.stdout.readline() if False else None
-        time.sleep(0.2)  # polling a file size from outside the graph; not used to synchronise nodes
+    assert wait_for_step(domain_id, 2000, timeout_s=60.0) >= 2000
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out
     counts = assert_readable(run_dir / "bag")
-    assert counts[topics.MEASUREMENT] > 1000
+    assert counts[topics.MEASUREMENT] >= 2000
     # Cut between steps: every per-step topic holds the same steps, give or take the one in flight.
     assert max(counts.values()) - min(counts.values()) <= 1, counts

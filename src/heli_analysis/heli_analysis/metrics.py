@@ -123,6 +123,23 @@ def velocity_error_stats(t_s, estimate_rad_s, truth_rad_s, warmup_s: float = DEF
                               int(err.size))
 
 
+@dataclass(frozen=True)
+class ErrorStats:
+    """Statistics of (estimate − truth) after the warm-up, in the signal's unit (e.g. N·m for β̂)."""
+
+    rmse: float
+    max_abs: float
+    mean: float
+    n_samples: int
+
+
+def error_stats(t_s, estimate, truth, warmup_s: float = DEFAULT_VELOCITY_WARMUP_S) -> ErrorStats:
+    """RMSE, max |error|, mean error of any estimate for t ≥ t_0 + warmup_s (NaN if no sample); the same
+    numbers as :func:`velocity_error_stats`, unit-neutral (used for the friction torque β̂ vs truth)."""
+    v = velocity_error_stats(t_s, estimate, truth, warmup_s)
+    return ErrorStats(v.rmse_rad_s, v.max_abs_rad_s, v.mean_rad_s, v.n_samples)
+
+
 def convergence_time_s(t_s, estimate_rad_s, truth_rad_s, tolerance_rad_s: float = DEFAULT_CONVERGENCE_TOLERANCE_RAD_S,
                        start_s: float | None = None) -> float:
     """First time t_c (≥ start_s) after which |estimate − truth| < tolerance for every later sample, measured

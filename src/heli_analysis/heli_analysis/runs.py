@@ -9,9 +9,13 @@ step seen twice keeps the last one). Optional topics (truth, estimate, shadows) 
 a step they lack is NaN (numeric fields) or '' (strings). Time is the measurement's header stamp (the
 simulated t_k).
 
-The bringup writes ``scenario.yaml`` next to ``metadata.yaml`` (keys include name, case, scheme, estimator,
-ts_s, duration_s, seed). It is optional; without it the scheme is taken from Command.source and the
-estimator from Estimate.estimator, and the case is unknown.
+The bringup writes ``scenario.yaml`` next to ``metadata.yaml`` (keys include name, plant.disturbance_case,
+controller.scheme, estimator.name, shadow_estimators, ts_s; flat ``case`` / ``scheme`` / ``estimator`` keys
+are accepted too). It is optional; without it the scheme is taken from Command.source and the estimator from
+Estimate.estimator, and the case is unknown.
+
+Replay bags (``heli_bringup.replay``: scenario key ``replay_of``) hold only measurement, plant truth and
+estimates — no command or tracking — and are read with :func:`load_replay`.
 """
 from __future__ import annotations
 
@@ -33,6 +37,8 @@ SCHEME_INTEGRAL_RECONSTRUCTOR = "integral_reconstructor"
 KNOWN_SCHEMES = (SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR)
 SOURCE_PREFIX = "gpi_"
 REQUIRED_TOPICS = (topics.MEASUREMENT, topics.COMMAND, topics.TRACKING)
+REPLAY_REQUIRED_TOPICS = (topics.MEASUREMENT, topics.PLANT_TRUTH)
+REPLAY_KEY = "replay_of"
 SHADOW_SUFFIX = "/estimate"
 
 
@@ -68,6 +74,12 @@ class Run:
         return scheme
 
     @property
+    def replay_of(self) -> str | None:
+        """Source bag of a replay bag (scenario key ``replay_of``), None for a closed-loop run."""
+        value = self.scenario.get(REPLAY_KEY)
+        return str(value) if value else None
+
+    @property
     def ts_s(self) -> float:
         if "ts_s" in self.scenario:
             return float(self.scenario["ts_s"])
@@ -87,11 +99,19 @@ def read_scenario(bag_dir: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def _lookup(scenario: dict[str, Any], key: str, nested: tuple[str, str]) -> Any:
-    """scenario[key], else scenario[nested[0]][nested[1]]; a mapping value gives its 'name'."""
+def is_replay_scenario(scenario: dict[str, Any]) -> bool:
+    """True for the scenario of a replay bag (key ``replay_of``)."""
+    return bool(scenario.get(REPLAY_KEY))
+
+
+def _lookup(scenario: dict[str, Any], key: str, *nested: tuple[str, str]) -> Any:
+    """scenario[key], else the first scenario[a][b] present of ``nested``; a mapping value gives its 'name'."""
     value = scenario.get(key)
-    if value is None and isinstance(scenario.get(nested[0]), dict):
-        value = scenario[nested[0]].get(nested[1])
+    for outer, inner in nested:
+        if value is not None:
+            break
+        if isinstance(scenario.get(outer), dict):
+            value = scenario[outer].get(inner)
     if isinstance(value, dict):
         value = value.get("name")
     return value
@@ -133,15 +153,16 @@ def _place(fields: dict[str, np.ndarray], steps: np.ndarray) -> dict[str, np.nda
     return out
 
 
-def _common_steps(data: dict[str, dict[str, np.ndarray]], bag_dir: Path) -> np.ndarray:
-    missing = [t for t in REQUIRED_TOPICS if t not in data or "step" not in data[t]]
+def _common_steps(data: dict[str, dict[str, np.ndarray]], bag_dir: Path,
+                  required: tuple[str, ...] = REQUIRED_TOPICS) -> np.ndarray:
+    missing = [t for t in required if t not in data or "step" not in data[t]]
     if missing:
-        raise RunLoadError(f"{bag_dir}: topic(s) {missing} missing (need {list(REQUIRED_TOPICS)})")
-    common = set(int(s) for s in data[REQUIRED_TOPICS[0]]["step"])
-    for topic in REQUIRED_TOPICS[1:]:
+        raise RunLoadError(f"{bag_dir}: topic(s) {missing} missing (need {list(required)})")
+    common = set(int(s) for s in data[required[0]]["step"])
+    for topic in required[1:]:
         common &= set(int(s) for s in data[topic]["step"])
     if not common:
-        raise RunLoadError(f"{bag_dir}: no step is present in all of {list(REQUIRED_TOPICS)}")
+        raise RunLoadError(f"{bag_dir}: no step is present in all of {list(required)}")
     return np.array(sorted(common), dtype=np.int64)
 
 
@@ -152,33 +173,46 @@ def _shadow_name(topic: str) -> str | None:
     return None
 
 
-def load_run(bag_dir: str | os.PathLike) -> Run:
-    """Read one bag directory into a :class:`Run` (see the module docstring for alignment and labels)."""
+def _load(bag_dir: str | os.PathLike, required: tuple[str, ...]) -> Run:
     path = Path(bag_dir)
     if not path.is_dir():
         raise RunLoadError(f"{path}: not a bag directory")
     scenario = read_scenario(path)
     data = read_bag(path)
-    steps = _common_steps(data, path)
+    steps = _common_steps(data, path, required)
     placed = {topic: _place(fields, steps) for topic, fields in data.items() if "step" in fields}
     measurement = placed[topics.MEASUREMENT]
-    command = placed[topics.COMMAND]
+    command = placed.get(topics.COMMAND, {})
     estimate = placed.get(topics.ESTIMATE, {})
     t_s = np.asarray(measurement.get("header.stamp_s", steps * float(scenario.get("ts_s", np.nan))), dtype=float)
-    case = _lookup(scenario, "case", ("disturbance", "case"))
+    case = _lookup(scenario, "case", ("plant", "disturbance_case"), ("disturbance", "case"))
     return Run(
         path=path,
         name=str(scenario.get("name") or path.name),
         case=int(case) if case is not None else None,
-        scheme=_lookup(scenario, "scheme", ("controller", "scheme")) or _scheme_from_source(data[topics.COMMAND]),
+        scheme=_lookup(scenario, "scheme", ("controller", "scheme")) or _scheme_from_source(command),
         estimator=_lookup(scenario, "estimator", ("estimator", "name")) or _most_common(estimate.get("estimator")),
         scenario=scenario,
         steps=steps,
         t_s=t_s,
         measurement=measurement,
         command=command,
-        tracking=placed[topics.TRACKING],
+        tracking=placed.get(topics.TRACKING, {}),
         truth=placed.get(topics.PLANT_TRUTH, {}),
         estimate=estimate,
         shadows={name: placed[t] for t in placed if (name := _shadow_name(t)) is not None},
     )
+
+
+def load_run(bag_dir: str | os.PathLike) -> Run:
+    """Read one closed-loop bag directory into a :class:`Run` (see the module docstring for alignment and
+    labels)."""
+    return _load(bag_dir, REQUIRED_TOPICS)
+
+
+def load_replay(bag_dir: str | os.PathLike) -> Run:
+    """Read one replay bag (measurement + plant truth + estimates, no command or tracking) into a :class:`Run`
+    on the steps present in both measurement and plant truth; ``command`` and ``tracking`` are empty. Case,
+    scheme and name are those of the replayed run (its scenario is copied into the replay's); ``estimator``
+    is the estimator on /heli/estimate."""
+    return _load(bag_dir, REPLAY_REQUIRED_TOPICS)

@@ -1,0 +1,15 @@
+# Section V, case 2: random tail-rotor incidence steps (seeded). The paper's scheme: feedforward (25) + GPI (26) with the friction and
+# velocity estimates of the CNN (Section II-A), trained offline (src/heli_estimator/models, make train).
+name: case2_feedforward_cnn
+description: "case 2, feedforward_estimates scheme, CNN estimator"
+duration_s: 120.0
+ts_s: 0.01
+dt_s: 0.001
+mode: lockstep
+seed: 2007
+plant:
+  disturbance_case: 2
+loop: controller
+controller:
+  scheme: feedforward_estimates
+estimator: cnn
