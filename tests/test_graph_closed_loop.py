@@ -93,6 +93,16 @@ def test_cnn_estimator_in_the_loop_with_shadows_and_replay(tmp_path):
     shadow = bag[topics.shadow_estimate_topic("mlp")]
     assert max_abs_diff(shadow["theta_dot_rad_s"], ref["shadow/mlp"]["theta_dot_rad_s"]) <= 1e-9
 
+    # The recorded bag is a second source of training data: same regressors as the in-process arrays.
+    from heli_estimator.core.data import axis_dataset, run_from_arrays, run_from_bag
+
+    from_bag = run_from_bag(live.bag_path, ts_s=s.ts_s)
+    from_ref = run_from_arrays(ref["measurement"] | {k: ref["truth"][k] for k in ("friction_theta_nm",
+                               "friction_psi_nm")}, ts_s=s.ts_s, source="inprocess")
+    for axis in ("theta", "psi"):
+        (xb, yb), (xr, yr) = axis_dataset([from_bag], axis), axis_dataset([from_ref], axis)
+        assert xb.shape == xr.shape and max_abs_diff(xb, xr) == 0.0 and max_abs_diff(yb, yr) == 0.0
+
     # Replay the recorded measurements into the CNN (in the loop's place) and the reconstructor.
     plan = replay_plan(live.bag_path, [EstimatorChoice("cnn"), EstimatorChoice("reconstructor")],
                        tmp_path / "replay" / "bag", s.ts_s)

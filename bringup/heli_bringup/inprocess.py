@@ -70,20 +70,17 @@ def _run_controller(s: Scenario, plant) -> dict[str, dict[str, np.ndarray]]:
 
 def replay_estimator(estimator, measurement: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None,
                      ts_s: float) -> dict[str, np.ndarray]:
-    """Run an estimator over recorded per-step measurement (and truth) columns; returns estimate columns."""
+    """Run an estimator over recorded per-step measurement (and truth) columns; returns estimate columns.
+    Time is k·Ts, exactly as the nodes compute it from the step index."""
     from heli_common.signals import Measurement, PlantTruth
 
-    m_fields = [f for f in Measurement.__dataclass_fields__]
-    t_fields = [f for f in PlantTruth.__dataclass_fields__]
+    def record(cls, columns: dict[str, np.ndarray], i: int):
+        step = int(columns["step"][i])
+        values = {f: float(columns[f][i]) for f in cls.__dataclass_fields__ if f not in ("step", "t_s")}
+        return cls(step=step, t_s=step * ts_s, **values)
+
     estimates = []
     for i in range(len(measurement["step"])):
-        row = {f: measurement[f][i] for f in m_fields if f in measurement}
-        row["step"] = int(row["step"])
-        row["t_s"] = row["step"] * ts_s
-        m = Measurement(**{f: (row[f] if f == "step" else float(row[f])) for f in m_fields})
-        t = None
-        if estimator.needs_truth and truth is not None:
-            t = PlantTruth(**{f: (int(truth[f][i]) if f == "step" else float(truth[f][i]) if f != "t_s"
-                                  else int(truth["step"][i]) * ts_s) for f in t_fields})
-        estimates.append(estimator.update(m, t))
+        t = record(PlantTruth, truth, i) if (estimator.needs_truth and truth is not None) else None
+        estimates.append(estimator.update(record(Measurement, measurement, i), t))
     return _stack(estimates)

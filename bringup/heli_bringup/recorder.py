@@ -15,7 +15,6 @@ from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.metadata import Qos  # noqa: F401  (documented type of offered_qos_profiles)
 
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
