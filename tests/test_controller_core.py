@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from heli_common.params import HeliParams, input_matrix
+from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams, input_matrix
 from heli_common.signals import Estimate, Measurement
 from heli_controller.core.closed_loop import RECORD_TOPICS, run_closed_loop
 from heli_controller.core.controller import (
-    DEFAULT_PWM_LIMIT,
     SCHEME_FEEDFORWARD_ESTIMATES,
     SCHEME_INTEGRAL_RECONSTRUCTOR,
     Controller,
@@ -22,7 +21,6 @@ from heli_controller.core.feedforward import model_torques_nm, solve_nominal_inp
 from heli_controller.core.gpi import THETA_GAINS_TABLE1
 from heli_estimator.core.base import make_estimator
 from heli_plant.core import PlantConfig, PlantSimulator, heli_rhs, make_disturbance
-from heli_plant.core.simulator import DEFAULT_PWM_LIMIT as PLANT_PWM_LIMIT
 
 TS_S = 0.01
 TRACKING_WINDOW_S = 45.0
@@ -46,7 +44,7 @@ def _loop(scheme, estimator_name, case, duration_s, params=HeliParams()):
 
 
 def test_controller_limit_matches_plant_default():
-    assert DEFAULT_PWM_LIMIT == PLANT_PWM_LIMIT
+    assert ControllerConfig().pwm_limits == PlantConfig().saturation
 
 
 def test_solve_nominal_inputs_inverts_k0():

@@ -445,10 +445,12 @@ def plot_velocity(case: int | None, results: list[RunMetrics], out_dir: Path) ->
 
 
 def _fig7_runs(rs: list[RunMetrics]) -> list[RunMetrics]:
-    """The runs of one case shown in Fig. 7: the CNN-scheme runs, else any run with truth and an estimate."""
+    """The runs of one case shown in Fig. 7: the CNN-scheme runs, else the other feedforward-with-estimates
+    runs, else any run with truth and an estimate."""
     usable = [r for r in rs if r.velocity]
     cnn = [r for r in usable if _is_cnn_scheme(r.run)]
-    return cnn or usable
+    estimates = [r for r in usable if r.run.scheme == SCHEME_FEEDFORWARD_ESTIMATES]
+    return cnn or estimates or usable
 
 
 def plot_fig7(by_case: dict[int | None, list[RunMetrics]], out_dir: Path, options: ReportOptions,
@@ -472,7 +474,8 @@ def plot_fig7(by_case: dict[int | None, list[RunMetrics]], out_dir: Path, option
                 keep = t <= zoom_s if zoom_s is not None else np.ones(t.shape, dtype=bool)
                 truth = run.truth[f"{axis}_dot_rad_s"]
                 suffix = "" if len(chosen[case]) == 1 else f" ({run.name})"
-                ax.plot(t[keep], truth[keep], "k-", lw=1.4, label=f"true{suffix}")
+                ax.plot(t[keep], truth[keep], ("k-", "k--", "k:", "k-.")[i % 4], lw=1.4 if i == 0 else 1.1,
+                        label=f"true{suffix}")
                 if zoom_s is not None:
                     ax.fill_between(t[keep], truth[keep] - tol, truth[keep] + tol, color="0.6", alpha=0.25,
                                     label=f"± {tol:g} rad/s" if i == 0 else None)

@@ -23,6 +23,7 @@ K_PP_NM_PER_PWM = 0.7901
 K_YP_NM_PER_PWM = 0.1426
 K_YY_NM_PER_PWM = -0.5078
 K_PY_NM_PER_PWM = 0.0329
+DEFAULT_PWM_LIMIT = 100.0  # %PWM, both rotors, both signs
 # SPEC.md defaults (Quanser 2-DOF helicopter).
 B_THETA_NMS_RAD = 0.8
 B_PSI_NMS_RAD = 0.318
@@ -111,3 +112,26 @@ def nominal_torques_nm(u_theta_pwm: float, u_psi_pwm: float, p: HeliParams) -> t
 def hover_pwm(theta_rad: float, p: HeliParams) -> float:
     """U_θ that holds θ constant at rest with U_ψ = 0 and φ = 0: k_pp U_θ = m_h g L_cm cos θ."""
     return p.gravity_torque_nm(theta_rad) / p.k_pp
+
+
+@dataclass(frozen=True)
+class PwmLimits:
+    """PWM limits [%PWM] of both rotors: the plant's actuator saturation and the controller's output limit."""
+
+    u_theta_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_theta_max_pwm: float = DEFAULT_PWM_LIMIT
+    u_psi_min_pwm: float = -DEFAULT_PWM_LIMIT
+    u_psi_max_pwm: float = DEFAULT_PWM_LIMIT
+
+    def __post_init__(self) -> None:
+        if not self.u_theta_min_pwm < self.u_theta_max_pwm:
+            raise ValueError(f"{type(self).__name__}: u_theta_min_pwm must be < u_theta_max_pwm")
+        if not self.u_psi_min_pwm < self.u_psi_max_pwm:
+            raise ValueError(f"{type(self).__name__}: u_psi_min_pwm must be < u_psi_max_pwm")
+
+    def apply(self, u_theta_pwm: float, u_psi_pwm: float) -> tuple[float, float]:
+        """Clip (U_θ, U_ψ) to the limits."""
+        return (
+            min(max(u_theta_pwm, self.u_theta_min_pwm), self.u_theta_max_pwm),
+            min(max(u_psi_pwm, self.u_psi_min_pwm), self.u_psi_max_pwm),
+        )

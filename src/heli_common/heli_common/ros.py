@@ -55,91 +55,64 @@ def time_msg_to_s(stamp) -> float:
 
 
 # ---------------------------------------------------------------------------------------- conversion
-def measurement_to_msg(m: Measurement):
-    from heli_msgs.msg import Measurement as MeasurementMsg
-
-    msg = MeasurementMsg()
-    msg.header.stamp = t_s_to_time_msg(m.t_s)
-    msg.step = m.step
-    msg.theta_rad = m.theta_rad
-    msg.psi_rad = m.psi_rad
-    msg.u_theta_pwm = m.u_theta_pwm
-    msg.u_psi_pwm = m.u_psi_pwm
-    msg.tau_theta_nominal_nm = m.tau_theta_nominal_nm
-    msg.tau_psi_nominal_nm = m.tau_psi_nominal_nm
+# Records (heli_common.signals) and heli_msgs share their field names; ``t_s`` becomes ``header.stamp``.
+# Going back, time is k·Ts exactly as the core computes it, not the rounded stamp.
+def record_to_msg(record, msg_cls, **extra):
+    msg = msg_cls()
+    msg.header.stamp = t_s_to_time_msg(record.t_s)
+    for name in record.__dataclass_fields__:
+        if name != "t_s":
+            setattr(msg, name, getattr(record, name))
+    for name, value in extra.items():
+        setattr(msg, name, value)
     return msg
 
 
+def record_from_msg(record_cls, msg, ts_s: float):
+    values = {name: getattr(msg, name) for name in record_cls.__dataclass_fields__ if name != "t_s"}
+    return record_cls(t_s=msg.step * ts_s, **values)
+
+
+def measurement_to_msg(m: Measurement):
+    from heli_msgs.msg import Measurement as MeasurementMsg
+
+    return record_to_msg(m, MeasurementMsg)
+
+
 def measurement_from_msg(msg, ts_s: float) -> Measurement:
-    """Record from a message; time is k·Ts (exactly as the core computes it), not the rounded stamp."""
-    return Measurement(msg.step, msg.step * ts_s, msg.theta_rad, msg.psi_rad, msg.u_theta_pwm, msg.u_psi_pwm,
-                       msg.tau_theta_nominal_nm, msg.tau_psi_nominal_nm)
+    return record_from_msg(Measurement, msg, ts_s)
 
 
 def truth_to_msg(t: PlantTruth):
     from heli_msgs.msg import PlantTruth as PlantTruthMsg
 
-    msg = PlantTruthMsg()
-    msg.header.stamp = t_s_to_time_msg(t.t_s)
-    msg.step = t.step
-    for name in ("theta_rad", "psi_rad", "theta_dot_rad_s", "psi_dot_rad_s", "friction_theta_nm",
-                 "friction_psi_nm", "phi_rad", "tau_theta_nm", "tau_psi_nm"):
-        setattr(msg, name, getattr(t, name))
-    return msg
+    return record_to_msg(t, PlantTruthMsg)
 
 
 def truth_from_msg(msg, ts_s: float) -> PlantTruth:
-    return PlantTruth(msg.step, msg.step * ts_s, msg.theta_rad, msg.psi_rad, msg.theta_dot_rad_s,
-                      msg.psi_dot_rad_s, msg.friction_theta_nm, msg.friction_psi_nm, msg.phi_rad,
-                      msg.tau_theta_nm, msg.tau_psi_nm)
+    return record_from_msg(PlantTruth, msg, ts_s)
 
 
 def estimate_to_msg(e: Estimate):
     from heli_msgs.msg import Estimate as EstimateMsg
 
-    msg = EstimateMsg()
-    msg.header.stamp = t_s_to_time_msg(e.t_s)
-    msg.step = e.step
-    msg.beta_theta_nm = e.beta_theta_nm
-    msg.beta_psi_nm = e.beta_psi_nm
-    msg.theta_dot_rad_s = e.theta_dot_rad_s
-    msg.psi_dot_rad_s = e.psi_dot_rad_s
-    msg.warmed_up = bool(e.warmed_up)
-    msg.estimator = e.estimator
-    return msg
+    return record_to_msg(e, EstimateMsg)
 
 
 def estimate_from_msg(msg, ts_s: float) -> Estimate:
-    return Estimate(msg.step, msg.step * ts_s, msg.beta_theta_nm, msg.beta_psi_nm, msg.theta_dot_rad_s,
-                    msg.psi_dot_rad_s, msg.estimator, msg.warmed_up)
+    return record_from_msg(Estimate, msg, ts_s)
 
 
 def command_to_msg(c: Command, source: str):
     from heli_msgs.msg import Command as CommandMsg
 
-    msg = CommandMsg()
-    msg.header.stamp = t_s_to_time_msg(c.t_s)
-    msg.step = c.step
-    msg.u_theta_pwm = c.u_theta_pwm
-    msg.u_psi_pwm = c.u_psi_pwm
-    msg.v_theta_rad_s2 = c.v_theta_rad_s2
-    msg.v_psi_rad_s2 = c.v_psi_rad_s2
-    msg.u_theta_unsat_pwm = c.u_theta_unsat_pwm
-    msg.u_psi_unsat_pwm = c.u_psi_unsat_pwm
-    msg.source = source
-    return msg
+    return record_to_msg(c, CommandMsg, source=source)
 
 
 def tracking_to_msg(t: Tracking):
     from heli_msgs.msg import Tracking as TrackingMsg
 
-    msg = TrackingMsg()
-    msg.header.stamp = t_s_to_time_msg(t.t_s)
-    msg.step = t.step
-    for name in ("theta_ref_rad", "theta_ref_dot_rad_s", "theta_ref_ddot_rad_s2", "psi_ref_rad",
-                 "psi_ref_dot_rad_s", "psi_ref_ddot_rad_s2", "e_theta_rad", "e_psi_rad"):
-        setattr(msg, name, getattr(t, name))
-    return msg
+    return record_to_msg(t, TrackingMsg)
 
 
 # ---------------------------------------------------------------------------------------- parameters

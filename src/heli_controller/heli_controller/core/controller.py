@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from heli_common.params import HeliParams
+from heli_common.params import HeliParams, PwmLimits
 from heli_common.signals import Command, Estimate, Measurement, NonFiniteSignal, Tracking
 from heli_controller.core.feedforward import (
     input_sensitivity,
@@ -47,7 +47,7 @@ SCHEME_FEEDFORWARD_ESTIMATES = "feedforward_estimates"
 SCHEME_INTEGRAL_RECONSTRUCTOR = "integral_reconstructor"
 SCHEMES = (SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR)
 DEFAULT_TS_S = 0.010
-DEFAULT_PWM_LIMIT = 100.0  # same as heli_plant.core.simulator.DEFAULT_PWM_LIMIT (checked in tests)
+
 
 __all__ = [
     "Controller", "ControllerConfig", "EstimateFault", "PwmLimits", "StepSequenceError",
@@ -57,22 +57,6 @@ __all__ = [
 
 class EstimateFault(ValueError):
     """The estimate the ``feedforward_estimates`` scheme needs is missing, for another step, or not finite."""
-
-
-@dataclass(frozen=True)
-class PwmLimits:
-    """Controller output limits [%PWM]."""
-
-    u_theta_min_pwm: float = -DEFAULT_PWM_LIMIT
-    u_theta_max_pwm: float = DEFAULT_PWM_LIMIT
-    u_psi_min_pwm: float = -DEFAULT_PWM_LIMIT
-    u_psi_max_pwm: float = DEFAULT_PWM_LIMIT
-
-    def __post_init__(self) -> None:
-        if not self.u_theta_min_pwm < self.u_theta_max_pwm:
-            raise ValueError("PwmLimits: u_theta_min_pwm must be < u_theta_max_pwm")
-        if not self.u_psi_min_pwm < self.u_psi_max_pwm:
-            raise ValueError("PwmLimits: u_psi_min_pwm must be < u_psi_max_pwm")
 
 
 @dataclass(frozen=True)

@@ -9,39 +9,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from heli_common.params import HeliParams, nominal_torques_nm, torques_nm
+from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams, PwmLimits, nominal_torques_nm, torques_nm
 from heli_common.signals import Measurement, NonFiniteSignal, PlantTruth
 from heli_plant.core.disturbance import Disturbance, NoDisturbance
 from heli_plant.core.dynamics import heli_rhs, rk4_step
 
 DEFAULT_TS_S = 0.010
 DEFAULT_DT_S = 0.001
-DEFAULT_PWM_LIMIT = 100.0
 INITIAL_THETA_RAD = 0.92  # Section IV-B
 INITIAL_PSI_RAD = 0.0
 GRID_TOLERANCE = 1e-9
 
 
-@dataclass(frozen=True)
-class Saturation:
-    """Symmetric-or-not PWM limits [%PWM]."""
-
-    u_theta_min_pwm: float = -DEFAULT_PWM_LIMIT
-    u_theta_max_pwm: float = DEFAULT_PWM_LIMIT
-    u_psi_min_pwm: float = -DEFAULT_PWM_LIMIT
-    u_psi_max_pwm: float = DEFAULT_PWM_LIMIT
-
-    def __post_init__(self) -> None:
-        if not self.u_theta_min_pwm < self.u_theta_max_pwm:
-            raise ValueError("Saturation: u_theta_min_pwm must be < u_theta_max_pwm")
-        if not self.u_psi_min_pwm < self.u_psi_max_pwm:
-            raise ValueError("Saturation: u_psi_min_pwm must be < u_psi_max_pwm")
-
-    def apply(self, u_theta_pwm: float, u_psi_pwm: float) -> tuple[float, float]:
-        return (
-            min(max(u_theta_pwm, self.u_theta_min_pwm), self.u_theta_max_pwm),
-            min(max(u_psi_pwm, self.u_psi_min_pwm), self.u_psi_max_pwm),
-        )
+# The plant's actuator saturation: the same limits type the controller uses for its output.
+Saturation = PwmLimits
 
 
 @dataclass(frozen=True)
