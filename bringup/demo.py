@@ -48,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
             if result.exit_code != 0:
                 print(result.summary(), file=sys.stderr)
                 return result.exit_code
+            print(result.summary(), flush=True)
             bags[(case, scheme)] = result.bag_path
             rows.append((name, result))
     replays = []
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         if result.exit_code != 0:
             print(result.summary(), file=sys.stderr)
             return result.exit_code
+        print(result.summary(), flush=True)
         replays.append(result.bag_path)
         rows.append((label, result))
     options = ReportOptions(table2_summary=TABLE2_SUMMARY, replay_bag_dirs=tuple(replays))

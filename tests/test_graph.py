@@ -157,3 +157,28 @@ def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
     assert counts[topics.MEASUREMENT] >= 2000
     # Cut between steps: every per-step topic holds the same steps, give or take the one in flight.
     assert max(counts.values()) - min(counts.values()) <= 1, counts
+
+
+def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_path):
+    n_steps, ts_s = 300, 0.01
+    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s)
+    result = run(s, tmp_path)
+    assert result.exit_code == 0, result.summary()
+    assert result.counts == {t: n_steps for t in PER_STEP}
+    assert result.wall_s >= 0.95 * n_steps * ts_s          # paced by the wall clock, not faster
+    assert result.real_time_factor < 1.2
+    bag = read_bag(result.bag_path)
+    commanded = set(zip(bag[topics.COMMAND]["u_theta_pwm"], bag[topics.COMMAND]["u_psi_pwm"]))
+    applied = list(zip(bag[topics.MEASUREMENT]["u_theta_pwm"], bag[topics.MEASUREMENT]["u_psi_pwm"]))
+    assert applied[0] == (0.0, 0.0)
+    assert all(u in commanded or u == (0.0, 0.0) for u in applied)  # only commands ever sent, held
+
+
+def test_missing_weights_file_stops_start_up_naming_the_file(tmp_path):
+    missing = tmp_path / "no_such_cnn_theta.pt"
+    s = scenario("case1_feedforward_truth", duration_s=5.0,
+                 estimator={"name": "cnn", "options": {"checkpoint_theta": str(missing)}})
+    result = run(s, tmp_path)
+    _failed(result, "process 'estimator' exited with code 1", str(missing))
+    assert (result.bag_path / "metadata.yaml").exists()
+    assert_readable(result.bag_path)

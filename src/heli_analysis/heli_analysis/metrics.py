@@ -15,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from heli_common.params import DEFAULT_PWM_LIMIT
+
 DEFAULT_TRACKING_WINDOW_START_S = 45.0  # Table 3: the first reference motion starts at 45 s
 DEFAULT_VELOCITY_WARMUP_S = 1.0
 DEFAULT_CONVERGENCE_TOLERANCE_RAD_S = 0.05
-DEFAULT_PWM_LIMIT = 100.0
 SATURATION_TOLERANCE_PWM = 1e-9
 
 
