@@ -98,6 +98,19 @@ class Recorder(FinishableNode):
 
         return on_message
 
+    def take_pending(self) -> int:
+        """Write whatever is still queued in the readers, bypassing the executor (end of a drain)."""
+        taken = 0
+        for sub in self._subs:
+            while not self._closed:
+                with sub.handle:
+                    item = sub.handle.take_message(sub.msg_type, sub.raw)
+                if item is None:
+                    break
+                sub.callback(item[0])
+                taken += 1
+        return taken
+
     def _on_progress(self) -> None:
         self.get_logger().info("recorded: " + ", ".join(f"{t}={c}" for t, c in self.counts.items()))
 
@@ -123,6 +136,9 @@ def drain(executor, node: Recorder) -> None:
             last_total, quiet_since = total, time.monotonic()
         elif time.monotonic() - quiet_since >= DRAIN_QUIET_S:
             break
+    taken = node.take_pending()
+    if taken:
+        node.get_logger().info(f"drain: {taken} queued messages taken directly from the readers")
     node.get_logger().info("stopped; bag closed with " + ", ".join(f"{t}={c}" for t, c in node.counts.items()))
 
 

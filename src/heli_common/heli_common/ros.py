@@ -34,7 +34,7 @@ EXIT_OK = 0
 EXIT_RUNTIME_FAULT = 1
 EXIT_BAD_PARAMETER = 2
 ACK_TIMEOUT_S = 2.0
-SPIN_SLICE_S = 0.5
+SPIN_SLICE_S = 0.1
 NS_PER_S = 1_000_000_000
 
 
@@ -224,23 +224,21 @@ def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None 
              drain_on_interrupt: Callable[[object, FinishableNode], None] | None = None) -> int:
     """The standard node ``main``: init, build, spin until the node finishes or Ctrl-C, clean up.
 
-    Before a node that finished by itself exits, it waits (bounded) until its reliable readers acknowledged
-    everything it published, so a fault never costs the recorder the last samples. With
-    ``drain_on_interrupt`` the node handles SIGINT/SIGTERM itself: the callback gets the executor and the
-    node and may keep spinning briefly (the recorder drains what is already queued) before the shutdown.
+    SIGINT/SIGTERM are handled here, not by rclpy's default handler, so that no node dies with samples in
+    flight: the node stops processing callbacks (the plant stops stepping), ``drain_on_interrupt`` (if
+    given: the recorder's drain) runs, and every node waits (bounded) until its reliable readers have
+    acknowledged everything it published — as it also does when it finishes by itself. So neither a fault
+    nor Ctrl-C costs the recorder the last samples.
 
     Returns the process exit code: 0 on success or Ctrl-C, 1 on a run fault, 2 on bad parameters.
     """
-    argv = sys.argv if argv is None else argv
-    interrupted = []
-    if drain_on_interrupt is None:
-        rclpy.init(args=argv)
-    else:
-        from rclpy.signals import SignalHandlerOptions
+    from rclpy.signals import SignalHandlerOptions
 
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, lambda *_: interrupted.append(True))
+    argv = sys.argv if argv is None else argv
+    interrupted: list[int] = []
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {signum: signal.signal(signum, lambda signum, _frame: interrupted.append(signum))
+                for signum in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = EXIT_OK
     try:
@@ -254,13 +252,13 @@ def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None 
             return EXIT_RUNTIME_FAULT
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
-        # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete.
+        # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,
+        # and the interrupt flag is checked between slices.
         while rclpy.ok() and not node.finish_future.done() and not interrupted:
             executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
-        if interrupted and not node.finish_future.done():
+        if interrupted and not node.finish_future.done() and drain_on_interrupt is not None:
             drain_on_interrupt(executor, node)
-        elif node.finish_future.done():
-            wait_for_acks(node.publishers)
+        wait_for_acks(node.publishers)
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
             print(f"[ERROR] {node.get_name()}: {node.exit_reason}", file=sys.stderr, flush=True)
@@ -270,6 +268,8 @@ def run_node(node_factory: Callable[[], FinishableNode], argv: list[str] | None 
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return code
 
 
