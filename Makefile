@@ -17,7 +17,7 @@ demo: setup
 	@$(ENV) python bringup/demo.py
 
 bench: setup
-	@$(ENV) python bringup/bench_lockstep.py
+	@$(ENV) python bringup/bench_lockstep.py && python -m heli_estimator.core.forward_numpy --calls 5000
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

@@ -24,6 +24,8 @@ setup(
         "console_scripts": [
             "recorder = heli_bringup.recorder:main",
             "run_scenario = heli_bringup.run:main",
+            "player = heli_bringup.player:main",
+            "replay = heli_bringup.replay:main",
         ],
     },
 )

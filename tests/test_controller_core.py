@@ -31,12 +31,14 @@ def _measurement(step=0, theta=0.3, psi=-0.1, u=(0.0, 0.0)):
     return Measurement(step, step * TS_S, theta, psi, u[0], u[1], 0.0, 0.0)
 
 
-def _estimate(step=0, theta_dot=0.2, psi_dot=-0.15, p=HeliParams()):
+NOMINAL = HeliParams()  # frozen, safe to share
+
+def _estimate(step=0, theta_dot=0.2, psi_dot=-0.15, p=NOMINAL):
     return Estimate(step, step * TS_S, p.b_theta_nms_rad * theta_dot, p.b_psi_nms_rad * psi_dot,
                     theta_dot, psi_dot, "test", True)
 
 
-def _loop(scheme, estimator_name, case, duration_s, params=HeliParams()):
+def _loop(scheme, estimator_name, case, duration_s, params=NOMINAL):
     plant = PlantSimulator(params, PlantConfig(ts_s=TS_S), make_disturbance(case, seed=0, duration_s=duration_s))
     estimator = make_estimator(estimator_name, ts_s=TS_S, params=params)
     controller = Controller(ControllerConfig(scheme=scheme, ts_s=TS_S), params)

@@ -191,8 +191,10 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     names = ([estimator.name] if estimator else []) + [s.name for s in shadows]
     if len(set(names)) != len(names):
         raise _fail(where, f"estimators must have distinct names, got {names}")
-    for i, choice in enumerate(([estimator] if estimator else []) + list(shadows)):
-        validate_estimator_choice(choice, where, "estimator" if (estimator and i == 0) else f"shadow_estimators")
+    if estimator is not None:
+        validate_estimator_choice(estimator, where, "estimator")
+    for i, choice in enumerate(shadows):
+        validate_estimator_choice(choice, where, f"shadow_estimators[{i}]")
 
     timeouts_raw = _mapping(data.get("timeouts"), where, "timeouts")
     timeouts = {}

@@ -273,7 +273,7 @@ def _sorted_by_case(results):
 def convergence_table(results: list[RunMetrics], options: ReportOptions) -> str:
     """Fig. 7 companion: convergence time after the start per case / run / estimator / axis (CNN-scheme runs
     first; shadow estimators as extra rows)."""
-    lines = [f"| Case | Run | Group | Estimator | θ̇ t_c [s] | ψ̇ t_c [s] | paper [s] |", "|---|---|---|---|---|---|---|"]
+    lines = ["| Case | Run | Group | Estimator | θ̇ t_c [s] | ψ̇ t_c [s] | paper [s] |", "|---|---|---|---|---|---|---|"]
     ordered = [r for r in _sorted_by_case(results) if _is_cnn_scheme(r.run)] + \
               [r for r in _sorted_by_case(results) if not _is_cnn_scheme(r.run)]
     for r in ordered:

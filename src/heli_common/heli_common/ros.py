@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
-from heli_common.paramspec import ParamSpec, ParameterValidationError, min_subscriber_specs, validate_value
+from heli_common.paramspec import ParamSpec, ParameterValidationError, validate_value
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
 
 # Per-step data topics: reliable and keep-all, so that neither the loop nor the recorder can lose a sample
@@ -119,8 +119,8 @@ def tracking_to_msg(t: Tracking):
 def declare_parameters(node: Node, specs: Iterable[ParamSpec]) -> dict[str, object]:
     """Declare parameters with descriptors (ranges shown by `ros2 param describe`) and validate them.
 
-    rclpy enforces descriptor ranges only on later ``set``; values given at start-up (params file,
-    ``-p``) are validated here, and a bad one raises :class:`ParameterValidationError` naming it.
+    rclpy checks numeric ranges when a value is declared or set; types, finiteness and choices are checked
+    here too. A bad value raises :class:`ParameterValidationError` naming the parameter.
     """
     values: dict[str, object] = {}
     for spec in specs:

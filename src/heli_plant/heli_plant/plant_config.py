@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 
-from heli_common.params import HeliParams
+from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams
 from heli_common.paramspec import ParamSpec, ParameterValidationError, min_subscriber_specs
 from heli_plant.core import PlantConfig, PlantSimulator, Saturation, make_disturbance
-from heli_plant.core.simulator import DEFAULT_DT_S, DEFAULT_PWM_LIMIT, DEFAULT_TS_S, INITIAL_PSI_RAD, INITIAL_THETA_RAD
+from heli_plant.core.simulator import DEFAULT_DT_S, DEFAULT_TS_S, INITIAL_PSI_RAD, INITIAL_THETA_RAD
 
 MODES = ("lockstep", "realtime")
 WATCHDOG_PERIOD_S = 0.05

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams, PwmLimits, nominal_torques_nm, torques_nm
+from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm, torques_nm
 from heli_common.signals import Measurement, NonFiniteSignal, PlantTruth
 from heli_plant.core.disturbance import Disturbance, NoDisturbance
 from heli_plant.core.dynamics import heli_rhs, rk4_step
