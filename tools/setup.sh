@@ -13,14 +13,15 @@ mkdir -p "$STAMPS"
 hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
 
 # ---- 1. virtual environment -------------------------------------------------------------------------
-venv_hash="$(hash_of "$ROOT/requirements.txt" "$ROOT/tools/fix_ros_wheels.py" "$ROOT/tools/setup.sh")"
+venv_hash="$(hash_of "$ROOT/requirements.txt" "$ROOT/constraints.txt" "$ROOT/tools/fix_ros_wheels.py" "$ROOT/tools/setup.sh")"
 if [[ ! -x "$VENV/bin/python" || "$(cat "$STAMPS/venv" 2>/dev/null)" != "$venv_hash" ]]; then
   echo "[setup] creating/updating $VENV (pinned requirements.txt)"
   start=$SECONDS
   if [[ ! -x "$VENV/bin/python" ]]; then
     "$PYTHON" -m venv "$VENV"
   fi
-  "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check -q -r "$ROOT/requirements.txt" 2> >(grep -v "^WARNING: Location" >&2)
+  "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check -q -r "$ROOT/requirements.txt" \
+    -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   "$VENV/bin/python" "$ROOT/tools/fix_ros_wheels.py"
   echo "$venv_hash" > "$STAMPS/venv"
   rm -f "$STAMPS/workspace"   # the underlay changed: rebuild the overlay
