@@ -67,12 +67,11 @@ class RunResult:
     counts: dict[str, int] = field(default_factory=dict)
     expected_counts: dict[str, int] = field(default_factory=dict)
     failure: str = ""
+    sim_s: float = 0.0
 
     @property
     def real_time_factor(self) -> float:
         return 0.0 if self.wall_s <= 0 else self.sim_s / self.wall_s
-
-    sim_s: float = 0.0
 
     def summary(self) -> str:
         lines = [f"run directory : {self.run_dir}",
@@ -222,7 +221,7 @@ class Runner:
     def __init__(self, plan: RunPlan | Scenario, run_dir: Path, domain_id: int | None = None, echo: bool = True):
         self.run_dir = run_dir
         self.bag_path = run_dir / "bag"
-        self.s = plan if isinstance(plan, RunPlan) else scenario_plan(plan, self.bag_path)
+        self.plan = plan if isinstance(plan, RunPlan) else scenario_plan(plan, self.bag_path)
         self.echo = echo
         self.preferred_domain = domain_id
         self.nodes: list[NodeProcess] = []
@@ -236,7 +235,7 @@ class Runner:
         params_path = self.run_dir / "params" / f"{node.name}.yaml"
         write_params_file(params_path, node)
         node.log_path = self.run_dir / "logs" / f"{node.name}.log"
-        cmd = [sys.executable, "-m", node.module, f"--executor={self.s.executor}",
+        cmd = [sys.executable, "-m", node.module, f"--executor={self.plan.executor}",
                "--ros-args", "-r", f"__node:={node.name}", "--params-file", str(params_path)]
         with open(node.log_path, "w", encoding="utf-8") as log:
             node.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -294,7 +293,7 @@ class Runner:
             while pending:
                 self._fail_dead("while the graph was starting")
                 if time.monotonic() > deadline:
-                    raise RunFailed(f"graph not connected within {self.s.timeouts['startup_s']} s; waiting on: "
+                    raise RunFailed(f"graph not connected within {self.plan.timeouts['startup_s']} s; waiting on: "
                                     + "; ".join(f"{k} ({last_reason.get(k, 'no ~/ready service yet')})"
                                                 for k in pending))
                 for name, client in list(pending.items()):
@@ -307,12 +306,12 @@ class Runner:
                     elif response is not None:
                         last_reason[name] = response.message
                 rclpy.spin_once(node, timeout_sec=READY_POLL_S)
-            start = node.create_client(Trigger, f"/{self.s.driver}/start")
+            start = node.create_client(Trigger, f"/{self.plan.driver}/start")
             if not start.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
-                raise RunFailed(f"{self.s.driver} ~/start service not available")
+                raise RunFailed(f"{self.plan.driver} ~/start service not available")
             response = self._call(node, start, deadline)
             if response is None or not response.success:
-                raise RunFailed(f"{self.s.driver} refused to start: "
+                raise RunFailed(f"{self.plan.driver} refused to start: "
                                 f"{None if response is None else response.message}")
         finally:
             node.destroy_node()
@@ -328,7 +327,7 @@ class Runner:
         return future.result() if future.done() else None
 
     def _supervise(self, run_deadline: float | None) -> None:
-        plant = next(n for n in self.nodes if n.name == self.s.driver)
+        plant = next(n for n in self.nodes if n.name == self.plan.driver)
         recorder = next(n for n in self.nodes if n.name == "recorder")
         while plant.proc.poll() is None:
             for n in self._dead():
@@ -338,12 +337,12 @@ class Runner:
                     raise RunFailed(f"process '{n.name}' exited with code {n.proc.returncode} during the run; "
                                     f"its last log lines:\n{n.tail()}")
             if run_deadline is not None and time.monotonic() > run_deadline:
-                raise RunFailed(f"run exceeded its wall-time limit of {self.s.timeouts['run_s']} s")
+                raise RunFailed(f"run exceeded its wall-time limit of {self.plan.timeouts['run_s']} s")
             self._wait_any_exit(1.0)
         if plant.proc.returncode != 0:
             raise RunFailed(f"process '{plant.name}' exited with code {plant.proc.returncode}; "
                             f"its last log lines:\n{plant.tail()}")
-        drain_deadline = time.monotonic() + self.s.timeouts["drain_s"]
+        drain_deadline = time.monotonic() + self.plan.timeouts["drain_s"]
         while recorder.proc.poll() is None and time.monotonic() < drain_deadline:
             for n in self._dead():
                 if n.proc.returncode != 0:
@@ -351,7 +350,7 @@ class Runner:
                                     f"finished; its last log lines:\n{n.tail()}")
             self._wait_any_exit(min(1.0, drain_deadline - time.monotonic()))
         if recorder.proc.poll() is None:
-            raise RunFailed(f"recorder did not receive all messages within {self.s.timeouts['drain_s']} s "
+            raise RunFailed(f"recorder did not receive all messages within {self.plan.timeouts['drain_s']} s "
                             f"after the plant finished")
         if recorder.proc.returncode != 0:
             raise RunFailed(f"process 'recorder' exited with code {recorder.proc.returncode}; "
@@ -360,25 +359,25 @@ class Runner:
     def run(self) -> RunResult:
         for sub in ("params", "logs"):
             (self.run_dir / sub).mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "scenario.yaml").write_text(self.s.source_text, encoding="utf-8")
-        self.nodes, recorded = self.s.nodes, self.s.recorded
-        expected = {t: self.s.n_steps for t in recorded}
+        (self.run_dir / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
+        self.nodes, recorded = self.plan.nodes, self.plan.recorded
+        expected = {t: self.plan.n_steps for t in recorded}
         lease = DomainLease(self.preferred_domain)
         env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    PYTHONUNBUFFERED="1")
         saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
         os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        self.log(f"{self.s.headline}, ROS_DOMAIN_ID={lease.domain_id}")
+        self.log(f"{self.plan.headline}, ROS_DOMAIN_ID={lease.domain_id}")
         exit_code, failure = 0, ""
         t_start = time.monotonic()
         wall_s = 0.0
         try:
             for node in self.nodes:
                 self._spawn(node, env)
-            self._wait_ready_and_start(time.monotonic() + self.s.timeouts["startup_s"])
+            self._wait_ready_and_start(time.monotonic() + self.plan.timeouts["startup_s"])
             t_start = time.monotonic()
-            self.log(f"graph connected; {self.s.driver} started (run directory {self.run_dir})")
-            run_limit = self.s.timeouts["run_s"]
+            self.log(f"graph connected; {self.plan.driver} started (run directory {self.run_dir})")
+            run_limit = self.plan.timeouts["run_s"]
             self._supervise(t_start + run_limit if run_limit > 0 else None)
             wall_s = time.monotonic() - t_start
         except RunFailed as exc:
@@ -398,12 +397,12 @@ class Runner:
                 else:
                     os.environ[k] = v
         if (self.bag_path / "metadata.yaml").exists():
-            (self.bag_path / "scenario.yaml").write_text(self.s.source_text, encoding="utf-8")
+            (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
         counts = bag_message_counts(self.bag_path)
         if exit_code == 0 and counts != expected:
-            exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.s.n_steps} per topic"
-        return RunResult(exit_code, self.run_dir, self.bag_path, self.s.n_steps, wall_s, counts, expected, failure,
-                         sim_s=self.s.n_steps * self.s.ts_s)
+            exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.plan.n_steps} per topic"
+        return RunResult(exit_code, self.run_dir, self.bag_path, self.plan.n_steps, wall_s, counts, expected, failure,
+                         sim_s=self.plan.n_steps * self.plan.ts_s)
 
 
 def bag_message_counts(bag_path: Path) -> dict[str, int]:

@@ -78,7 +78,8 @@ def read_bag(bag_dir: str | os.PathLike, topics: Iterable[str] | None = None) ->
             row["log_time_ns"] = timestamp
             rows.setdefault(conn.topic, []).append(row)
     out: dict[str, dict[str, np.ndarray]] = {}
-    for topic, items in rows.items():
-        keys = items[0].keys()
-        out[topic] = {k: np.asarray([it[k] for it in items]) for k in keys}
+    for topic in dict.fromkeys(c.topic for c in conns):  # the bag's connection order, not arrival order
+        items = rows.get(topic)
+        if items:
+            out[topic] = {k: np.asarray([it[k] for it in items]) for k in items[0]}
     return out
