@@ -346,7 +346,9 @@ def run_from_bag(bag_dir: str | os.PathLike, *, ts_s: float | None = None) -> Ru
             ts_s = float(np.median(np.diff(stamps) / np.diff(common)))
         else:
             ts_s = DEFAULT_TS_S
-    return run_from_arrays(joined, ts_s=ts_s, source=f"bag:{Path(bag_dir).name}",
+    bag = Path(bag_dir).resolve()
+    label = bag.parent.name if bag.name == "bag" else bag.name  # runs/<run>/bag -> <run>
+    return run_from_arrays(joined, ts_s=ts_s, source=f"bag:{label}",
                            extra_meta={"bag_dir": str(bag_dir)})
 
 
