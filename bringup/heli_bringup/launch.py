@@ -250,12 +250,16 @@ class Runner:
         if fds:
             select.select(fds, [], [], max(0.0, timeout_s))
 
+    @staticmethod
+    def _exited(n: NodeProcess, context: str) -> RunFailed:
+        """The failure for a process that exited when it should not have: name, code, last log lines."""
+        return RunFailed(f"process '{n.name}' exited with code {n.proc.returncode}{context}; "
+                         f"its last log lines:\n{n.tail()}")
+
     def _fail_dead(self, context: str) -> None:
         dead = self._dead()
         if dead:
-            n = dead[0]
-            raise RunFailed(f"process '{n.name}' exited with code {n.proc.returncode} {context}; "
-                            f"its last log lines:\n{n.tail()}")
+            raise self._exited(dead[0], context)
 
     def _stop(self, node: NodeProcess, grace_s: float = STOP_GRACE_S) -> None:
         if node.proc is None or node.proc.poll() is not None:
@@ -291,7 +295,7 @@ class Runner:
             pending = {n.name: node.create_client(Trigger, f"/{n.name}/ready") for n in self.nodes if n.gated}
             last_reason: dict[str, str] = {}
             while pending:
-                self._fail_dead("while the graph was starting")
+                self._fail_dead(" while the graph was starting")
                 if time.monotonic() > deadline:
                     raise RunFailed(f"graph not connected within {self.plan.timeouts['startup_s']} s; waiting on: "
                                     + "; ".join(f"{k} ({last_reason.get(k, 'no ~/ready service yet')})"
@@ -334,27 +338,23 @@ class Runner:
                 if n is recorder and n.proc.returncode == 0:
                     continue  # complete before the plant finished its exit handshake
                 if n is not plant:
-                    raise RunFailed(f"process '{n.name}' exited with code {n.proc.returncode} during the run; "
-                                    f"its last log lines:\n{n.tail()}")
+                    raise self._exited(n, " during the run")
             if run_deadline is not None and time.monotonic() > run_deadline:
                 raise RunFailed(f"run exceeded its wall-time limit of {self.plan.timeouts['run_s']} s")
             self._wait_any_exit(1.0)
         if plant.proc.returncode != 0:
-            raise RunFailed(f"process '{plant.name}' exited with code {plant.proc.returncode}; "
-                            f"its last log lines:\n{plant.tail()}")
+            raise self._exited(plant, "")
         drain_deadline = time.monotonic() + self.plan.timeouts["drain_s"]
         while recorder.proc.poll() is None and time.monotonic() < drain_deadline:
             for n in self._dead():
                 if n.proc.returncode != 0:
-                    raise RunFailed(f"process '{n.name}' exited with code {n.proc.returncode} after the plant "
-                                    f"finished; its last log lines:\n{n.tail()}")
+                    raise self._exited(n, " after the plant finished")
             self._wait_any_exit(min(1.0, drain_deadline - time.monotonic()))
         if recorder.proc.poll() is None:
             raise RunFailed(f"recorder did not receive all messages within {self.plan.timeouts['drain_s']} s "
                             f"after the plant finished")
         if recorder.proc.returncode != 0:
-            raise RunFailed(f"process 'recorder' exited with code {recorder.proc.returncode}; "
-                            f"its last log lines:\n{recorder.tail()}")
+            raise self._exited(recorder, "")
 
     def run(self) -> RunResult:
         for sub in ("params", "logs"):

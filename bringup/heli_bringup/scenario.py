@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_plant.plant_config import PLANT_PARAMS
 
@@ -157,7 +157,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
 
     plant = _validate_section(_mapping(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant",
                               PLANT_FIELDS_FROM_TOP)
-    plant_full = {s.name: s.default for s in PLANT_PARAMS if not s.name.startswith("min_subscribers.")}
+    plant_full = spec_defaults(PLANT_PARAMS)
     plant_full["disturbance_seed"] = top["seed"]
     plant_full.update(plant)
     plant_full.update(n_steps=int(round(top["duration_s"] / top["ts_s"])), ts_s=top["ts_s"], dt_s=top["dt_s"],
@@ -171,7 +171,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         raise _fail(where, f"field 'loop' must be one of {list(LOOP_TYPES)}, got {loop!r}")
     scripted = _validate_section(_mapping(data.get("scripted"), where, "scripted"), COMMANDER_PARAMS, where,
                                  "scripted", COMMANDER_FIELDS_FROM_TOP)
-    scripted_full = {s.name: s.default for s in COMMANDER_PARAMS if not s.name.startswith("min_subscribers.")}
+    scripted_full = spec_defaults(COMMANDER_PARAMS)
     scripted_full.update(scripted, ts_s=top["ts_s"])
     controller = _mapping(data.get("controller"), where, "controller")
     if "ts_s" in controller:

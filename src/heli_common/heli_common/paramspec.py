@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Any, Iterable
+
+import yaml
 
 
 class ParameterValidationError(ValueError):
@@ -52,3 +54,21 @@ def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamS
     return [ParamSpec(f"min_subscribers.{label}", default,
                       f"matched subscriptions required on the {label} publisher before the node reports ready",
                       0, 64) for label in labels]
+
+
+def parse_yaml_mapping(text: str, name: str) -> dict[str, Any]:
+    """A string parameter holding a YAML mapping (e.g. ``options_yaml``); empty means {}."""
+    try:
+        value = yaml.safe_load(text) if text else {}
+    except yaml.YAMLError as exc:
+        raise ParameterValidationError(f"parameter '{name}' is not valid YAML: {exc}") from exc
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ParameterValidationError(f"parameter '{name}' must be a YAML mapping")
+    return value
+
+
+def spec_defaults(specs: Iterable[ParamSpec]) -> dict[str, object]:
+    """Default values of a node's parameters, without the bringup-set ``min_subscribers.*`` gate counts."""
+    return {s.name: s.default for s in specs if not s.name.startswith("min_subscribers.")}

@@ -11,11 +11,9 @@ from __future__ import annotations
 
 import sys
 
-import yaml
-
 from heli_common import topics
 from heli_common.params import HeliParams
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_subscriber_specs, parse_yaml_mapping
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParameterValidationError, ReadinessGate,
     command_to_msg, declare_parameters, estimate_from_msg, measurement_from_msg, run_node, tracking_to_msg,
@@ -33,14 +31,9 @@ CONTROLLER_PARAMS = [
 
 def controller_config(options_yaml: str, ts_s: float) -> ControllerConfig:
     """The controller configuration from the node parameters (shared with the in-process reference)."""
+    options = parse_yaml_mapping(options_yaml, "options_yaml")
     try:
-        options = yaml.safe_load(options_yaml) if options_yaml else {}
-    except yaml.YAMLError as exc:
-        raise ParameterValidationError(f"parameter 'options_yaml' is not valid YAML: {exc}") from exc
-    if not isinstance(options or {}, dict):
-        raise ParameterValidationError("parameter 'options_yaml' must be a YAML mapping")
-    try:
-        return ControllerConfig.from_mapping(dict(options or {}) | {"ts_s": ts_s}, where="parameter 'options_yaml'")
+        return ControllerConfig.from_mapping(options | {"ts_s": ts_s}, where="parameter 'options_yaml'")
     except ValueError as exc:
         raise ParameterValidationError(str(exc)) from exc
 

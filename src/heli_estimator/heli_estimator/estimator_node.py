@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import sys
 
-import yaml
-
 from heli_common import topics
 from heli_common.params import HeliParams
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_subscriber_specs, parse_yaml_mapping
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT, STEP_DATA_QOS, FinishableNode, ParameterValidationError, ReadinessGate, RunFault,
     declare_parameters, estimate_to_msg, measurement_from_msg, run_node, truth_from_msg,
@@ -32,25 +30,13 @@ ESTIMATOR_PARAMS = [
 ] + min_subscriber_specs(("estimate",))
 
 
-def parse_options(text: str) -> dict:
-    try:
-        options = yaml.safe_load(text) if text else {}
-    except yaml.YAMLError as exc:
-        raise ParameterValidationError(f"parameter 'options_yaml' is not valid YAML: {exc}") from exc
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ParameterValidationError("parameter 'options_yaml' must be a YAML mapping")
-    return options
-
-
 class EstimatorNode(FinishableNode):
     def __init__(self):
         super().__init__("estimator")
         self.p = declare_parameters(self, ESTIMATOR_PARAMS)
         try:
             self.core = make_estimator(self.p["estimator"], ts_s=self.p["ts_s"], params=HeliParams(),
-                                       options=parse_options(self.p["options_yaml"]))
+                                       options=parse_yaml_mapping(self.p["options_yaml"], "options_yaml"))
         except (ValueError, TypeError) as exc:
             raise ParameterValidationError(f"parameter 'estimator' = {self.p['estimator']!r}: {exc}") from exc
         except (OSError, RuntimeError) as exc:  # missing / corrupt weights and the like
