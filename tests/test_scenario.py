@@ -10,6 +10,7 @@ import yaml
 from heli_bringup.graph import build_graph
 from heli_bringup.scenario import ScenarioError, load_scenario, merge_overrides, parse_scenario
 from heli_controller.core.controller import ControllerConfig
+from heli_controller.core.references import ReferenceSpec
 from heli_plant.plant_config import PlantSetup
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "bringup" / "scenarios"
@@ -108,8 +109,11 @@ def test_scenario_becomes_typed_configs_and_the_nodes_get_the_same_values(tmp_pa
     controller = nodes["controller"].params
     assert controller["scheme"] == "feedforward_estimates" and controller["theta_gains.k3"] == 11.0
     assert not any(isinstance(v, str) and "\n" in v for v in controller.values())  # no YAML strings
-    config_params = {k: v for k, v in controller.items() if not k.startswith(("min_subscribers.", "min_publishers."))}
-    assert ControllerConfig.from_mapping(config_params) == s.config.controller
+    choice = s.config.controller_choice
+    assert choice is not None and choice.node_parameters(s.ts_s).items() <= controller.items()
+    assert ReferenceSpec.from_parameters(controller) == choice.reference
+    assert {name: controller[name] for name in choice.options} == dict(choice.options)
+    assert choice.gpi_config(s.ts_s) == s.config.controller
     estimator = nodes["estimator"].params
     assert estimator["estimator"] == "cnn" and estimator["options.backend"] == "torch"
     assert estimator["options.warmup"] == "zero"

@@ -110,8 +110,10 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
         t: topics.MSG_TYPES[t] for t in (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK, topics.COMMAND)
     }
     estimators = config.estimators()
-    controller_uses_estimate = config.controller is not None and config.controller.needs_estimate
-    if config.controller is not None:
+    control = config.controller_choice
+    external_controller = control is not None and control.external
+    controller_uses_estimate = control is not None and control.reads_estimate and not control.external
+    if control is not None and not external_controller:
         recorded[topics.TRACKING] = topics.MSG_TYPES[topics.TRACKING]
     if s.mode == MODE_REALTIME:
         recorded[topics.TIMING] = topics.MSG_TYPES[topics.TIMING]
@@ -126,6 +128,8 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 "min_subscribers.measurement": n_measurement_readers,
                 "min_subscribers.truth": n_truth_readers,
                 "min_subscribers.clock": 1,
+                # the user's own controller: the plant waits (bounded) for its /heli/command publisher
+                "min_publishers.command": int(external_controller),
             },
         )
     ]
@@ -150,13 +154,13 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 dict(config.scripted) | {"min_subscribers.command": 2},
             )
         )
-    else:
-        assert config.controller is not None
+    elif not external_controller:  # an external controller is the user's node: recorded, waited for, not started
+        assert control is not None
         nodes.append(
             NodeProcess(
                 "controller",
                 "heli_controller.controller_node",
-                config.controller.to_parameters()
+                control.node_parameters(s.ts_s)
                 | {
                     "min_subscribers.command": 2,
                     "min_subscribers.tracking": 1,
@@ -174,6 +178,9 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         f"scenario '{s.name}': {s.n_steps} steps at Ts={s.ts_s} s, {s.mode}, loop={s.loop}, "
         f"estimators={s.estimator_names() or 'none'}"
     )
+    choice = s.config.controller_choice
+    if choice is not None:
+        headline += f", controller={choice.name}{' (external node)' if choice.external else ''}"
     return RunPlan(
         s.name,
         headline + f", layout={s.layout}",

@@ -25,6 +25,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("scenario", type=Path, help="scenario YAML file")
     ap.add_argument("--estimator", help="estimator by name (overrides the scenario's 'estimator')")
     ap.add_argument(
+        "--controller", help="controller by catalogue name, default options (replaces the scenario's 'controller')"
+    )
+    ap.add_argument(
         "--shadow",
         action="append",
         default=None,
@@ -61,10 +64,15 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def replace_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Whole sections the command line replaces (a controller's options belong to that controller)."""
+    return {"controller": {"name": args.controller}} if args.controller else {}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario, overrides_from_args(args))
+        scenario = load_scenario(args.scenario, overrides_from_args(args), replace_from_args(args))
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_SETUP_FAILED

@@ -10,6 +10,7 @@ README lists every field. Any unknown or ill-typed field fails with a message na
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -19,14 +20,17 @@ from typing import Any
 import yaml
 
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
+from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
+from heli_controller.core.catalogue import ControllerPluginError, controller_entry
 from heli_controller.core.controller import ControllerConfig
+from heli_controller.core.references import reference_from_mapping
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
 from heli_plant.plant_config import PLANT_PARAMS, PlantSetup
-from heli_sim.config import LOOP_CONTROLLER, LOOP_TYPES, EstimatorChoice, RunConfig
+from heli_sim.config import LOOP_CONTROLLER, LOOP_TYPES, ControllerChoice, EstimatorChoice, RunConfig
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 ESTIMATOR_NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -41,6 +45,7 @@ PLANT_FIELDS_FROM_TOP = (
     "autostart",
     "sensor_seed",
     "command_timeout_s",
+    "min_publishers.command",
     *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS),
 )
 COMMANDER_FIELDS_FROM_TOP = ("ts_s",)
@@ -75,6 +80,7 @@ TOP_LEVEL_KEYS = {
     "loop",
     "scripted",
     "controller",
+    "reference",
     "estimator",
     "shadow_estimators",
     "timeouts",
@@ -228,15 +234,71 @@ def estimator_choice(
     return _estimator_choice({"name": name, "options": dict(options or {})}, where, "estimator")
 
 
-def _controller_config(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerConfig:
-    """Controller options are validated by the controller core's own config (names the field)."""
+CONTROLLER_KEYS = ("name", "options", "external", "pwm_limits")
+EXTERNAL_CONTROLLER_NAME = "external"
+
+
+def _pwm_limits(value: Any, where: str) -> PwmLimits:
+    try:
+        return ControllerConfig.from_mapping(
+            {"pwm_limits": _mapping(value, where, "controller.pwm_limits")}, where="field 'controller'"
+        ).pwm_limits
+    except ValueError as exc:
+        raise _fail(where, str(exc)) from exc
+
+
+def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerChoice:
+    """``controller: {name, options, pwm_limits}`` (any catalogue entry), ``controller: {external: true, name}``
+    (a node the user starts) or the legacy form ``controller: {scheme, theta_gains, reference, ...}`` (one of
+    the paper's schemes, validated by :class:`ControllerConfig`); plus the top-level ``reference``."""
     controller = _mapping(data.get("controller"), where, "controller")
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
-    try:
-        return ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
-    except ValueError as exc:
-        raise _fail(where, str(exc)) from exc
+    if any(key in controller for key in ("name", "options", "external")):
+        unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
+        if unknown:
+            raise _fail(
+                where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
+            )
+        external = controller.get("external", False)
+        if not isinstance(external, bool):
+            raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")
+        name = controller.get("name", EXTERNAL_CONTROLLER_NAME if external else None)
+        if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
+            raise _fail(where, f"field 'controller.name' must be a controller name like 'lqr', got {name!r}")
+        limits = _pwm_limits(controller.get("pwm_limits"), where)
+        if external:
+            if controller.get("options"):
+                raise _fail(where, "field 'controller.options': an external controller takes its options itself")
+            choice = ControllerChoice(name, {}, external=True, reads_estimate=False, pwm_limits=limits)
+        else:
+            try:
+                entry = controller_entry(name)
+            except (ValueError, ControllerPluginError) as exc:
+                raise _fail(where, f"field 'controller.name': {exc}") from exc
+            try:
+                options = entry.resolve_options(
+                    _mapping(controller.get("options"), where, "controller.options"), where="field 'controller.options'"
+                )
+            except ParameterValidationError as exc:
+                raise _fail(where, str(exc)) from exc
+            choice = ControllerChoice(name, options, reads_estimate=entry.reads_estimate, pwm_limits=limits)
+    else:
+        try:
+            legacy = ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
+        except ValueError as exc:
+            raise _fail(where, str(exc)) from exc
+        choice = ControllerChoice.from_gpi_config(legacy)
+        if "reference" in controller and data.get("reference") is not None:
+            raise _fail(where, "field 'reference': give the reference once ('reference' or 'controller.reference')")
+    if data.get("reference") is not None:
+        base_dir = Path(where).parent if Path(where).is_file() else None
+        try:
+            reference = reference_from_mapping(_mapping(data["reference"], where, "reference"), "reference", base_dir)
+        except ValueError as exc:
+            raise _fail(where, str(exc)) from exc
+        choice = dataclasses.replace(choice, reference=reference)
+    return choice
 
 
 def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") -> Scenario:
@@ -319,9 +381,11 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     scripted_full.update(scripted, ts_s=top["ts_s"])
     controller = None
     if loop == LOOP_CONTROLLER:
-        controller = _controller_config(data, where, top["ts_s"])
-    elif "controller" in data:
-        raise _fail(where, "field 'controller' is only used with loop: controller")
+        controller = _controller_choice(data, where, top["ts_s"])
+    else:
+        for key in ("controller", "reference"):
+            if key in data:
+                raise _fail(where, f"field '{key}' is only used with loop: controller")
 
     estimator = None
     if data.get("estimator") is not None:
@@ -333,11 +397,10 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     names = ([estimator.name] if estimator else []) + [s.name for s in shadows]
     if len(set(names)) != len(names):
         raise _fail(where, f"estimators must have distinct names, got {names}")
-    if controller is not None and controller.needs_estimate and estimator is None:
+    if controller is not None and controller.reads_estimate and estimator is None:
         raise _fail(
             where,
-            f"field 'estimator' is required: scheme {controller.scheme!r} (field "
-            f"'controller.scheme') needs an estimator",
+            f"field 'estimator' is required: controller {controller.name!r} (field 'controller') reads an estimate",
         )
     config = RunConfig(
         ts_s=top["ts_s"],
@@ -345,7 +408,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         plant=plant_setup,
         plant_parameters=plant_node,
         loop=loop,
-        controller=controller,
+        controller_choice=controller,
         scripted=scripted_full,
         estimator=estimator,
         shadows=shadows,
@@ -414,15 +477,23 @@ def merge_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> di
     return out
 
 
-def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+def load_scenario(
+    path: str | Path, overrides: Mapping[str, Any] | None = None, replace: Mapping[str, Any] | None = None
+) -> Scenario:
     """Read and validate a scenario file; ``overrides`` win over the file's values, deep-merged
-    (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``)."""
+    (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``);
+    ``replace`` sets whole top-level sections first (``--controller`` replaces ``controller``)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"scenario {path}: cannot read: {exc}") from exc
     data = load_yaml(text, str(path))
+    if replace:
+        if data is not None and not isinstance(data, Mapping):
+            raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
+        data = dict(data or {}) | copy.deepcopy(dict(replace))
+        text = yaml.safe_dump(data, sort_keys=False)
     if overrides:
         if data is not None and not isinstance(data, Mapping):
             raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")

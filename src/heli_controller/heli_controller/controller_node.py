@@ -1,19 +1,26 @@
-"""ROS 2 node ``controller``: the feedforward-GPI controller of Section III (core in
-:mod:`heli_controller.core`).
+"""ROS 2 node ``controller``: the controller of the run, any entry of the controller catalogue
+(:mod:`heli_controller.core.catalogue`: the paper's feedforward-GPI, the integral-reconstructor scheme, ``pid``,
+``lqr``, or a plug-in), stepped through the controller contract (:mod:`heli_controller.core.contract`).
 
-Subscribes to ``/heli/measurement`` and, in scheme ``feedforward_estimates``, to ``/heli/estimate``;
+Subscribes to ``/heli/measurement`` and, for a controller that reads an estimate, to ``/heli/estimate``;
 publishes ``/heli/command`` and ``/heli/tracking`` once per step. Command(k) is computed only from
 Measurement(k) and Estimate(k) (paired by step index). An estimate that is NaN/inf, for another step, or
-missing is a fault: nothing is published for that step and the node stops with exit code 1 naming the
-cause (the lockstep plant then cannot advance either, so the run stops).
+missing is a fault, and so is a controller that raises or returns a non-finite PWM: nothing is published for
+that step and the node stops with exit code 1 naming the cause (the lockstep plant then cannot advance
+either, so the run stops).
+
+Parameters: ``scheme`` (the controller's catalogue name), ``ts_s``, ``pwm_limits.*``, ``reference.*`` (the run's
+reference, :mod:`heli_controller.core.references`) and each option of the chosen controller under its own
+name (``theta_gains.k3`` of the GPI schemes, ``omega_theta_rad_s`` of ``pid``, ...), each with a descriptor.
 """
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 from heli_common import topics
-from heli_common.params import HeliParams
+from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParamSpec, fault_kill_spec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
@@ -29,36 +36,59 @@ from heli_common.ros import (
     measurement_from_msg,
     run_node,
 )
+from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 from heli_common.signals import Command, Tracking
-from heli_controller.core.controller import Controller, ControllerConfig, EstimateFault, controller_param_specs
+from heli_controller.core.catalogue import ControllerPluginError, controller_entry, known_controllers
+from heli_controller.core.contract import ControllerEntry, ControllerFault, ControllerSetup, control_step
+from heli_controller.core.controller import EstimateFault
+from heli_controller.core.references import ReferenceSpec, reference_param_specs
 
-# Every ControllerConfig setting is its own ROS parameter (dotted names: scheme, theta_gains.k3,
-# reference.theta.t_start_s, pwm_limits.u_theta_min_pwm, ...), so `ros2 param get /controller scheme` works.
-CONFIG_PARAMS = controller_param_specs()
-CONTROLLER_PARAMS = (
-    CONFIG_PARAMS
-    + [
-        ParamSpec(
-            "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
-        ),
-        ParamSpec(
-            "min_publishers.estimate",
-            0,
-            "matched /heli/estimate publishers required before the node reports "
-            "ready (1 when the estimator is an external node the bringup does not start)",
-            0,
-            64,
-        ),
-        fault_kill_spec(),
-    ]
-    + min_subscriber_specs(("command", "tracking"))
-)
+PWM_LIMIT_PARAMS = [
+    ParamSpec(f"pwm_limits.{f.name}", f.default, f"controller output limit {f.name} [%PWM]", -100.0, 100.0)
+    for f in fields(PwmLimits)
+]
+# Parameters every controller node has; the chosen controller's options are declared after ``scheme`` is read.
+COMMON_PARAMS = [
+    ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
+    *PWM_LIMIT_PARAMS,
+    *reference_param_specs(),
+    ParamSpec(
+        "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
+    ),
+    ParamSpec(
+        "min_publishers.estimate",
+        0,
+        "matched /heli/estimate publishers required before the node reports "
+        "ready (1 when the estimator is an external node the bringup does not start)",
+        0,
+        64,
+    ),
+    fault_kill_spec(),
+] + min_subscriber_specs(("command", "tracking"))
 
 
-def controller_config(values: dict[str, object]) -> ControllerConfig:
-    """The controller configuration from the node's declared parameter values."""
+def scheme_spec() -> ParamSpec:
+    """The ``scheme`` parameter: the controller's catalogue name (built-ins and installed plug-ins)."""
+    return ParamSpec(
+        "scheme",
+        SCHEME_FEEDFORWARD_ESTIMATES,
+        "controller (catalogue name)",
+        choices=tuple(sorted(known_controllers())),
+    )
+
+
+def controller_params(entry: ControllerEntry) -> list[ParamSpec]:
+    """Every parameter of a controller node running ``entry``."""
+    return [scheme_spec(), *COMMON_PARAMS, *entry.options]
+
+
+def build_controller(entry: ControllerEntry, values: dict[str, Any]) -> tuple[Any, ReferenceSpec]:
+    """The controller and the reference from the node's declared parameter values."""
     try:
-        return ControllerConfig.from_mapping({s.name: values[s.name] for s in CONFIG_PARAMS}, where="parameter")
+        limits = PwmLimits(*(float(values[s.name]) for s in PWM_LIMIT_PARAMS))
+        setup = ControllerSetup(float(values["ts_s"]), HeliParams(), limits)
+        reference = ReferenceSpec.from_parameters(values)
+        return entry.build(setup, {s.name: values[s.name] for s in entry.options}), reference
     except ValueError as exc:
         raise ParameterValidationError(str(exc)) from exc
 
@@ -66,10 +96,14 @@ def controller_config(values: dict[str, object]) -> ControllerConfig:
 class ControllerNode(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("controller", **node_kwargs)
-        self.p = declare_parameters(self, CONTROLLER_PARAMS)
-        self.config = controller_config(self.p)
-        self.core = Controller(self.config, HeliParams())
-        self.source = self.config.scheme
+        scheme = declare_parameters(self, [scheme_spec()])["scheme"]
+        try:
+            self.entry = controller_entry(scheme)
+        except (ValueError, ControllerPluginError) as exc:
+            raise ParameterValidationError(f"parameter 'scheme': {exc}") from exc
+        self.p = {"scheme": scheme} | declare_parameters(self, COMMON_PARAMS + list(self.entry.options))
+        self.core, self.reference = build_controller(self.entry, self.p)
+        self.source = scheme
         from heli_msgs.msg import Command as CommandMsg
         from heli_msgs.msg import Estimate as EstimateMsg
         from heli_msgs.msg import Measurement as MeasurementMsg
@@ -85,7 +119,7 @@ class ControllerNode(FinishableNode):
             MeasurementMsg, topics.MEASUREMENT, self._on_measurement, STEP_DATA_QOS
         )
         self.sub_estimate = None
-        if self.config.needs_estimate:
+        if self.core.reads_estimate:
             self.sub_estimate = self.create_subscription(EstimateMsg, topics.ESTIMATE, self._on_estimate, STEP_DATA_QOS)
         sources = {}
         if self.sub_estimate is not None and self.p["min_publishers.estimate"] > 0:
@@ -98,7 +132,7 @@ class ControllerNode(FinishableNode):
             },
             sources,
         )
-        self.get_logger().info(f"controller scheme {self.config.scheme!r}")
+        self.get_logger().info(f"controller {scheme!r} ({self.entry.description}), reference {self.reference.kind!r}")
 
     def _on_measurement(self, msg: Any) -> None:
         self._measurements[msg.step] = msg
@@ -124,13 +158,16 @@ class ControllerNode(FinishableNode):
         est_msg = self._estimates.pop(step, None)
         est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])
         try:
-            command, tracking = self.core.step(m, est)
+            command, tracking = control_step(self.core, self.reference, m, est)
             command.check_finite()
         except EstimateFault as exc:
             self.finish(EXIT_RUNTIME_FAULT, f"invalid estimate on {topics.ESTIMATE}: {exc}")
             return
+        except ControllerFault as exc:
+            self.finish(EXIT_RUNTIME_FAULT, str(exc))
+            return
         except ValueError as exc:
-            self.finish(EXIT_RUNTIME_FAULT, f"controller fault at step {step}: {exc}")
+            self.finish(EXIT_RUNTIME_FAULT, f"controller {self.source!r} fault at step {step}: {exc}")
             return
         self.pub_command.publish(self._out_command.fill(command))
         self.pub_tracking.publish(self._out_tracking.fill(tracking))

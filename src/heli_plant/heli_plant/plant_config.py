@@ -136,6 +136,16 @@ PLANT_PARAMS = (
     + SENSOR_PARAMS
     + ACTUATOR_PARAMS
     + min_subscriber_specs(("measurement", "truth", "clock"))
+    + [
+        ParamSpec(
+            "min_publishers.command",
+            0,
+            "matched /heli/command publishers required before the node reports ready (1 when the controller "
+            "is an external node the bringup does not start)",
+            0,
+            64,
+        )
+    ]
 )
 
 

@@ -75,6 +75,9 @@ class PlantNode(FinishableNode):
                 "clock": (self.pub_clock, self.p["min_subscribers.clock"]),
             }
             | ({"timing": (self.pub_timing, self.p["min_subscribers.clock"])} if self.pub_timing else {}),
+            {"command (external controller)": (self.sub_command, self.p["min_publishers.command"])}
+            if self.p["min_publishers.command"] > 0
+            else {},
         )
         self.srv_start = self.create_service(Trigger, "~/start", self._on_start)
         self._last_progress_wall_s = self._now_wall_s()

@@ -67,8 +67,16 @@ class BatchResult:
 
 def unsupported_reason(config: RunConfig) -> str | None:
     """Why the batched engine cannot run this configuration (None: it can)."""
-    if config.loop != LOOP_CONTROLLER or config.controller is None:
-        return f"loop {config.loop!r} (open loop) is not batched; only the feedforward-GPI loop is"
+    if config.loop != LOOP_CONTROLLER:
+        return f"loop {config.loop!r} (open loop) is not batched; only closed loops are"
+    control = config.controller_choice
+    if control is not None and control.external:
+        return f"controller {control.name!r} is an external node: it runs only in the graph"
+    if config.controller is None:
+        name = control.name if control is not None else "?"
+        return f"controller {name!r} is not batched (only the paper's two schemes are); it runs in process"
+    if control is not None and control.reference.kind != "bezier":
+        return f"reference kind {control.reference.kind!r} is not batched (only Table 3's Bezier segments are)"
     for choice, _ in config.estimators():
         if choice.external:
             return f"estimator {choice.name!r} is an external node: it runs only in the graph"

@@ -6,7 +6,7 @@ sample k = 0 .. n_steps − 1:
     m   = plant.measurement()                                  # Measurement(k)
     tr  = plant.truth()                                        # PlantTruth(k)
     est = estimator.update(m, tr if estimator.needs_truth else None)   # Estimate(k)
-    cmd, trk = controller.step(m, est)                         # Command(k), Tracking(k)
+    cmd, trk = control_step(controller, reference, m, est)     # Command(k), Tracking(k)
     record m, tr, est, cmd, trk
     plant.advance(cmd.u_theta_pwm, cmd.u_psi_pwm)             # hold Command(k) over [t_k, t_{k+1})
 
@@ -21,17 +21,25 @@ from typing import Any
 
 from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
+from heli_controller.core.contract import LoopController, control_step
 from heli_controller.core.controller import Controller
+from heli_controller.core.references import ReferenceSpec
 from heli_estimator.core.base import Estimator
 from heli_plant.core.simulator import PlantSimulator
 
 
 def run_closed_loop(
-    plant: PlantSimulator, estimator: Estimator | None, controller: Controller, n_steps: int
+    plant: PlantSimulator,
+    estimator: Estimator | None,
+    controller: LoopController | Controller,
+    n_steps: int,
+    reference: ReferenceSpec | None = None,
 ) -> RunRecord:
     """Run ``n_steps`` control steps; the record holds the tables ``measurement``, ``truth``, ``estimate``
     (None when ``estimator`` is None), ``command`` and ``tracking``, each of length ``n_steps``; field names
-    are those of :mod:`heli_common.signals` (= the heli_msgs fields, without ``header``)."""
+    are those of :mod:`heli_common.signals` (= the heli_msgs fields, without ``header``). ``controller`` is a
+    controller of the contract stepped against ``reference`` (:func:`control_step`), or, with ``reference``
+    None, a bare :class:`Controller` with its configured Table 3 reference."""
     if n_steps < 0:
         raise ValueError(f"n_steps must be >= 0, got {n_steps}")
     measurements: list[Measurement] = []
@@ -46,7 +54,12 @@ def run_closed_loop(
         if estimator is not None:
             est = estimator.update(m, tr if estimator.needs_truth else None)
             estimates.append(est)
-        cmd, trk = controller.step(m, est)
+        if reference is None:
+            assert isinstance(controller, Controller)
+            cmd, trk = controller.step(m, est)
+        else:
+            assert not isinstance(controller, Controller)
+            cmd, trk = control_step(controller, reference, m, est)
         measurements.append(m)
         truths.append(tr)
         commands.append(cmd)

@@ -11,7 +11,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from heli_common.params import PwmLimits
+from heli_common.schemes import SCHEMES
+from heli_controller.core.contract import ControllerSetup
 from heli_controller.core.controller import ControllerConfig
+from heli_controller.core.gpi_schemes import gpi_config, gpi_option_specs
+from heli_controller.core.references import KIND_BEZIER, ReferenceSpec
 from heli_estimator.core.base import OPTION_PREFIX
 from heli_plant.plant_config import PlantSetup
 
@@ -34,6 +39,53 @@ class EstimatorChoice:
 
 
 @dataclass(frozen=True)
+class ControllerChoice:
+    """The controller of a run by catalogue name with its options (validated, complete), the PWM limits it
+    saturates to and the reference it is given (:mod:`heli_controller.core.contract`)."""
+
+    name: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    external: bool = False  # a node the user starts: the bringup starts none and waits for its /heli/command
+    reads_estimate: bool = True
+    pwm_limits: PwmLimits = PwmLimits()
+    reference: ReferenceSpec = ReferenceSpec()
+
+    @property
+    def is_gpi(self) -> bool:
+        """One of the paper's two schemes (what :class:`ControllerConfig` describes)."""
+        return self.name in SCHEMES and not self.external
+
+    def setup(self, ts_s: float) -> ControllerSetup:
+        from heli_common.params import HeliParams
+
+        return ControllerSetup(ts_s, HeliParams(), self.pwm_limits)
+
+    def gpi_config(self, ts_s: float) -> ControllerConfig:
+        """The scheme's :class:`ControllerConfig` (Table 3 reference unless the reference is another Bezier)."""
+        reference = self.reference.bezier if self.reference.kind == KIND_BEZIER else None
+        return gpi_config(self.name, self.setup(ts_s), self.options, reference)
+
+    def node_parameters(self, ts_s: float) -> dict[str, Any]:
+        """The controller node's parameters: ``scheme`` (the name), ``ts_s``, ``pwm_limits.*``,
+        ``reference.*`` and each option under its own name (``theta_gains.k3``, ``omega_theta_rad_s``)."""
+        limits = {f"pwm_limits.{k}": getattr(self.pwm_limits, k) for k in PwmLimits.__dataclass_fields__}
+        return {"scheme": self.name, "ts_s": ts_s} | limits | self.reference.to_parameters() | dict(self.options)
+
+    @classmethod
+    def from_gpi_config(cls, config: ControllerConfig) -> ControllerChoice:
+        """The choice a legacy :class:`ControllerConfig` (``controller.scheme: ...``) stands for."""
+        values = config.to_parameters()
+        options = {s.name: values[s.name] for s in gpi_option_specs(config.scheme)}
+        return cls(
+            config.scheme,
+            options,
+            reads_estimate=config.needs_estimate,
+            pwm_limits=config.pwm_limits,
+            reference=ReferenceSpec(bezier=config.reference),
+        )
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything that decides the numbers of a run (timing, plant, loop, estimators)."""
 
@@ -42,18 +94,24 @@ class RunConfig:
     plant: PlantSetup
     plant_parameters: Mapping[str, Any]  # the plant node's validated parameters (PlantSetup's source)
     loop: str
-    controller: ControllerConfig | None = None
+    controller: ControllerConfig | None = None  # the GPI configuration when the controller is a paper scheme
     scripted: Mapping[str, Any] = field(default_factory=dict)  # scripted commander parameters (validated)
     estimator: EstimatorChoice | None = None
     shadows: tuple[EstimatorChoice, ...] = ()
+    controller_choice: ControllerChoice | None = None  # the controller (any); derived from ``controller`` if None
 
     def __post_init__(self) -> None:
         if self.loop not in LOOP_TYPES:
             raise ValueError(f"RunConfig.loop must be one of {list(LOOP_TYPES)}, got {self.loop!r}")
-        if self.loop == LOOP_CONTROLLER and self.controller is None:
-            raise ValueError("RunConfig: loop 'controller' needs a ControllerConfig")
-        if self.controller is not None and self.controller.needs_estimate and self.estimator is None:
-            raise ValueError(f"scheme {self.controller.scheme!r} needs an estimator")
+        if self.controller_choice is None and self.controller is not None:
+            object.__setattr__(self, "controller_choice", ControllerChoice.from_gpi_config(self.controller))
+        choice = self.controller_choice
+        if choice is not None and choice.is_gpi and self.controller is None:
+            object.__setattr__(self, "controller", choice.gpi_config(self.ts_s))
+        if self.loop == LOOP_CONTROLLER and choice is None:
+            raise ValueError("RunConfig: loop 'controller' needs a controller")
+        if choice is not None and choice.reads_estimate and not choice.external and self.estimator is None:
+            raise ValueError(f"controller {choice.name!r} needs an estimator")
 
     def estimators(self) -> list[tuple[EstimatorChoice, bool]]:
         """(choice, in shadow) for the estimator in the loop and each shadow."""

@@ -14,7 +14,7 @@ from typing import Any
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord
 from heli_common.signals import Command, Measurement
-from heli_controller.core.controller import Controller
+from heli_controller.core.catalogue import make_controller
 from heli_controller.scripted import make_profile, scripted_command
 from heli_estimator.core.registry import make_estimator
 from heli_sim.closed_loop import replay_estimator, run_closed_loop, run_open_loop
@@ -35,7 +35,10 @@ def run_inprocess(config: RunConfig, scenario: Mapping[str, Any] | None = None) 
 
         record = run_open_loop(plant, command, config.n_steps)
     else:
-        assert config.controller is not None  # RunConfig guarantees it for loop 'controller'
+        control = config.controller_choice
+        assert control is not None  # RunConfig guarantees it for loop 'controller'
+        if control.external:
+            raise ValueError(f"controller {control.name!r} is an external node: it runs only in the graph")
         estimator = None
         if config.estimator is not None and config.estimator.external:
             raise ValueError(f"estimator {config.estimator.name!r} is an external node: it runs only in the graph")
@@ -47,7 +50,8 @@ def run_inprocess(config: RunConfig, scenario: Mapping[str, Any] | None = None) 
                 options=config.estimator.options,
                 sensors=sensors,
             )
-        record = run_closed_loop(plant, estimator, Controller(config.controller, nominal), config.n_steps)
+        controller = make_controller(control.name, control.setup(config.ts_s), control.options)
+        record = run_closed_loop(plant, estimator, controller, config.n_steps, control.reference)
         for choice in config.shadows:
             shadow = make_estimator(
                 choice.name, ts_s=config.ts_s, params=nominal, options=choice.options, sensors=sensors

@@ -93,12 +93,16 @@ class SweepOutcome:
 
 # ------------------------------------------------------------------------------------------------ rows
 def method_of(config: Any) -> str:
-    """The control method of a run: the estimator in the paper's scheme, or 'integral_reconstructor'."""
-    if config.controller is None:
+    """The control method of a run: the estimator in the paper's scheme, 'integral_reconstructor', or
+    '<controller>+<estimator>' for any other controller (``pid+kalman``)."""
+    control = config.controller_choice
+    if control is None:
         return config.loop
-    if config.controller.scheme == SCHEME_FEEDFORWARD_ESTIMATES:
+    if control.name == SCHEME_FEEDFORWARD_ESTIMATES:
         return config.estimator.name if config.estimator is not None else "?"
-    return METHOD_IR
+    if control.name == METHOD_IR:
+        return METHOD_IR
+    return control.name + (f"+{config.estimator.name}" if config.estimator is not None else "")
 
 
 def point_columns(spec: SweepSpec, point: Point) -> dict[str, Any]:
@@ -118,7 +122,7 @@ def point_columns(spec: SweepSpec, point: Point) -> dict[str, Any]:
     cols |= {AXIS_PREFIX + k: v for k, v in point.labels.items()}
     cols |= {
         "case": c.plant.disturbance_case,
-        "scheme": c.controller.scheme if c.controller else "",
+        "scheme": c.controller_choice.name if c.controller_choice else "",
         "estimator": c.estimator.name if c.estimator else "",
         "method": method_of(c),
         "shadows": ",".join(x.name for x in c.shadows),

@@ -233,9 +233,19 @@ class Controller:
 
     def step(self, measurement: Measurement, estimate: Estimate | None) -> tuple[Command, Tracking]:
         """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates)."""
+        ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
+        command = self.step_at(measurement, estimate, ref_theta, ref_psi)
+        e_theta = measurement.theta_rad - ref_theta.pos_rad
+        e_psi = measurement.psi_rad - ref_psi.pos_rad
+        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+
+    def step_at(
+        self, measurement: Measurement, estimate: Estimate | None, ref_theta: ReferencePoint, ref_psi: ReferencePoint
+    ) -> Command:
+        """Command(k) for a reference point given by the caller (the controller contract,
+        :mod:`heli_controller.core.contract`); :meth:`step` is this with the configured Table 3 reference."""
         measurement.check_finite()
         self._check_sequence(measurement)
-        ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
         e_theta = measurement.theta_rad - ref_theta.pos_rad
         e_psi = measurement.psi_rad - ref_psi.pos_rad
         tau_extra, (theta_dot, psi_dot) = self._velocity_terms(measurement, estimate)
@@ -248,7 +258,7 @@ class Controller:
         self._integrate(measurement.theta_rad, e_theta, e_psi, u_theta_unsat, u_psi_unsat)
         command = Command(measurement.step, measurement.t_s, u_theta, u_psi, v_theta, v_psi, u_theta_unsat, u_psi_unsat)
         command.check_finite()
-        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+        return command
 
     def _check_sequence(self, measurement: Measurement) -> None:
         if self._last_step is not None and measurement.step != self._last_step + 1:

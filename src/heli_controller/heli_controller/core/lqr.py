@@ -1,0 +1,221 @@
+"""Baseline ``lqr``: discrete LQR with integral action on the nominal model linearised about the reference
+operating point, gain-scheduled on θ*, fed by an estimator.
+
+Model and linearisation: the nominal model of eq. (6) (φ = 0, nominal friction B̄), written as the inverse
+of the feedforward's torques (:func:`~heli_controller.core.feedforward.model_torques_nm`,
+:func:`~heli_controller.core.feedforward.velocity_torques_nm`, so eq. (6) is not written again):
+γ̈ = J⁻¹ (K(0) U − gravity − friction − Coriolis). State x = (θ, ψ, θ̇, ψ̇), linearised by central differences
+about the operating point (θ₀, ψ, 0, 0) with its equilibrium input U₀(θ₀) = K(0)⁻¹ (m g L cos θ₀, 0);
+discretised for a zero-order hold at Ts (``control.c2d``); augmented with the integrals
+I_{k+1} = I_k + Ts e_k of both angle errors. Gains K(θ₀) = ``control.dlqr`` of (Q, R) with
+Q = diag(q_θ, q_ψ, q_θ̇, q_ψ̇, q_Iθ, q_Iψ), R = diag(r, r).
+
+Gain schedule: K is computed on a grid of θ₀ over [−1.4, 1.4] rad (29 points) once, and each entry
+interpolated linearly at θ₀ = θ*(t_k). Law (:func:`lqr_law`, one definition over a run axis):
+
+    U = sat(U₀(θ*) − K(θ*) (e_θ, e_ψ, ê̇_θ, ê̇_ψ, I_θ, I_ψ)),
+
+with conditional integration (an integrator is frozen while its input is saturated and its update pushes
+further into the limit). Defaults tuned on validation seeds (docs/decisions.md#baseline-controllers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm
+from heli_common.paramspec import ParamSpec
+from heli_common.signals import Command, Estimate, Measurement
+from heli_controller.core.contract import ControllerSetup, saturate
+from heli_controller.core.controller import check_estimate
+from heli_controller.core.feedforward import model_torques_nm, solve_nominal_inputs, velocity_torques_nm
+from heli_controller.core.reference import ReferencePoint
+
+NAME = "lqr"
+SCHEDULE_THETA_RAD = tuple(np.linspace(-1.4, 1.4, 29))
+N_STATES = 6  # e_θ, e_ψ, ė_θ, ė_ψ, I_θ, I_ψ
+JACOBIAN_STEP = 1e-6
+# Tuned on validation seeds (docs/decisions.md#baseline-controllers, python -m heli_bringup.controller_tuning).
+DEFAULT_Q_THETA = 1000.0
+DEFAULT_Q_PSI = 1000.0
+
+LQR_OPTIONS = (
+    ParamSpec("q_theta", DEFAULT_Q_THETA, "state weight of the pitch error [1/rad^2]", 1e-6, 1e9),
+    ParamSpec("q_psi", DEFAULT_Q_PSI, "state weight of the yaw error [1/rad^2]", 1e-6, 1e9),
+    ParamSpec("q_theta_dot", 1.0, "state weight of the pitch-rate error [s^2/rad^2]", 0.0, 1e9),
+    ParamSpec("q_psi_dot", 1.0, "state weight of the yaw-rate error [s^2/rad^2]", 0.0, 1e9),
+    ParamSpec("q_int_ratio", 1.0, "weight of each error integral / the weight of that error [1/s^2]", 0.0, 1e6),
+    ParamSpec("r", 1.0, "input weight of each PWM [1/%PWM^2]", 1e-9, 1e9),
+    ParamSpec("anti_windup", True, "conditional integration when the PWM saturates"),
+)
+
+
+def nominal_acceleration(params: HeliParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(θ̈, ψ̈) of the nominal model (φ = 0, B̄) at state x = (θ, ψ, θ̇, ψ̇) and input u, from the
+    feedforward's torques (inertia·γ̈ = K(0)U − gravity − friction − Coriolis)."""
+    theta, _psi, theta_dot, psi_dot = x
+    tau_theta, tau_psi = nominal_torques_nm(u[0], u[1], params)
+    gravity, _ = model_torques_nm(params, theta, 0.0, 0.0)
+    vel_theta, vel_psi = velocity_torques_nm(
+        params, theta, params.b_theta_nms_rad * theta_dot, params.b_psi_nms_rad * psi_dot, theta_dot, psi_dot
+    )
+    return np.array(
+        [
+            (tau_theta - gravity - vel_theta) / params.pitch_inertia_kgm2(),
+            (tau_psi - vel_psi) / params.yaw_inertia_kgm2(theta),
+        ]
+    )
+
+
+def equilibrium_input(params: HeliParams, theta0_rad: Any) -> tuple[Any, Any]:
+    """U₀ = K(0)⁻¹ (m g L cos θ₀, 0): the input that holds θ₀ at rest."""
+    gravity = params.m_h_kg * params.g_m_s2 * params.l_cm_m * np.cos(theta0_rad)
+    return solve_nominal_inputs(params, gravity, 0.0 * gravity)
+
+
+def linearise(params: HeliParams, theta0_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (A, B) of the nominal model about (θ₀, 0, 0, 0), U₀(θ₀), by central differences."""
+    x0 = np.array([theta0_rad, 0.0, 0.0, 0.0])
+    u0 = np.array(equilibrium_input(params, theta0_rad), dtype=float)
+    a = np.zeros((4, 4))
+    b = np.zeros((4, 2))
+    a[0, 2] = a[1, 3] = 1.0
+    for j in range(4):
+        dx = np.zeros(4)
+        dx[j] = JACOBIAN_STEP
+        a[2:, j] = (nominal_acceleration(params, x0 + dx, u0) - nominal_acceleration(params, x0 - dx, u0)) / (
+            2 * JACOBIAN_STEP
+        )
+    for j in range(2):
+        du = np.zeros(2)
+        du[j] = JACOBIAN_STEP
+        b[2:, j] = (nominal_acceleration(params, x0, u0 + du) - nominal_acceleration(params, x0, u0 - du)) / (
+            2 * JACOBIAN_STEP
+        )
+    return a, b
+
+
+def lqr_gain(params: HeliParams, ts_s: float, theta0_rad: float, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The (2, 6) gain of the ZOH-discretised, integral-augmented linearisation at θ₀ (``control.dlqr``)."""
+    import control  # type: ignore[import-untyped]
+
+    a, b = linearise(params, theta0_rad)
+    sys_d = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), ts_s, method="zoh")
+    ad, bd = np.asarray(sys_d.A), np.asarray(sys_d.B)
+    a_aug = np.zeros((N_STATES, N_STATES))
+    a_aug[:4, :4] = ad
+    a_aug[4, 0] = a_aug[5, 1] = ts_s
+    a_aug[4, 4] = a_aug[5, 5] = 1.0
+    b_aug = np.zeros((N_STATES, 2))
+    b_aug[:4] = bd
+    k, _s, _e = control.dlqr(a_aug, b_aug, q, r)
+    return np.asarray(k)
+
+
+@dataclass(frozen=True)
+class GainSchedule:
+    """K(θ₀) on a θ₀ grid; :meth:`at` interpolates every entry (θ₀ a float or an (N,) array)."""
+
+    theta_rad: np.ndarray  # (G,)
+    gains: np.ndarray  # (G, 2, 6)
+
+    def at(self, theta0_rad: Any) -> np.ndarray:
+        """(2, 6) gains for a float θ₀, (2, 6, N) for an (N,) array."""
+        flat = self.gains.reshape(len(self.theta_rad), -1)
+        out = np.stack([np.interp(theta0_rad, self.theta_rad, flat[:, j]) for j in range(flat.shape[1])])
+        return out.reshape((2, N_STATES) + np.shape(theta0_rad))
+
+
+def gain_schedule(params: HeliParams, ts_s: float, options: dict[str, Any]) -> GainSchedule:
+    ratio = options["q_int_ratio"]
+    q = np.diag(
+        [
+            options["q_theta"],
+            options["q_psi"],
+            options["q_theta_dot"],
+            options["q_psi_dot"],
+            ratio * options["q_theta"],
+            ratio * options["q_psi"],
+        ]
+    )
+    r = np.diag([options["r"], options["r"]])
+    grid = np.asarray(SCHEDULE_THETA_RAD)
+    return GainSchedule(grid, np.stack([lqr_gain(params, ts_s, float(t), q, r) for t in grid]))
+
+
+def lqr_law(
+    params: HeliParams,
+    limits: PwmLimits,
+    ts_s: float,
+    gains: np.ndarray,
+    theta_ref_rad: Any,
+    x: tuple[Any, Any, Any, Any, Any, Any],
+    anti_windup: bool,
+) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """(U_θ, U_ψ, U_θ unsat, U_ψ unsat, I_θ next, I_ψ next); ``gains`` (2, 6[, N]) = K(θ*), x = (e_θ, e_ψ,
+    ê̇_θ, ê̇_ψ, I_θ, I_ψ), each a float or an (N,) array."""
+    u0_theta, u0_psi = equilibrium_input(params, theta_ref_rad)
+    fb_theta = sum(gains[0, j] * x[j] for j in range(N_STATES))
+    fb_psi = sum(gains[1, j] * x[j] for j in range(N_STATES))
+    u_theta_unsat = u0_theta - fb_theta
+    u_psi_unsat = u0_psi - fb_psi
+    u_theta, u_psi = saturate(limits, u_theta_unsat, u_psi_unsat)
+    e_theta, e_psi, i_theta, i_psi = x[0], x[1], x[4], x[5]
+    i_theta_next = i_theta + ts_s * e_theta
+    i_psi_next = i_psi + ts_s * e_psi
+    if anti_windup:
+        du_theta = -gains[0, 4] * ts_s * e_theta
+        du_psi = -gains[1, 5] * ts_s * e_psi
+        freeze_theta = ((u_theta_unsat > limits.u_theta_max_pwm) & (du_theta > 0.0)) | (
+            (u_theta_unsat < limits.u_theta_min_pwm) & (du_theta < 0.0)
+        )
+        freeze_psi = ((u_psi_unsat > limits.u_psi_max_pwm) & (du_psi > 0.0)) | (
+            (u_psi_unsat < limits.u_psi_min_pwm) & (du_psi < 0.0)
+        )
+        i_theta_next = np.where(freeze_theta, i_theta, i_theta_next)
+        i_psi_next = np.where(freeze_psi, i_psi, i_psi_next)
+    return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
+
+
+class LqrController:
+    """The scalar (N = 1) LQR of the contract."""
+
+    name = NAME
+    reads_estimate = True
+
+    def __init__(self, setup: ControllerSetup, **options: Any) -> None:
+        self.setup = setup
+        self.anti_windup = bool(options["anti_windup"])
+        self.schedule = gain_schedule(setup.params, setup.ts_s, options)
+        self.reset()
+
+    def reset(self) -> None:
+        self.i_theta = self.i_psi = 0.0
+
+    def step(
+        self, measurement: Measurement, estimate: Estimate | None, reference: tuple[ReferencePoint, ReferencePoint]
+    ) -> Command:
+        measurement.check_finite()
+        est = check_estimate(estimate, measurement)
+        ref_theta, ref_psi = reference
+        s = self.setup
+        x = (
+            measurement.theta_rad - ref_theta.pos_rad,
+            measurement.psi_rad - ref_psi.pos_rad,
+            est.theta_dot_rad_s - ref_theta.vel_rad_s,
+            est.psi_dot_rad_s - ref_psi.vel_rad_s,
+            self.i_theta,
+            self.i_psi,
+        )
+        gains = self.schedule.at(ref_theta.pos_rad)
+        u_t, u_p, uu_t, uu_p, self.i_theta, self.i_psi = (
+            float(v) for v in lqr_law(s.params, s.pwm_limits, s.ts_s, gains, ref_theta.pos_rad, x, self.anti_windup)
+        )
+        return Command(measurement.step, measurement.t_s, u_t, u_p, 0.0, 0.0, uu_t, uu_p)
+
+
+def make_lqr(setup: ControllerSetup, **options: Any) -> LqrController:
+    return LqrController(setup, **options)

@@ -1,0 +1,121 @@
+"""Controllers of the catalogue through the ROS graph: `pid` and `lqr` chosen with `--controller` on the paper's
+CNN scenario complete in both layouts and equal their in-process runs; a user's own controller node
+(examples/external_controller) closes the loop; without it the start-up wait names it; a controller fault stops
+the run with the bag readable."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graph_util import assert_readable, max_abs_diff
+from heli_bringup.domains import DomainLease
+from heli_bringup.run import main as run_main
+from heli_bringup.scenario import load_scenario
+from heli_bringup.supervisor import Runner, run_scenario
+from heli_common import topics
+from heli_common.bags import read_bag
+from heli_sim.scenario_run import run_inprocess
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+CASE2_CNN = ROOT / "bringup" / "scenarios" / "case2_feedforward_cnn.yaml"
+EXAMPLE = ROOT / "examples" / "external_controller"
+
+
+@pytest.mark.parametrize(("controller", "layout"), [("lqr", "separate"), ("pid", "composed")])
+def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_path, controller, layout):
+    s = load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, {"controller": {"name": controller}})
+    result = run_scenario(s, tmp_path / "run", echo=False)
+    assert result.exit_code == 0, result.summary()
+    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
+    assert nodes["controller"].params["scheme"] == controller
+    bag = read_bag(result.bag_path)
+    ref = run_inprocess(s.config)
+    for field in ("u_theta_pwm", "u_psi_pwm", "u_theta_unsat_pwm"):
+        assert max_abs_diff(bag[topics.COMMAND][field], ref.command[field]) < 1e-9
+    assert set(bag[topics.COMMAND]["source"]) == {controller}
+    assert max_abs_diff(bag[topics.TRACKING]["e_theta_rad"], ref.tracking["e_theta_rad"]) < 1e-9
+
+
+def test_heli_sil_run_takes_controller(tmp_path):
+    """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
+    code = run_main(
+        [
+            str(CASE2_CNN),
+            "--controller",
+            "lqr",
+            "--duration",
+            "1",
+            "--layout",
+            "composed",
+            "--out",
+            str(tmp_path / "run"),
+        ]
+    )
+    assert code == 0
+    assert_readable(tmp_path / "run" / "bag")
+
+
+def test_a_users_own_controller_node_closes_the_loop(tmp_path):
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()
+    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0})
+    assert s.config.controller_choice is not None and s.config.controller_choice.external
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen(
+        [sys.executable, str(EXAMPLE / "external_controller_node.py")],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        runner = Runner(s, tmp_path / "run", domain_id=domain, echo=False)
+        assert "controller" not in {n.name for n in runner.plan.nodes}  # the bringup starts none
+        result = runner.run()
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            out, _ = node.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            out, _ = node.communicate(timeout=10)
+    assert result.exit_code == 0, result.summary() + out
+    bag = read_bag(result.bag_path)
+    cmd = bag[topics.COMMAND]
+    assert list(cmd["step"]) == list(range(s.n_steps)) and set(cmd["source"]) == {"my_pd"}
+    theta = np.asarray(bag[topics.MEASUREMENT]["theta_rad"])
+    assert abs(theta[-1] - (-0.7)) < 0.05  # the PD brought the pitch to its set point
+
+
+def test_without_the_external_controller_the_start_up_wait_names_it(tmp_path):
+    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
+    result = Runner(s, tmp_path / "run", echo=False).run()
+    assert result.exit_code == 1
+    assert "command (external controller): 0/1 publishers matched" in result.failure, result.failure
+    assert "\n" not in result.failure.strip().splitlines()[0]
+
+
+def test_a_controller_returning_nan_stops_the_run_named_and_the_bag_is_readable(tmp_path):
+    """A reference that jumps to 1e308 makes the PID's torque overflow: the controller is named, the run stops,
+    the bag written so far is readable."""
+    csv = tmp_path / "ref.csv"
+    csv.write_text("t_s,theta_rad,psi_rad\n0,-0.7,0\n0.5,-0.7,0\n0.51,1e308,0\n1,1e308,0\n", encoding="utf-8")
+    s = load_scenario(
+        CASE2_CNN,
+        {"duration_s": 2.0, "layout": "composed", "reference": {"kind": "csv", "path": str(csv)}},
+        {"controller": {"name": "pid"}},
+    )
+    result = run_scenario(s, tmp_path / "run", echo=False)
+    assert result.exit_code == 1
+    assert "controller" in result.failure and "returned non-finite u_theta_unsat_pwm = inf at step 50" in result.failure, result.failure
+    counts = assert_readable(result.bag_path)
+    assert 0 < counts[topics.COMMAND] < s.n_steps
