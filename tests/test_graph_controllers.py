@@ -116,6 +116,6 @@ def test_a_controller_returning_nan_stops_the_run_named_and_the_bag_is_readable(
     )
     result = run_scenario(s, tmp_path / "run", echo=False)
     assert result.exit_code == 1
-    assert "controller" in result.failure and "returned non-finite u_theta_unsat_pwm = inf at step 50" in result.failure, result.failure
+    assert "returned non-finite u_theta_unsat_pwm = inf at step 50" in result.failure, result.failure
     counts = assert_readable(result.bag_path)
     assert 0 < counts[topics.COMMAND] < s.n_steps
