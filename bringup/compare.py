@@ -62,7 +62,7 @@ class PlannedRun:
     case: int
     condition: str
     role: str
-    scenario: Any = None  # heli_bringup.scenario.Scenario
+    scenario: Any = None  # heli_sim.scenario.Scenario
     velocity: list[str] = field(default_factory=list)
     loop: str | None = None
     excluded: dict[str, str] = field(default_factory=dict)  # estimators left out of the run, with the reason
@@ -127,7 +127,7 @@ def plan_runs(
 ) -> list[PlannedRun]:
     """Every run of the comparison, in order (per case and condition: shadow run, IR scheme, loop runs)."""
     from heli_analysis.compare import CONDITIONS, IR_SCHEME, ORACLE
-    from heli_bringup.scenario import ScenarioError, load_scenario
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     runs: list[PlannedRun] = []
     checked: dict[tuple[str, str], str] = {}
@@ -233,9 +233,9 @@ def execute(run: PlannedRun, out: Path, verbose: bool) -> dict[str, Any]:
     """Run one planned run (a shadow estimator that dies at start-up is left out and the run repeated); returns
     its status, also written to ``<run>/status.json``. Raises KeyboardInterrupt when the run was interrupted."""
     from heli_bringup.graph import estimator_node_name
-    from heli_bringup.scenario import ScenarioError, load_scenario
     from heli_bringup.supervisor import run_scenario
     from heli_common import topics
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     run_dir = out / run.name
     _move_aside(run_dir, out)

@@ -49,8 +49,8 @@ def publish_results(report_dir: Path) -> None:
 
 def scenario_run(name: str, overrides: dict, out: Path) -> object:
     """One scenario run (in a worker process: each run leases its own ROS_DOMAIN_ID)."""
-    from heli_bringup.scenario import load_scenario
     from heli_bringup.supervisor import run_scenario
+    from heli_sim.scenario import load_scenario
 
     return run_scenario(load_scenario(SCENARIO_DIR / f"{name}.yaml", overrides), out / name, echo=False)
 
@@ -58,8 +58,8 @@ def scenario_run(name: str, overrides: dict, out: Path) -> object:
 def replay_run(case: int, source: Path, overrides: dict, out: Path) -> object:
     """The replay of a case's CNN bag into every estimator (in a worker process)."""
     from heli_bringup.replay import replay_plan
-    from heli_bringup.scenario import estimator_choice, load_scenario
     from heli_bringup.supervisor import run_scenario
+    from heli_sim.scenario import estimator_choice, load_scenario
 
     label = f"replay_case{case}_estimators"
     ts_s = load_scenario(SCENARIO_DIR / f"case{case}_feedforward_cnn.yaml", overrides).ts_s

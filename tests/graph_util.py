@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader
 
-from heli_bringup.scenario import Scenario, load_scenario
 from heli_bringup.supervisor import RunResult, run_scenario
+from heli_sim.scenario import Scenario, load_scenario
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "bringup" / "scenarios"
 

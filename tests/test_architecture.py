@@ -26,7 +26,7 @@ LAYER = {
     "heli_sim": 2,
     "heli_analysis": 3,
     "heli_bringup": 3,
-    # The sweeps sit on top of everything: they validate points with heli_bringup.scenario and run graphs.
+    # The sweeps sit on top of everything: they validate points with heli_sim.scenario and run graphs.
     "heli_sweep": 4,
 }
 PACKAGE_DIRS = {name: ROOT / ("bringup" if name == "heli_bringup" else f"src/{name}") / name for name in LAYER}
@@ -95,7 +95,7 @@ def test_pure_modules_never_import_rclpy():
 
 
 @pytest.mark.parametrize(
-    "module", ["heli_sim.scenario_run", "heli_bringup.scenario", "heli_analysis.report", "heli_common.record"]
+    "module", ["heli_sim.scenario_run", "heli_sim.scenario", "heli_analysis.report", "heli_common.record"]
 )
 def test_importing_a_pure_entry_point_loads_no_rclpy(module):
     code = (

@@ -14,10 +14,10 @@ from graph_util import max_abs_diff, run, scenario
 from heli_analysis import metrics as mt
 from heli_bringup.graph import scenario_plan
 from heli_bringup.replay import replay_plan
-from heli_bringup.scenario import estimator_choice
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_sim.scenario import estimator_choice
 from heli_sim.scenario_run import run_inprocess
 
 pytestmark = pytest.mark.graph

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 
 from heli_bringup.domains import DomainLease
-from heli_bringup.scenario import load_scenario
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_sim.scenario import load_scenario
 
 pytestmark = pytest.mark.graph
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "external_estimator"

@@ -8,9 +8,9 @@ import pytest
 import yaml
 
 from heli_bringup.graph import build_graph
-from heli_bringup.scenario import ScenarioError, load_scenario, merge_overrides, parse_scenario
 from heli_controller.core.controller import ControllerConfig
 from heli_plant.plant_config import PlantSetup
+from heli_sim.scenario import ScenarioError, load_scenario, merge_overrides, parse_scenario
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "bringup" / "scenarios"
 BASE = {"name": "t", "loop": "scripted", "duration_s": 1.0}

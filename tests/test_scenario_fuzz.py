@@ -143,7 +143,7 @@ def mutants() -> list[tuple[str, str]]:
 
 
 def _is_valid(path: Path) -> bool:
-    from heli_bringup.scenario import ScenarioError, load_scenario
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     try:
         load_scenario(path)

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from heli_analysis import metrics as mt
-from heli_bringup.scenario import load_scenario
 from heli_common.sensing import sensor_config
 from heli_plant.core.sensors import SensorModel
 from heli_sim import batched
 from heli_sim.batched import batch_key, run_batch, run_batched, unsupported_reason
 from heli_sim.batched_metrics import MetricSettings
 from heli_sim.batched_plant import NOISE_BLOCK, BatchedSensors
+from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 
 TOL = 1e-9

@@ -76,8 +76,9 @@ def graph_us(layout: str, ts_s: float, steps: int, tmp: Path) -> tuple[float, fl
     chains' figure; the second divides the supervisor's run time (plant start to the recorder's close and
     every process' exit) by the steps. Falls back to the truth oracle where no CNN checkpoint exists for
     that Ts (said in the row's note)."""
-    from heli_bringup.scenario import ScenarioError, load_scenario, shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
     from heli_bringup.supervisor import run_scenario
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     overrides: dict[str, Any] = {"ts_s": ts_s, "duration_s": steps * ts_s, "layout": layout}
     note = "cnn"
@@ -101,7 +102,8 @@ def graph_us(layout: str, ts_s: float, steps: int, tmp: Path) -> tuple[float, fl
 
 
 def inprocess_us(steps: int) -> float:
-    from heli_bringup.scenario import load_scenario, shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
+    from heli_sim.scenario import load_scenario
     from heli_sim.scenario_run import run_inprocess
 
     run_inprocess(load_scenario(shipped_scenario(CNN_SCENARIO), {"duration_s": 0.5}).config)  # load, compile
@@ -174,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                 us, run_us, note = graph_us(layout, ts, args.steps, Path(tmp))
                 row(f"graph {layout}, Ts = {ts * 1000:g} ms", us, ts, floor, note, run_us)
         # read_bag on a paper-length bag (120 s at 10 ms, 72 k messages): fixed costs do not dominate
-        from heli_bringup.scenario import load_scenario, shipped_scenario
+        from heli_bringup.shipped import shipped_scenario
         from heli_bringup.supervisor import run_scenario
+        from heli_sim.scenario import load_scenario
 
         long_run = run_scenario(
             load_scenario(shipped_scenario(CNN_SCENARIO), {"layout": "composed"}), Path(tmp) / "read-bag", echo=False

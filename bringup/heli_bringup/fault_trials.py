@@ -59,10 +59,11 @@ def run_children(parent_pid: int) -> list[int]:
 
 def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
     from heli_bringup.graph import scenario_plan
-    from heli_bringup.scenario import load_scenario, shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
     from heli_bringup.supervisor import Runner
     from heli_common import topics
     from heli_common.bags import read_bag
+    from heli_sim.scenario import load_scenario
 
     s = load_scenario(shipped_scenario(SCENARIO), {"duration_s": duration_s})
     run_dir = tmp / f"{target}-{delay_s:.3f}"
@@ -125,7 +126,7 @@ def _plant_last_step(log: str) -> int:
 
 
 def bringup_trial(delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
-    from heli_bringup.scenario import shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
 
     out = tmp / f"bringup-{delay_s:.3f}"
     proc = subprocess.Popen(

@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from heli_bringup.scenario import Scenario
 from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE, MODE_REALTIME
 from heli_common.sensing import SensorConfig, flatten
 from heli_estimator.core.registry import estimator_entry, needs_truth
 from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
+from heli_sim.scenario import Scenario
 
 RECORDER = "recorder"
 COMPOSED = "composed"

@@ -59,7 +59,8 @@ def replayed_rmse(
 
 
 def tune(duration_s: float, grid: tuple[float, ...], from_s: float) -> TuningResult:
-    from heli_bringup.scenario import load_scenario, shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
+    from heli_sim.scenario import load_scenario
     from heli_sim.scenario_run import run_inprocess
 
     ratios = []

@@ -17,7 +17,6 @@ from typing import Any
 import yaml
 
 from heli_bringup.graph import NodeProcess, RunPlan, estimator_process, recorder_process
-from heli_bringup.scenario import TIMEOUT_SPECS, ScenarioError, estimator_choice
 from heli_bringup.supervisor import EXIT_SETUP_FAILED, bag_message_counts, run_scenario
 from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE
@@ -26,6 +25,7 @@ from heli_common.sensing import sensor_config
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.registry import needs_truth
 from heli_sim.config import EstimatorChoice
+from heli_sim.scenario import TIMEOUT_SPECS, ScenarioError, estimator_choice
 
 
 def replay_plan(

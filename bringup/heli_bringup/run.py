@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from heli_bringup.scenario import ScenarioError, load_scenario
 from heli_bringup.supervisor import EXIT_SETUP_FAILED, default_run_dir, run_scenario
 from heli_common.execution import LAYOUTS, MODES
+from heli_sim.scenario import ScenarioError, load_scenario
 
 DEFAULT_RUNS_DIR = Path("runs")
 

@@ -31,9 +31,9 @@ from heli_bringup.composed import read_status
 from heli_bringup.dds import dds_environment
 from heli_bringup.domains import DomainLease
 from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess, RunPlan, scenario_plan
-from heli_bringup.scenario import Scenario
 from heli_common import topics
 from heli_common.execution import PARENT_PID_ENV
+from heli_sim.scenario import Scenario
 
 STOP_GRACE_S = 10.0
 READY_POLL_S = 0.05

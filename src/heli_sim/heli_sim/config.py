@@ -1,6 +1,6 @@
 """A run, typed: what the in-process simulation steps and what the ROS nodes are configured with.
 
-A scenario file is turned into a :class:`RunConfig` once (by :mod:`heli_bringup.scenario`); the in-process
+A scenario file is turned into a :class:`RunConfig` once (by :mod:`heli_sim.scenario`); the in-process
 loop (:func:`heli_sim.scenario_run.run_inprocess`) steps it, and the bringup hands the same values to the
 nodes as declared ROS parameters (:meth:`RunConfig.node_parameters`). No YAML inside a run.
 """

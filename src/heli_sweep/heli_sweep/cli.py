@@ -33,7 +33,7 @@ def _env_pair(text: str) -> tuple[str, str]:
 
 
 def run_main(argv: Sequence[str] | None = None) -> int:
-    from heli_bringup.scenario import ScenarioError
+    from heli_sim.scenario import ScenarioError
     from heli_sweep.runner import DEFAULT_BATCH, SweepOptions, run_sweep
     from heli_sweep.spec import BACKENDS, SweepError, expand, load_sweep
 

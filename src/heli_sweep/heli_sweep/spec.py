@@ -30,7 +30,7 @@ mistake one line naming the file and the field.
 An axis is a scenario field (dotted), the virtual ``friction_scale`` (the TRUE plant friction B_θ, B_ψ as a
 multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller keep B̄), or a choice axis whose
 labels stand for override mappings. Every point of the product × random samples × repeats is a resolved
-scenario (base ← set ← axes ← seed), validated by :func:`heli_bringup.scenario.parse_scenario` before
+scenario (base ← set ← axes ← seed), validated by :func:`heli_sim.scenario.parse_scenario` before
 anything runs, with a stable run id: the SHA-256 of its canonical JSON (name and description excluded). Runs
 that differ only in the control method (``controller.scheme``, ``estimator``, ``shadow_estimators``) share a
 ``pair_id``: the pairs of the paired comparison.
@@ -51,7 +51,9 @@ from typing import Any
 
 import numpy as np
 
-from heli_bringup.scenario import (
+from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
+from heli_sim.batched_metrics import MetricSettings
+from heli_sim.scenario import (
     NAME_PATTERN,
     Scenario,
     ScenarioError,
@@ -59,8 +61,6 @@ from heli_bringup.scenario import (
     merge_overrides,
     parse_scenario,
 )
-from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
-from heli_sim.batched_metrics import MetricSettings
 
 BACKENDS = ("batched", "inprocess", "graph")
 DEFAULT_BACKEND = "batched"

@@ -60,7 +60,7 @@ def _error_text(exc: BaseException) -> str:
 def _parse(scenario: Mapping[str, Any]) -> Any:
     import copy
 
-    from heli_bringup.scenario import parse_scenario
+    from heli_sim.scenario import parse_scenario
     from heli_sweep.spec import canonical
 
     return parse_scenario(

@@ -132,16 +132,6 @@ class Scenario:
         return data if isinstance(data, dict) else {}
 
 
-def shipped_scenario(name: str) -> Path:
-    """A scenario shipped with heli_bringup by name (``case2_feedforward_cnn``): ``share/heli_bringup/scenarios``
-    when installed, else the source tree's ``bringup/scenarios``."""
-    from heli_common.resources import share_or_source
-
-    return (
-        share_or_source("heli_bringup", "scenarios", Path(__file__).resolve().parents[1] / "scenarios") / f"{name}.yaml"
-    )
-
-
 def _fail(where: str, message: str) -> ScenarioError:
     return ScenarioError(f"scenario {where}: {message}")
 
