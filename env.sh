@@ -11,6 +11,6 @@ export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
 . "$_heli_root/ros2_ws/install/local_setup.bash"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export HELI_ROOT="$_heli_root"
-# The `heli-sil` command (console script of heli_bringup; `ros2 run heli_bringup heli-sil` on a full install).
-export PATH="$_heli_root/ros2_ws/install/heli_bringup/lib/heli_bringup:$PATH"
+# The `heli-sil` command (console script of heli_sil; `ros2 run heli_sil heli-sil` on a full install).
+export PATH="$_heli_root/ros2_ws/install/heli_sil/lib/heli_sil:$PATH"
 unset _heli_root

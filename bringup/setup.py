@@ -27,7 +27,6 @@ setup(
             "run_scenario = heli_bringup.run:main",
             "player = heli_bringup.player:main",
             "replay = heli_bringup.replay:main",
-            "heli-sil = heli_bringup.cli:main",
         ],
     },
 )

@@ -28,6 +28,8 @@ LAYER = {
     "heli_bringup": 3,
     # The sweeps sit on top of everything: they validate points with heli_sim.scenario and run graphs.
     "heli_sweep": 4,
+    # The `heli-sil` dispatcher and the public API: above every layer, so they may import everything.
+    "heli_sil": 5,
 }
 PACKAGE_DIRS = {name: ROOT / ("bringup" if name == "heli_bringup" else f"src/{name}") / name for name in LAYER}
 INTERFACES = {"heli_msgs"}

@@ -11,7 +11,7 @@ import pytest
 from graph_util import SCENARIO_DIR
 from heli_bringup.domains import DomainLease
 
-CLI = [sys.executable, "-m", "heli_bringup.cli"]
+CLI = [sys.executable, "-m", "heli_sil"]
 
 
 @pytest.mark.parametrize(
