@@ -1,5 +1,7 @@
 """Bad input gets one line, never a traceback: a few hundred mutated scenario files through the real command
-line (`heli_bringup.run.main`), each must exit 3 with one line naming the problem, and start nothing."""
+line (`heli_bringup.run.main`), each must exit 3 with one line naming the problem, and start nothing. The
+mutations work on the parsed document (values, keys, nesting, YAML tags) and on the file's bytes (invalid
+UTF-8, other encodings, control bytes, bit flips)."""
 
 from __future__ import annotations
 
@@ -19,6 +21,20 @@ from heli_bringup import run as run_cli
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "bringup" / "scenarios"
 SEED = 20261214
 N_MUTANTS = 300
+N_BYTE_MUTANTS = 120
+# Byte sequences that are not UTF-8: a lone continuation / invalid lead byte, a truncated 2-, 3- and 4-byte
+# sequence, an overlong '/', a UTF-16 surrogate, a code point above U+10FFFF, a UTF-16 byte-order mark.
+INVALID_UTF8 = [
+    b"\x80",
+    b"\xff",
+    b"\xc3\x28",
+    b"\xe2\x82",
+    b"\xf0\x9f\x98",
+    b"\xc0\xaf",
+    b"\xed\xa0\x80",
+    b"\xf4\x90\x80\x80",
+    b"\xff\xfe",
+]
 WEIRD_VALUES: list[Any] = [
     None,
     True,
@@ -142,6 +158,32 @@ def mutants() -> list[tuple[str, str]]:
     return out
 
 
+def mutate_bytes(base: bytes, rng: random.Random) -> bytes:
+    """One mutant of a file's bytes: an invalid UTF-8 sequence inserted or replacing a byte, the whole file in
+    another encoding (UTF-16, Latin-1 with a non-ASCII character), control bytes, a flipped bit, a multi-byte
+    character cut in half at the end."""
+    kind = rng.randrange(6)
+    at = rng.randrange(len(base))
+    if kind == 0:
+        return base[:at] + rng.choice(INVALID_UTF8) + base[at:]
+    if kind == 1:
+        return base[:at] + bytes([rng.randrange(0x80, 0x100)]) + base[at + 1 :]
+    if kind == 2:
+        text = base.decode("utf-8").replace("name: ", "name: café_", 1)
+        return text.encode(rng.choice(["utf-16", "utf-16-be", "latin-1", "cp1252"]))
+    if kind == 3:
+        return base[:at] + bytes([rng.choice([0x00, 0x01, 0x07, 0x1B, 0x7F])]) + base[at:]
+    if kind == 4:
+        return base[:at] + bytes([base[at] ^ (1 << rng.randrange(8))]) + base[at + 1 :]
+    return base.rstrip(b"\n") + " # é".encode()[:-1]
+
+
+def byte_mutants() -> list[tuple[str, bytes]]:
+    rng = random.Random(SEED + 1)
+    bases = [p.read_bytes() for p in sorted(SCENARIO_DIR.glob("*.yaml"))]
+    return [(f"b{i:03d}", mutate_bytes(rng.choice(bases), rng)) for i in range(N_BYTE_MUTANTS)]
+
+
 def _is_valid(path: Path) -> bool:
     from heli_sim.scenario import ScenarioError, load_scenario
 
@@ -152,27 +194,64 @@ def _is_valid(path: Path) -> bool:
     return True
 
 
-def test_mutated_scenarios_fail_with_one_line_and_start_nothing(tmp_path, monkeypatch, capsys):
-    started = []
-    monkeypatch.setattr(run_cli, "run_scenario", lambda *a, **k: started.append(a))
+def _misbehaviours(files: list[tuple[str, bytes]], tmp_path: Path, capsys) -> tuple[list[str], int]:
+    """Each invalid file through the command line: anything but exit 3 with one line is a misbehaviour."""
     failures, accepted = [], 0
-    for name, text in mutants():
+    for name, data in files:
         path = tmp_path / f"{name}.yaml"
-        path.write_text(text, encoding="utf-8")
+        path.write_bytes(data)
         if _is_valid(path):  # some mutations leave a valid scenario (e.g. a weird but legal description)
             accepted += 1
             continue
         try:
             code = run_cli.main([str(path), "--out", str(tmp_path / "out" / name)])
-        except BaseException as exc:  # noqa: BLE001 — the point of the test: nothing may escape
-            failures.append(f"{name}: raised {type(exc).__name__}: {exc}\n{text}")
+        except BaseException as exc:  # the point of the test: nothing may escape
+            failures.append(f"{name}: raised {type(exc).__name__}: {exc}\n{data!r}")
             continue
         err = capsys.readouterr().err.strip().splitlines()
         if code != 3 or len(err) != 1 or "Traceback" in "".join(err) or not err[0].startswith("error: scenario"):
-            failures.append(f"{name}: exit {code}, stderr {err!r}\n{text}")
+            failures.append(f"{name}: exit {code}, stderr {err!r}\n{data!r}")
+    return failures, accepted
+
+
+def test_mutated_scenarios_fail_with_one_line_and_start_nothing(tmp_path, monkeypatch, capsys):
+    started: list[Any] = []
+    monkeypatch.setattr(run_cli, "run_scenario", lambda *a, **k: started.append(a))
+    failures, accepted = _misbehaviours([(n, t.encode()) for n, t in mutants()], tmp_path, capsys)
     assert not failures, f"{len(failures)} of {N_MUTANTS} mutants misbehaved:\n" + "\n".join(failures[:10])
     assert started == []
     assert accepted < N_MUTANTS // 4  # the fuzzer really produces bad files
+
+
+def test_byte_mutated_scenarios_fail_with_one_line_and_start_nothing(tmp_path, monkeypatch, capsys):
+    started: list[Any] = []
+    monkeypatch.setattr(run_cli, "run_scenario", lambda *a, **k: started.append(a))
+    files = byte_mutants()
+    failures, accepted = _misbehaviours(files, tmp_path, capsys)
+    assert not failures, f"{len(failures)} of {N_BYTE_MUTANTS} mutants misbehaved:\n" + "\n".join(failures[:10])
+    assert started == []
+    assert accepted < N_BYTE_MUTANTS // 2  # most byte mutations break the file
+    not_utf8 = 0
+    for _, data in files:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError:
+            not_utf8 += 1
+    assert not_utf8 >= N_BYTE_MUTANTS // 4  # and many are not UTF-8 at all
+
+
+def test_a_file_that_is_not_utf8_is_one_line_through_the_real_command(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("name: café\n".encode("latin-1"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "heli_bringup.run", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 3 and len(lines) == 1 and "not UTF-8" in lines[0] and str(path) in lines[0], proc.stderr
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize(

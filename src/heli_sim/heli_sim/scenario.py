@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import copy
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -136,11 +136,18 @@ def _fail(where: str, message: str) -> ScenarioError:
     return ScenarioError(f"scenario {where}: {message}")
 
 
-def _mapping(value: Any, where: str, field_name: str) -> dict[str, Any]:
+def mapping_field(
+    value: Any, where: str, field_name: str, fail: Callable[[str, str], Exception] = _fail
+) -> dict[str, Any]:
+    """A field that must be a mapping with string keys, as a dict (``None``: empty); anything else raises
+    ``fail(where, message)`` naming the field (scenario files here, sweep files in ``heli_sweep.spec``)."""
     if value is None:
         return {}
     if not isinstance(value, Mapping):
-        raise _fail(where, f"field '{field_name}' must be a mapping, got {type(value).__name__}")
+        raise fail(where, f"field '{field_name}' must be a mapping, got {type(value).__name__}")
+    for key in value:
+        if not isinstance(key, str):
+            raise fail(where, f"field '{field_name}': keys must be strings, got {key!r}")
     return dict(value)
 
 
@@ -179,7 +186,7 @@ def _validate_section(
 def _estimator_choice(value: Any, where: str, field_name: str) -> EstimatorChoice:
     if isinstance(value, str):
         value = {"name": value}
-    value = _mapping(value, where, field_name)
+    value = mapping_field(value, where, field_name)
     unknown = sorted(set(value) - {"name", "options", "external"})
     if unknown:
         raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: name, options, external")
@@ -204,7 +211,7 @@ def _estimator_choice(value: Any, where: str, field_name: str) -> EstimatorChoic
         raise _fail(where, f"field '{field_name}.name': {exc}") from exc
     try:
         options = entry.resolve_options(
-            _mapping(value.get("options"), where, f"{field_name}.options"), where=f"field '{field_name}.options'"
+            mapping_field(value.get("options"), where, f"{field_name}.options"), where=f"field '{field_name}.options'"
         )
     except ParameterValidationError as exc:
         raise _fail(where, str(exc)) from exc
@@ -220,7 +227,7 @@ def estimator_choice(
 
 def _controller_config(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerConfig:
     """Controller options are validated by the controller core's own config (names the field)."""
-    controller = _mapping(data.get("controller"), where, "controller")
+    controller = mapping_field(data.get("controller"), where, "controller")
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
     try:
@@ -232,7 +239,7 @@ def _controller_config(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
 def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") -> Scenario:
     """Validate a loaded YAML document into a typed :class:`Scenario`; raises :class:`ScenarioError` naming
     the field."""
-    data = _mapping(data, where, "<document>")
+    data = mapping_field(data, where, "<document>")
     _check_keys(data, where, "")
     unknown = sorted(set(data) - TOP_LEVEL_KEYS)
     if unknown:
@@ -255,7 +262,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     if n_steps < 1:
         raise _fail(where, "field 'duration_s' must cover at least one sample period")
 
-    timeouts_raw = _mapping(data.get("timeouts"), where, "timeouts")
+    timeouts_raw = mapping_field(data.get("timeouts"), where, "timeouts")
     timeouts: dict[str, Any] = {}
     for key, value in timeouts_raw.items():
         if key not in TIMEOUT_SPECS:
@@ -268,14 +275,14 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     timeouts = timeout_defaults | timeouts
 
     plant = _validate_section(
-        _mapping(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant", PLANT_FIELDS_FROM_TOP
+        mapping_field(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant", PLANT_FIELDS_FROM_TOP
     )
     plant_node = spec_defaults(PLANT_PARAMS)
     plant_node["disturbance_seed"] = top["seed"]
     plant_node["sensor_seed"] = top["seed"]
     for key, build in (("sensors", sensor_config), ("actuators", actuator_config)):
         try:
-            plant_node.update(flatten(build(_mapping(data.get(key), where, key), where=key), key))
+            plant_node.update(flatten(build(mapping_field(data.get(key), where, key), where=key), key))
         except ValueError as exc:
             raise _fail(where, str(exc)) from exc
     plant_node.update(plant)
@@ -299,7 +306,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     if loop not in LOOP_TYPES:
         raise _fail(where, f"field 'loop' must be one of {list(LOOP_TYPES)}, got {loop!r}")
     scripted = _validate_section(
-        _mapping(data.get("scripted"), where, "scripted"),
+        mapping_field(data.get("scripted"), where, "scripted"),
         COMMANDER_PARAMS,
         where,
         "scripted",
@@ -376,6 +383,18 @@ _Loader.add_implicit_resolver(
 )
 
 
+def read_text(path: Path, error: Callable[[str], Exception], kind: str) -> str:
+    """A YAML file's text; unreadable or not UTF-8 raises ``error`` with one line naming the file."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{kind} {path}: cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise error(
+            f"{kind} {path}: not UTF-8 text (byte {exc.start}: {exc.object[exc.start : exc.start + 1]!r})"
+        ) from exc
+
+
 def load_yaml(text: str, where: str) -> Any:
     """Parse YAML text (exponent floats accepted); a syntax error is a :class:`ScenarioError` naming ``where``."""
     try:
@@ -408,10 +427,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     """Read and validate a scenario file; ``overrides`` win over the file's values, deep-merged
     (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"scenario {path}: cannot read: {exc}") from exc
+    text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
     if overrides:
         if data is not None and not isinstance(data, Mapping):

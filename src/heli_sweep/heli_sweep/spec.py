@@ -58,8 +58,10 @@ from heli_sim.scenario import (
     Scenario,
     ScenarioError,
     load_yaml,
+    mapping_field,
     merge_overrides,
     parse_scenario,
+    read_text,
 )
 
 BACKENDS = ("batched", "inprocess", "graph")
@@ -197,14 +199,7 @@ def _fail(where: str, message: str) -> SweepError:
 
 
 def _mapping(value: Any, where: str, name: str) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise _fail(where, f"field '{name}' must be a mapping, got {type(value).__name__}")
-    for key in value:
-        if not isinstance(key, str):
-            raise _fail(where, f"field '{name}': keys must be strings, got {key!r}")
-    return dict(value)
+    return mapping_field(value, where, name, _fail)
 
 
 def _number(value: Any, where: str, name: str) -> float:
@@ -532,10 +527,7 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (paths in it are relative to its directory)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"sweep {path}: cannot read: {exc.strerror or exc}") from exc
+    text = read_text(path, SweepError, "sweep")
     try:
         data = load_yaml(text, str(path))
     except ScenarioError as exc:
