@@ -1,18 +1,25 @@
 """The package dependency rule, read from the code's own imports (every import statement, including those
-inside functions):
+inside functions; relative imports resolved; ``importlib.import_module("...")`` and any string that names a
+module of the project, such as the ``heli-sil`` dispatcher's verb table):
 
     heli_common  ←  heli_plant, heli_estimator, heli_controller  ←  heli_sim  ←  heli_analysis, heli_bringup
+                 ←  heli_sweep  ←  heli_sil
 
 Arrows point one way: a package imports only packages of lower layers (heli_msgs, the interfaces, from any
 layer); the three cores never import each other; the pure layers never import rclpy, so the in-process
-simulation and the analysis run without ROS.
+simulation and the analysis run without ROS. Each ``package.xml`` declares exactly the project packages its
+code imports. The scripts beside the packages (``bringup/*.py``) sit at the top; the examples use what a
+third party would: a plug-in estimator the cores, the external node only the interfaces, the bringup script
+only the public API (``heli_sil``).
 """
 
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -26,15 +33,26 @@ LAYER = {
     "heli_sim": 2,
     "heli_analysis": 3,
     "heli_bringup": 3,
-    # The sweeps sit on top of everything: they validate points with heli_sim.scenario and run graphs.
+    # The sweeps validate points with heli_sim.scenario and run graphs through heli_bringup.
     "heli_sweep": 4,
     # The `heli-sil` dispatcher and the public API: above every layer, so they may import everything.
     "heli_sil": 5,
 }
-PACKAGE_DIRS = {name: ROOT / ("bringup" if name == "heli_bringup" else f"src/{name}") / name for name in LAYER}
+PACKAGE_ROOTS = {name: ROOT / ("bringup" if name == "heli_bringup" else f"src/{name}") for name in LAYER}
+PACKAGE_DIRS = {name: root / name for name, root in PACKAGE_ROOTS.items()}
 INTERFACES = {"heli_msgs"}
+PROJECT = set(LAYER) | INTERFACES
+TOP = max(LAYER.values())
 # Modules that are ROS shells by design (nodes and the rclpy helpers they share).
 ROS_SHELLS = {"heli_common.ros"}
+# Files outside the packages, with the project packages each may import (None: any, like the top layer).
+SCRIPTS: dict[str, set[str] | None] = {
+    "bringup/*.py": None,
+    "examples/estimator_plugin/**/*.py": {"heli_common", "heli_estimator"},
+    "examples/external_estimator/**/*.py": set(),
+    "examples/*.py": {"heli_sil"},
+}
+MODULE_STRING = re.compile(r"^heli_[a-z]+(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 def module_name(package: str, path: Path) -> str:
@@ -45,15 +63,57 @@ def module_name(package: str, path: Path) -> str:
     return ".".join(parts)
 
 
-def imported_modules(path: Path) -> set[str]:
-    """Absolute module names imported anywhere in a file."""
+def is_project_module(name: str) -> bool:
+    """``name`` is a module (file or package) of this repository's packages."""
+    parts = name.split(".")
+    if parts[0] not in PACKAGE_ROOTS:
+        return False
+    base = PACKAGE_ROOTS[parts[0]].joinpath(*parts)
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                out.add(id(first.value))
+    return out
+
+
+def imported_modules(path: Path, module: str = "") -> set[str]:
+    """Absolute module names a file imports anywhere: import statements (relative ones resolved against
+    ``module``, the file's own dotted name), ``import_module("x")`` / ``__import__("x")`` calls, and string
+    constants naming a module of the project (outside docstrings)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    is_package = path.name == "__init__.py"
     out: set[str] = set()
+    docstrings = _docstrings(tree)
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0:
+                out.add(node.module or "")
+                continue
+            parts = module.split(".") if module else []
+            keep = len(parts) - node.level + (1 if is_package else 0)
+            if keep < 1:
+                out.add(f"<relative import outside a package: {path.name}>")
+                continue
+            base = ".".join(parts[:keep] + ([node.module] if node.module else []))
+            out.add(base)
+            if not node.module:
+                out.update(f"{base}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+            if name in ("import_module", "__import__") and isinstance(node.args[0].value, str):
+                out.add(node.args[0].value)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            if MODULE_STRING.match(node.value) and "." in node.value and is_project_module(node.value):
+                out.add(node.value)
     return out
 
 
@@ -65,35 +125,103 @@ def all_modules() -> list[tuple[str, str, Path]]:
     return found
 
 
+def layer_violations(package: str, module: str, path: Path) -> list[str]:
+    """The imports of one module of ``package`` that break the layer rule."""
+    out = []
+    for imported in sorted(imported_modules(path, module)):
+        top = imported.split(".")[0]
+        if imported.startswith("<relative"):
+            out.append(f"{module}: {imported}")
+            continue
+        if top in INTERFACES or top not in LAYER or top == package:
+            continue
+        if LAYER[top] >= LAYER[package]:
+            out.append(f"{module} imports {imported} ({package} layer {LAYER[package]} -> {top} layer {LAYER[top]})")
+    return out
+
+
+def script_violations(path: Path, allowed: set[str] | None) -> list[str]:
+    """The project imports of a script or example outside what it may use (``None``: anything)."""
+    out = []
+    name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
+    for imported in sorted(imported_modules(path)):
+        top = imported.split(".")[0]
+        if top in PROJECT and allowed is not None and top not in allowed | INTERFACES:
+            out.append(f"{name} imports {imported} (allowed: {sorted(allowed) or 'none'})")
+    return out
+
+
+def script_files() -> list[tuple[Path, set[str] | None]]:
+    seen: dict[Path, set[str] | None] = {}
+    for pattern, allowed in SCRIPTS.items():
+        for path in sorted(ROOT.glob(pattern)):
+            seen.setdefault(path, allowed)
+    return sorted(seen.items())
+
+
 def test_every_package_is_found():
     assert all(d.is_dir() for d in PACKAGE_DIRS.values()), PACKAGE_DIRS
     assert len(all_modules()) > 40
+    names = {p.relative_to(ROOT).as_posix() for p, _ in script_files()}
+    assert {"bringup/demo.py", "examples/external_estimator/external_estimator_node.py"} <= names, names
 
 
 def test_imports_follow_the_layers():
-    violations = []
-    for package, module, path in all_modules():
-        for imported in imported_modules(path):
-            top = imported.split(".")[0]
-            if top in INTERFACES or top not in LAYER or top == package:
-                continue
-            if LAYER[top] >= LAYER[package]:
-                violations.append(
-                    f"{module} imports {imported} ({package} layer {LAYER[package]} -> {top} layer {LAYER[top]})"
-                )
+    violations = [v for package, module, path in all_modules() for v in layer_violations(package, module, path)]
     assert not violations, "imports against the dependency rule:\n" + "\n".join(violations)
+
+
+def test_scripts_and_examples_import_what_they_may():
+    violations = [v for path, allowed in script_files() for v in script_violations(path, allowed)]
+    assert not violations, "\n".join(violations)
 
 
 def test_pure_modules_never_import_rclpy():
     violations = []
     for package, module, path in all_modules():
-        shell = module in ROS_SHELLS or module.endswith("_node") or package == "heli_bringup"
+        shell = module in ROS_SHELLS or module.endswith("_node") or package in ("heli_bringup", "heli_sil")
         pure = not shell and (package in ("heli_common", "heli_sim", "heli_analysis") or ".core" in module)
         if pure:
-            bad = sorted(m for m in imported_modules(path) if m.split(".")[0] in ("rclpy", "rcl_interfaces"))
+            bad = sorted(m for m in imported_modules(path, module) if m.split(".")[0] in ("rclpy", "rcl_interfaces"))
             if bad:
                 violations.append(f"{module} imports {bad}")
     assert not violations, "\n".join(violations)
+
+
+def declared_dependencies(package: str) -> set[str]:
+    root = ET.parse(PACKAGE_ROOTS[package] / "package.xml").getroot()
+    tags = ("depend", "exec_depend", "build_depend", "build_export_depend")
+    return {e.text.strip() for tag in tags for e in root.iter(tag) if e.text and e.text.strip() in PROJECT}
+
+
+def resource_packages(path: Path) -> set[str]:
+    """Project packages whose installed files a module reads (``share_or_source("heli_msgs", ...)``)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+            if name in ("share_or_source", "get_package_share_directory") and node.args[0].value in PROJECT:
+                out.add(str(node.args[0].value))
+    return out
+
+
+def imported_packages(package: str) -> set[str]:
+    """The other project packages a package's code imports or reads the installed files of."""
+    used: set[str] = set()
+    for p, module, path in all_modules():
+        if p == package:
+            used |= {m.split(".")[0] for m in imported_modules(path, module)} | resource_packages(path)
+    return used & PROJECT - {package}
+
+
+@pytest.mark.parametrize("package", sorted(LAYER))
+def test_package_xml_declares_the_project_packages_it_imports(package):
+    declared, imported = declared_dependencies(package), imported_packages(package)
+    assert declared == imported, (
+        f"{package}/package.xml: missing {sorted(imported - declared)}, declared but not imported "
+        f"{sorted(declared - imported)}"
+    )
 
 
 @pytest.mark.parametrize(
@@ -109,7 +237,46 @@ def test_importing_a_pure_entry_point_loads_no_rclpy(module):
 
 
 def test_a_violation_is_detected(tmp_path):
-    """The walker itself: an upward import in a core module is reported."""
-    fake = tmp_path / "mod.py"
-    fake.write_text("def f():\n    from heli_sim.closed_loop import run_closed_loop\n", encoding="utf-8")
-    assert "heli_sim.closed_loop" in imported_modules(fake)
+    """The rule itself: an upward import in a core module, a module named in a string for import_module, a
+    relative import that climbs out of its package and an example reaching past the public API are each
+    reported; a downward import, a string that is no module and a docstring are not."""
+    core = tmp_path / "core.py"
+    core.write_text(
+        '"""Mentions heli_sim.closed_loop in its docstring."""\n'
+        "import importlib\n\n"
+        "from heli_common.params import HeliParams\n\n"
+        "GROUP = 'heli_sil.estimators'  # an entry-point group, no module\n\n"
+        "def f():\n    from heli_sim.closed_loop import run_closed_loop\n"
+        "    return importlib.import_module('heli_sweep.cli'), 'heli_bringup.run'\n",
+        encoding="utf-8",
+    )
+    found = layer_violations("heli_plant", "heli_plant.core.fake", core)
+    assert [v.split(" (")[0] for v in found] == [
+        "heli_plant.core.fake imports heli_bringup.run",
+        "heli_plant.core.fake imports heli_sim.closed_loop",
+        "heli_plant.core.fake imports heli_sweep.cli",
+    ], found
+    rel = tmp_path / "rel.py"
+    rel.write_text("from . import dynamics\nfrom ..plant_config import PLANT_PARAMS\n", encoding="utf-8")
+    assert imported_modules(rel, "heli_plant.core.rel") == {
+        "heli_plant.core",
+        "heli_plant.core.dynamics",
+        "heli_plant.plant_config",
+    }
+    up = tmp_path / "up.py"
+    up.write_text("from ..heli_sim import closed_loop\n", encoding="utf-8")  # heli_plant.heli_sim: no such module
+    assert imported_modules(up, "heli_plant.up") == {"<relative import outside a package: up.py>"}
+    assert layer_violations("heli_plant", "heli_plant.up", up)
+    example = tmp_path / "example.py"
+    example.write_text("from heli_sil import api\nfrom heli_bringup.supervisor import run_scenario\n", encoding="utf-8")
+    assert [v.split(" (")[0] for v in script_violations(example, {"heli_sil"})] == [
+        "example.py imports heli_bringup.supervisor"
+    ]
+    assert script_violations(example, None) == []
+
+
+def test_a_wrong_manifest_is_detected():
+    """The manifest check compares sets: one more or one fewer project dependency than imported fails."""
+    imported = imported_packages("heli_sim")
+    assert imported == {"heli_common", "heli_plant", "heli_estimator", "heli_controller"}
+    assert declared_dependencies("heli_sim") | {"heli_analysis"} != imported
