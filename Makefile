@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast demo compare study bench train clean
+.PHONY: setup lint test test-core test-fast test-loaded demo compare study bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -41,12 +41,22 @@ bench: setup
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
 
-# every learned estimator for every (sensor preset, Ts): 24 networks, ~15 min, reproduces the committed files.
-# Every model of a data set gets the same budget; the 10 ms sets get 12000 steps of 64 (the CNN needs them:
-# with 3000 of 256 its closed-loop velocity error was 0.085 rad/s), the ten-times larger 1 ms sets 3000 of 256.
+# every learned estimator for every (sensor preset, Ts): 24 networks, ~13 min on one thread (772 s on this 2-core
+# machine, the time column of train_summary.md). Every model of a data set gets the same budget; the 10 ms sets get
+# up to 12000 steps of 64 with a patience of 40 checks (the CNN needs them: with 3000 of 256 its closed-loop velocity
+# error was 0.085 rad/s), the ten-times larger 1 ms sets up to 3000 of 256 with a patience of 12. Deterministic on
+# one machine; bitwise equal to the committed files only where their machine fingerprint matches yours
+# (docs/decisions.md#training-reproducibility). TRAIN_OUT chooses the directory (default: the committed models/).
+TRAIN_OUT ?= src/heli_estimator/models
 train: setup
 	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.001 \
 	  --max-steps 3000 --batch-size 256 --patience 12 \
-	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress \
+	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress \
 	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.01 \
-	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress
+	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress
+
+# make train into runs/train-check, then every checkpoint against the committed one: bitwise where the machine
+# fingerprints match, within the stated tolerance elsewhere (heli_estimator.training_reproduction)
+train-check: setup
+	@$(MAKE) --no-print-directory train TRAIN_OUT=runs/train-check \
+	  && $(ENV) python -m heli_estimator.training_reproduction runs/train-check src/heli_estimator/models

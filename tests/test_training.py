@@ -1,6 +1,7 @@
 """Training (Algorithm 1) on generated data, the train CLI, the tuning budget (validation split of DTR, early
-stopping, learning-rate grid; DTE only for the test MSE), bitwise reproduction of a committed checkpoint, and
-the learned estimators on a simulated run."""
+stopping, learning-rate grid; DTE only for the test MSE), reproduction (bitwise on one machine; of a committed
+checkpoint within a tolerance, bitwise only where the machine fingerprints match), and the learned estimators
+on a simulated run."""
 
 from __future__ import annotations
 
@@ -15,8 +16,15 @@ from heli_common.params import HeliParams
 from heli_common.signals import Measurement, NonFiniteSignal
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator import train as train_module
-from heli_estimator.core.checkpoint import CheckpointError, compare_checkpoints, load_checkpoint
+from heli_estimator.core.checkpoint import (
+    CheckpointError,
+    compare_checkpoints,
+    load_checkpoint,
+    machine_differences,
+    read_checkpoint_dict,
+)
 from heli_estimator.core.dataset import openloop_file_name, save_dataset, split_blocks
+from heli_estimator.core.fingerprint import fingerprint_differences, machine_fingerprint
 from heli_estimator.core.learned import LEARNED_KINDS, default_checkpoint_path
 from heli_estimator.core.narx import DEFAULT_ORDERS, axis_dataset
 from heli_estimator.core.paths import source_resource_dir
@@ -31,6 +39,7 @@ from heli_estimator.train import (
     train_model,
     tune_model,
 )
+from heli_estimator.training_reproduction import check_reproduction
 from heli_sim.identification import IdentificationExcitation, generate_openloop_dataset
 
 TS_S = DEFAULT_TS_S
@@ -240,26 +249,88 @@ def test_train_cli_writes_checkpoint_summary_and_figure(tmp_path):
     assert json.loads((out / "train_summary.json").read_text())["table2"] == summary["table2"]
 
 
+@pytest.fixture(scope="module")
+def make_train_twice(tmp_path_factory):
+    """The MLP θ of exact / 10 ms (the cheapest) trained twice with the defaults of ``make train``."""
+    paths = []
+    for i in range(2):
+        out = tmp_path_factory.mktemp(f"make_train_{i}")
+        main(
+            [
+                "--model",
+                "mlp",
+                "--axis",
+                "theta",
+                "--data-dir",
+                str(source_resource_dir("data")),
+                "--out",
+                str(out),
+                "--no-progress",
+                "--no-plot",
+            ]
+        )
+        paths.append(out / "mlp_theta.pt")
+    return paths
+
+
+# The fixture's two trainings take ~25 s of CPU each, several times that on a loaded 2-core machine.
+MAKE_TRAIN_TIMEOUT_S = 900
+
+
 @pytest.mark.slow
-def test_make_train_reproduces_a_committed_checkpoint_bitwise(tmp_path):
-    """The MLP θ of exact / 10 ms (the cheapest) retrained with the defaults of ``make train`` equals the
-    committed one: every tensor and all metadata but time stamps and durations."""
-    main(
-        [
-            "--model",
-            "mlp",
-            "--axis",
-            "theta",
-            "--data-dir",
-            str(source_resource_dir("data")),
-            "--out",
-            str(tmp_path),
-            "--no-progress",
-            "--no-plot",
-        ]
-    )
-    assert compare_checkpoints(tmp_path / "mlp_theta.pt", MODELS_DIR / "mlp_theta.pt") == []
+@pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
+def test_make_train_is_bitwise_reproducible_on_one_machine(make_train_twice):
+    """Two trainings on this machine: every tensor and all metadata but time stamps and durations equal, and
+    both record this machine's fingerprint."""
+    first, second = make_train_twice
+    assert compare_checkpoints(first, second) == []
+    assert machine_differences(first, second) == []
+    assert load_checkpoint(first).machine == machine_fingerprint(threads=1)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
+def test_make_train_reproduces_the_committed_checkpoint_within_tolerance(make_train_twice):
+    """On any machine: test MSE and β̂ on DTE within the stated tolerance of the committed checkpoint."""
+    result = check_reproduction(make_train_twice[0], MODELS_DIR / "mlp_theta.pt")
+    print(result.describe())
+    assert result.within_tolerance, result.describe()
+    assert result.reproduced, result.describe()
     assert load_checkpoint(MODELS_DIR / "mlp_theta.pt").meta["train_config"]["lr_grid"] == list(DEFAULT_LR_GRID)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
+def test_make_train_reproduces_the_committed_checkpoint_bitwise_where_the_fingerprint_matches(make_train_twice):
+    why = machine_differences(make_train_twice[0], MODELS_DIR / "mlp_theta.pt")
+    if why:
+        pytest.skip(
+            "the committed mlp_theta.pt was trained on another machine or its fingerprint is unknown ("
+            + "; ".join(why)
+            + "): bitwise equality is not expected here; the tolerance test covers it"
+        )
+    assert compare_checkpoints(make_train_twice[0], MODELS_DIR / "mlp_theta.pt") == []
+
+
+def test_a_checkpoint_without_a_fingerprint_loads_and_matches_no_machine(tmp_path):
+    """Checkpoints trained before fingerprints existed load as before, with an unknown fingerprint; a
+    fingerprint that differs in one field (e.g. the CPU capability) does not match either."""
+    ck = read_checkpoint_dict(MODELS_DIR / "mlp_theta.pt")
+    ck.pop("machine", None)
+    torch.save(ck, tmp_path / "old.pt")
+    old = load_checkpoint(tmp_path / "old.pt")
+    assert old.machine is None and old.kind == "mlp"
+    here = machine_fingerprint(threads=1)
+    assert fingerprint_differences(here, here) == []
+    assert fingerprint_differences(None, here) and fingerprint_differences(here, None)
+    other = here | {"cpu_capability": "AVX512" if here["cpu_capability"] != "AVX512" else "AVX2"}
+    assert [d.split(":")[0] for d in fingerprint_differences(here, other)] == ["cpu_capability"]
+    ck["machine"] = here
+    torch.save(ck, tmp_path / "new.pt")
+    assert load_checkpoint(tmp_path / "new.pt").machine == here
+    assert machine_differences(tmp_path / "new.pt", tmp_path / "new.pt") == []
+    assert machine_differences(tmp_path / "old.pt", tmp_path / "new.pt")
+    assert compare_checkpoints(tmp_path / "old.pt", tmp_path / "new.pt") == []  # the fingerprint is compared apart
 
 
 @pytest.mark.parametrize("backend", ["numpy", "torch"])

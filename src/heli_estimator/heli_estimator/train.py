@@ -30,8 +30,11 @@ The same tuning budget for every model (docs/decisions.md#training-and-baselines
 * the learning-rate grid :data:`DEFAULT_LR_GRID`: the run with the lowest best validation MSE is kept.
 
 DTE is used for nothing but the reported test MSE of the kept network: :func:`tune_model` never sees it.
-Deterministic: every run is seeded (weights, shuffling, split) and uses one CPU thread, so ``make train``
-reproduces every committed checkpoint bit for bit (:func:`heli_estimator.core.checkpoint.compare_checkpoint_dirs`).
+Deterministic: every run is seeded (weights, shuffling, split) and uses one CPU thread, so on one machine
+``make train`` gives the same checkpoints bit for bit (:func:`heli_estimator.core.checkpoint.compare_checkpoint_dirs`);
+each records the fingerprint of the machine that trained it, and against checkpoints of another machine a
+retraining agrees within the tolerance of :mod:`heli_estimator.training_reproduction`
+(docs/decisions.md#training-reproducibility).
 
 Outputs in ``--out`` (default: the package ``models/`` directory): the checkpoints
 (:mod:`heli_estimator.core.checkpoint`), ``train_summary.json`` and ``train_summary.md`` (Table 2 per

@@ -1,5 +1,6 @@
 """Checkpoint writing of a tuned NARX friction estimator: the training record (the configuration of the kept
-run, the learning-rate grid, how it was selected) beside the network, its metrics and its data, in the file
+run, the learning-rate grid, how it was selected) beside the network, its metrics, its data and the fingerprint
+of the machine that trained it, in the file
 :func:`heli_estimator.core.checkpoint.checkpoint_file_name` names (format: :mod:`heli_estimator.core.checkpoint`).
 """
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from heli_estimator.core.checkpoint import checkpoint_file_name, save_checkpoint
+from heli_estimator.core.fingerprint import machine_fingerprint
 from heli_estimator.core.narx import NarxOrder
 from heli_estimator.training_config import TrainConfig
 from heli_estimator.training_loop import TuneResult
@@ -48,7 +50,8 @@ def write_checkpoint(
     sensors: Mapping[str, Any],
 ) -> Path:
     """The kept network of ``tuned`` (model ``kind``, ``axis``) as ``out_dir``/its canonical file name, with
-    :func:`train_config_record`, ``metrics`` (tuning and test) and the data records; returns the path."""
+    :func:`train_config_record`, ``metrics`` (tuning and test), the data records and the fingerprint of this
+    machine with the training's thread count; returns the path."""
     return save_checkpoint(
         out_dir / checkpoint_file_name(kind, axis, sensor_preset, ts_s),
         tuned.best.net,
@@ -61,4 +64,5 @@ def write_checkpoint(
         params=params,
         sensor_preset=sensor_preset,
         sensors=sensors,
+        machine=machine_fingerprint(threads=cfg.threads),
     )

@@ -3,7 +3,8 @@ stopping on a validation set (:func:`train_model`), and the learning-rate grid o
 (:func:`tune_model`).
 
 Deterministic: every run is seeded (weights, shuffling) and uses ``TrainConfig.threads`` CPU threads, so a
-retraining reproduces a checkpoint bit for bit. The test set is not an input of anything here.
+retraining on the same machine reproduces a checkpoint bit for bit (on another CPU only within a tolerance:
+docs/decisions.md#training-reproducibility). The test set is not an input of anything here.
 """
 
 from __future__ import annotations

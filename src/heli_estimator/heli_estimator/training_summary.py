@@ -18,9 +18,11 @@ from heli_common.sensing import SENSOR_PRESET_EXACT, SENSOR_PRESETS
 from heli_common.timing import DEFAULT_TS_S, same_ts
 from heli_estimator.core.checkpoint import CheckpointError, checkpoint_file_name, data_label, load_checkpoint
 from heli_estimator.core.dataset import NarxDataset
+from heli_estimator.core.fingerprint import describe_fingerprint
 from heli_estimator.core.model import KINDS
 from heli_estimator.core.narx import AXES, axis_dataset, default_order
 from heli_estimator.training_metrics import predict
+from heli_estimator.training_reproduction import PREDICTION_RTOL, TEST_MSE_RTOL
 
 __all__ = ["FIGURE_PNG", "SUMMARY_JSON", "SUMMARY_MD", "TABLE_ORDER", "plot_fig5", "set_key", "summarize"]
 
@@ -81,6 +83,7 @@ def _collect(out_dir: Path) -> dict[tuple[str, float], dict[str, dict[str, Any]]
             "train_time_s": m.get("tune_time_s", m.get("train_time_s")),
             "test_velocity_rmse_rad_s": m.get("test_velocity_rmse_rad_s"),
             "datasets": ck.meta.get("datasets"),
+            "machine": describe_fingerprint(ck.machine),
         }
     return sets
 
@@ -196,10 +199,19 @@ def summarize(out_dir: Path, test_sets: Sequence[NarxDataset] | None = None, *, 
         "values are for its own (exact-angle, 10 ms) data and repeat in every table. Every model had the "
         "same tuning budget: learning rates, steps, early stopping on a validation split of DTR; DTE gives "
         "only these numbers (docs/decisions.md#training-and-baselines).",
+        "",
+        "Reproducing them: `make train` is deterministic on one machine (a second training is bitwise equal to "
+        "the first), and bitwise equal to these checkpoints where the machine fingerprint below matches yours. "
+        "On another machine (or where the fingerprint is unknown) the test MSE agrees within "
+        f"{TEST_MSE_RTOL:.0%} and β̂ on DTE within {PREDICTION_RTOL:.0%} of the test RMSE; `make train-check` "
+        "checks either (docs/decisions.md#training-reproducibility).",
     ]
     for s in sets:
         rows = s["table2"]
         data = sorted({_data_md(v["datasets"]) for r in rows.values() for v in r.values() if v.get("datasets")})
+        machines = sorted(
+            {str(v.get("machine") or describe_fingerprint(None)) for r in rows.values() for v in r.values()}
+        )
         lines += [
             "",
             f"## {s['label']}",
@@ -211,6 +223,8 @@ def summarize(out_dir: Path, test_sets: Sequence[NarxDataset] | None = None, *, 
             *_tuning_md(rows),
             "",
             *data,
+            "",
+            *(f"Machine: {m}." for m in machines),
         ]
     (out_dir / SUMMARY_MD).write_text("\n".join(lines) + "\n", encoding="utf-8")
     if (

@@ -10,12 +10,17 @@ weights_only=True)`` (only tensors, dicts, lists, str, numbers, bools, None):
     state_dict {name: tensor} (core weights and the scaling buffers of NarxNet),
     train_config {...}, metrics {test_mse_nm2, val_mse_nm2, train_mse_nm2, tuning, ...},
     datasets {train: [ids], test: [ids], validation: {...}}, params {HeliParams of the data}, created_utc,
-    torch_version, n_parameters
+    torch_version, n_parameters, machine {the machine fingerprint: heli_estimator.core.fingerprint}
 
 Format version 2 added ``sensor_preset`` / ``sensors``; a version-1 file loads as trained on ``exact`` angles
-(the only data there was). File names of the default checkpoints: :func:`checkpoint_file_name`, one per
-(kind, axis, sensor preset, Ts). :func:`compare_checkpoint_dirs` checks two training outputs for bitwise
-equality of every tensor and every metadata entry but the volatile ones (time stamps, durations):
+(the only data there was). ``machine`` is optional (added within version 2): a file without it (the checkpoints
+trained before fingerprints were recorded) loads with an unknown fingerprint, ``LoadedCheckpoint.machine``
+None. File names of the default checkpoints: :func:`checkpoint_file_name`, one per (kind, axis, sensor
+preset, Ts). :func:`compare_checkpoint_dirs` checks two training outputs for bitwise
+equality of every tensor and every metadata entry but the volatile ones (time stamps, durations) and the
+machine fingerprint, which it compares on its own: bitwise equality is expected only between checkpoints
+trained on machines with the same fingerprint (docs/decisions.md#training-reproducibility), and the command
+says so for each pair whose fingerprints differ or are unknown:
 
     python -m heli_estimator.core.checkpoint DIR_A DIR_B
 
@@ -40,6 +45,7 @@ import torch
 
 from heli_common.sensing import SENSOR_PRESET_EXACT
 from heli_common.timing import DEFAULT_TS_S, same_ts
+from heli_estimator.core.fingerprint import fingerprint_differences, machine_fingerprint
 from heli_estimator.core.model import NarxNet, config_from_dict, config_to_dict, n_parameters
 from heli_estimator.core.narx import ANGLE_FIELD, AXES, TARGET_FIELD, TAU_FIELD, NarxOrder
 from heli_estimator.core.scaling import Scaling
@@ -50,6 +56,7 @@ READABLE_FORMAT_VERSIONS = (1, 2)
 CHECKPOINT_SUFFIX = ".pt"
 # Metadata that differs between two otherwise identical training runs (compare_checkpoint_dirs skips them).
 VOLATILE_KEYS = ("created_utc", "train_time_s", "tune_time_s")
+MACHINE_KEY = "machine"  # the machine fingerprint: compared on its own (fingerprint_differences), not bitwise
 REQUIRED_KEYS = ("format", "format_version", "kind", "axis", "narx", "ts_s", "model_config", "scaling", "state_dict")
 # What torch.load raises on unreadable / tampered files (no broad except).
 _LOAD_ERRORS = (
@@ -109,6 +116,12 @@ class LoadedCheckpoint:
         return dict(value) if isinstance(value, Mapping) else {}
 
     @property
+    def machine(self) -> dict[str, Any] | None:
+        """The fingerprint of the machine that trained it; None when not recorded (older files)."""
+        value = self.meta.get(MACHINE_KEY)
+        return dict(value) if isinstance(value, Mapping) else None
+
+    @property
     def test_mse_nm2(self) -> float | None:
         value = self.meta.get("metrics", {}).get("test_mse_nm2")
         return None if value is None else float(value)
@@ -127,7 +140,10 @@ def save_checkpoint(
     params: Mapping[str, Any] | None = None,
     sensor_preset: str = SENSOR_PRESET_EXACT,
     sensors: Mapping[str, Any] | None = None,
+    machine: Mapping[str, Any] | None = None,
 ) -> Path:
+    """``machine``: the fingerprint of the machine that trained ``net`` (default: this one's, with torch's
+    thread count now)."""
     if axis not in AXES:
         raise ValueError(f"axis must be one of {AXES}, got {axis!r}")
     path = Path(path)
@@ -156,6 +172,7 @@ def save_checkpoint(
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "torch_version": str(torch.__version__),
         "n_parameters": n_parameters(net),
+        MACHINE_KEY: _plain(machine_fingerprint() if machine is None else machine),
     }
     torch.save(ckpt, path)
     return path
@@ -241,7 +258,7 @@ def _diff(a: Any, b: Any, where: str, out: list[str]) -> None:
             out.append(f"{where}: tensors differ")
     elif isinstance(a, Mapping) and isinstance(b, Mapping):
         for key in sorted(set(a) | set(b), key=str):
-            if key in VOLATILE_KEYS:
+            if key in VOLATILE_KEYS or key == MACHINE_KEY:
                 continue
             if key not in a or key not in b:
                 out.append(f"{where}.{key}: only in {'the second' if key not in a else 'the first'}")
@@ -256,10 +273,17 @@ def _diff(a: Any, b: Any, where: str, out: list[str]) -> None:
 
 def compare_checkpoints(a: str | os.PathLike, b: str | os.PathLike) -> list[str]:
     """Differences between two checkpoints: every tensor bitwise, every metadata entry exactly, except the
-    :data:`VOLATILE_KEYS` (time stamps, durations) at any depth. [] when equal."""
+    :data:`VOLATILE_KEYS` (time stamps, durations) at any depth and the machine fingerprint
+    (:func:`machine_differences`). [] when equal."""
     out: list[str] = []
     _diff(read_checkpoint_dict(a), read_checkpoint_dict(b), Path(a).name, out)
     return out
+
+
+def machine_differences(a: str | os.PathLike, b: str | os.PathLike) -> list[str]:
+    """Why the machines that trained checkpoints ``a`` and ``b`` differ ([]: same fingerprint, so bitwise equality
+    is expected; a file without a fingerprint matches nothing)."""
+    return fingerprint_differences(read_checkpoint_dict(a).get(MACHINE_KEY), read_checkpoint_dict(b).get(MACHINE_KEY))
 
 
 def compare_checkpoint_dirs(a: str | os.PathLike, b: str | os.PathLike) -> list[str]:
@@ -273,11 +297,12 @@ def compare_checkpoint_dirs(a: str | os.PathLike, b: str | os.PathLike) -> list[
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m heli_estimator.core.checkpoint DIR_A DIR_B``: 0 when every checkpoint is equal."""
+    """``python -m heli_estimator.core.checkpoint DIR_A DIR_B``: 0 when every checkpoint is equal; a note for
+    the pairs trained on machines whose fingerprints differ (or are unknown)."""
     ap = argparse.ArgumentParser(
         prog="python -m heli_estimator.core.checkpoint",
         description="Compare the checkpoints of two directories (tensors bitwise, "
-        "metadata but time stamps and durations).",
+        "metadata but time stamps, durations and the machine fingerprint, which is reported on its own).",
     )
     ap.add_argument("dir_a")
     ap.add_argument("dir_b")
@@ -286,6 +311,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     n = len(list(Path(args.dir_a).glob(f"*{CHECKPOINT_SUFFIX}")))
     for line in diffs:
         print(line)
+    other_machines: dict[str, list[str]] = {}
+    for path in sorted(Path(args.dir_a).glob(f"*{CHECKPOINT_SUFFIX}")):
+        if (Path(args.dir_b) / path.name).is_file():
+            why = machine_differences(path, Path(args.dir_b) / path.name)
+            if why:
+                other_machines.setdefault("; ".join(why), []).append(path.name)
+    for why, files in other_machines.items():
+        print(
+            f"note: {len(files)} checkpoint(s) ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}) were "
+            f"trained on machines whose fingerprints differ ({why}): bitwise equality is expected only on the same "
+            "fingerprint; elsewhere a retraining agrees within the tolerance of "
+            "docs/decisions.md#training-reproducibility"
+        )
     print(f"{n} checkpoint(s) in {args.dir_a}: " + ("identical" if not diffs else f"{len(diffs)} difference(s)"))
     return 1 if diffs else 0
 
