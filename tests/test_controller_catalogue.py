@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli_bringup.scenario import ScenarioError, load_scenario
+from heli_sim.scenario import ScenarioError, load_scenario
 from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParameterValidationError
 from heli_common.signals import Command, Estimate, Measurement
