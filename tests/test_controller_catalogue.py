@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli_sim.scenario import ScenarioError, load_scenario
 from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParameterValidationError
 from heli_common.signals import Command, Estimate, Measurement
@@ -29,6 +28,7 @@ from heli_controller.core.lqr import LQR_OPTIONS, gain_schedule, lqr_law
 from heli_controller.core.pid import pid_axis_gains, pid_law
 from heli_controller.core.reference import ReferencePoint
 from heli_controller.core.references import ReferenceSpec
+from heli_sim.scenario import ScenarioError, load_scenario
 from heli_sim.scenario_run import run_inprocess
 
 ROOT = Path(__file__).resolve().parents[1]

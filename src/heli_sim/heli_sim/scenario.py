@@ -237,7 +237,7 @@ EXTERNAL_CONTROLLER_NAME = "external"
 
 def _pwm_limits(value: Any, where: str) -> PwmLimits:
     try:
-        return ControllerConfig.frommapping_field(
+        return ControllerConfig.from_mapping(
             {"pwm_limits": mapping_field(value, where, "controller.pwm_limits")}, where="field 'controller'"
         ).pwm_limits
     except ValueError as exc:
@@ -275,14 +275,15 @@ def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
                 raise _fail(where, f"field 'controller.name': {exc}") from exc
             try:
                 options = entry.resolve_options(
-                    mapping_field(controller.get("options"), where, "controller.options"), where="field 'controller.options'"
+                    mapping_field(controller.get("options"), where, "controller.options"),
+                    where="field 'controller.options'",
                 )
             except ParameterValidationError as exc:
                 raise _fail(where, str(exc)) from exc
             choice = ControllerChoice(name, options, reads_estimate=entry.reads_estimate, pwm_limits=limits)
     else:
         try:
-            legacy = ControllerConfig.frommapping_field(controller | {"ts_s": ts_s}, where="field 'controller'")
+            legacy = ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
         except ValueError as exc:
             raise _fail(where, str(exc)) from exc
         choice = ControllerChoice.from_gpi_config(legacy)
@@ -291,7 +292,9 @@ def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
     if data.get("reference") is not None:
         base_dir = Path(where).parent if Path(where).is_file() else None
         try:
-            reference = reference_frommapping_field(mapping_field(data["reference"], where, "reference"), "reference", base_dir)
+            reference = reference_from_mapping(
+                mapping_field(data["reference"], where, "reference"), "reference", base_dir
+            )
         except ValueError as exc:
             raise _fail(where, str(exc)) from exc
         choice = dataclasses.replace(choice, reference=reference)
