@@ -92,6 +92,9 @@ def test_entry_point_plugin_is_discovered_and_runs_in_process(plugin_on_path):
         replace={"controller": {"name": "example_pd", "options": {"kp_theta": 12.0}}},
     )
     assert s.config.controller is None and s.config.controller_choice.options["kp_theta"] == 12.0
+    from heli_sim.batched import unsupported_reason
+
+    assert "controller 'example_pd' is not batched" in unsupported_reason(s.config)  # sweeps run it in process
     record = run_inprocess(s.config)
     e_theta = np.asarray(record.tracking["e_theta_rad"])
     assert len(e_theta) == 2000 and np.all(np.isfinite(e_theta))

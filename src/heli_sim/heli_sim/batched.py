@@ -38,6 +38,7 @@ import numpy as np
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
+from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
 from heli_sim.batched_control import BatchedController
 from heli_sim.batched_estimators import LEARNED, EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
@@ -72,9 +73,12 @@ def unsupported_reason(config: RunConfig) -> str | None:
     control = config.controller_choice
     if control is not None and control.external:
         return f"controller {control.name!r} is an external node: it runs only in the graph"
-    if config.controller is None:
+    if config.controller is None and (control is None or control.name not in BATCHED_BASELINES):
         name = control.name if control is not None else "?"
-        return f"controller {name!r} is not batched (only the paper's two schemes are); it runs in process"
+        return (
+            f"controller {name!r} is not batched (batched: the paper's two schemes, "
+            f"{', '.join(BATCHED_BASELINES)}); it runs in process"
+        )
     if control is not None and control.reference.kind != "bezier":
         return f"reference kind {control.reference.kind!r} is not batched (only Table 3's Bezier segments are)"
     for choice, _ in config.estimators():
@@ -100,14 +104,23 @@ def batch_key(config: RunConfig) -> tuple[Any, ...]:
     reason = unsupported_reason(config)
     if reason is not None:
         raise ValueError(reason)
-    assert config.controller is not None
+    control = config.controller_choice
+    assert control is not None
+    if config.controller is not None:
+        controller_key: tuple[Any, ...] = (config.controller.scheme,)
+    else:  # a baseline: its options and limits are shared by the batch
+        controller_key = (
+            control.name,
+            tuple(sorted((k, repr(v)) for k, v in control.options.items())),
+            control.pwm_limits,
+        )
     plant = config.plant
     return (
         config.ts_s,
         plant.config.dt_s,
         config.n_steps,
         shared_params_key(plant.params),
-        config.controller.scheme,
+        controller_key,
         _estimator_key(config.estimator, config),
         tuple(_estimator_key(c, config) for c in config.shadows),
         plant.config.actuators.lagged,
@@ -218,9 +231,20 @@ def run_batch(
     nominal = HeliParams()
     plant = BatchedPlant([c.plant for c in configs])
     sensors = [c.plant.config.sensors for c in configs]
-    controllers = [c.controller for c in configs]
-    assert all(c is not None for c in controllers)
-    controller = BatchedController(controllers, nominal)  # type: ignore[arg-type]
+    controller: BatchedController | BatchedBaseline
+    if c0.controller is not None:
+        controller = BatchedController([c.controller for c in configs], nominal)  # type: ignore[misc]
+    else:
+        control = c0.controller_choice
+        assert control is not None
+        controller = BatchedBaseline(
+            control.name,
+            control.options,
+            control.pwm_limits,
+            c0.ts_s,
+            [c.controller_choice.reference.bezier for c in configs],  # type: ignore[union-attr]
+            nominal,
+        )
     estimator = (
         make_batched_estimator(
             [c.estimator for c in configs if c.estimator is not None],

@@ -245,10 +245,11 @@ def _pwm_limits(value: Any, where: str) -> PwmLimits:
 
 
 def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerChoice:
-    """``controller: {name, options, pwm_limits}`` (any catalogue entry), ``controller: {external: true, name}``
+    """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry), ``controller: {external: true, name}``
     (a node the user starts) or the legacy form ``controller: {scheme, theta_gains, reference, ...}`` (one of
     the paper's schemes, validated by :class:`ControllerConfig`); plus the top-level ``reference``."""
-    controller = mapping_field(data.get("controller"), where, "controller")
+    raw = data.get("controller")
+    controller = {"name": raw} if isinstance(raw, str) else mapping_field(raw, where, "controller")
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
     if any(key in controller for key in ("name", "options", "external")):

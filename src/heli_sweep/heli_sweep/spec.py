@@ -549,9 +549,13 @@ def run_id_of(scenario: Mapping[str, Any]) -> str:
 
 
 def pair_id_of(scenario: Mapping[str, Any]) -> str:
-    """Runs that differ only in the control method (scheme, estimator, shadows) share this id."""
+    """Runs that differ only in the control method (scheme, or the controller and its options in the catalogue
+    form ``controller: NAME`` / ``{name, options}``; estimator, shadows) share this id."""
     rest = {k: v for k, v in scenario.items() if k not in ("name", "description", *METHOD_FIELDS)}
-    controller = {k: v for k, v in _flat(scenario.get("controller") or {}).items() if k != "scheme"}
+    section = scenario.get("controller") or {}
+    if isinstance(section, str) or "name" in section:  # the catalogue form: name + options are the method
+        section = {}
+    controller = {k: v for k, v in _flat(section).items() if k != "scheme"}
     return _digest([rest, controller])
 
 

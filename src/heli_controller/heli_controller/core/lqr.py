@@ -21,6 +21,8 @@ further into the limit). Defaults tuned on validation seeds (docs/decisions.md#b
 
 from __future__ import annotations
 
+import bisect
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -115,21 +117,45 @@ def lqr_gain(params: HeliParams, ts_s: float, theta0_rad: float, q: np.ndarray, 
     return np.asarray(k)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GainSchedule:
     """K(θ₀) on a θ₀ grid; :meth:`at` interpolates every entry (θ₀ a float or an (N,) array)."""
 
     theta_rad: np.ndarray  # (G,)
     gains: np.ndarray  # (G, 2, 6)
 
+    @functools.cached_property
+    def _grid_list(self) -> list[float]:
+        return [float(v) for v in self.theta_rad]
+
     def at(self, theta0_rad: Any) -> np.ndarray:
-        """(2, 6) gains for a float θ₀, (2, 6, N) for an (N,) array."""
-        flat = self.gains.reshape(len(self.theta_rad), -1)
-        out = np.stack([np.interp(theta0_rad, self.theta_rad, flat[:, j]) for j in range(flat.shape[1])])
-        return out.reshape((2, N_STATES) + np.shape(theta0_rad))
+        """(2, 6) gains for a float θ₀, (2, 6, N) for an (N,) array: linear interpolation between the two grid
+        points around θ₀ (the end values outside the grid), as ``np.interp`` of every entry."""
+        grid = self.theta_rad
+        if isinstance(theta0_rad, float):  # the scalar loop: the same interpolation without array overheads
+            g = self._grid_list
+            x = min(max(theta0_rad, g[0]), g[-1])
+            j = min(max(bisect.bisect_right(g, x) - 1, 0), len(g) - 2)
+            frac = (x - g[j]) / (g[j + 1] - g[j])
+            return self.gains[j] + frac * (self.gains[j + 1] - self.gains[j])
+        t = np.clip(theta0_rad, grid[0], grid[-1])
+        i = np.clip(np.searchsorted(grid, t, side="right") - 1, 0, len(grid) - 2)
+        w = (t - grid[i]) / (grid[i + 1] - grid[i])
+        if np.ndim(t) == 0:
+            return self.gains[i] + w * (self.gains[i + 1] - self.gains[i])
+        lo, hi = np.moveaxis(self.gains[i], 0, -1), np.moveaxis(self.gains[i + 1], 0, -1)
+        return lo + w * (hi - lo)
 
 
 def gain_schedule(params: HeliParams, ts_s: float, options: dict[str, Any]) -> GainSchedule:
+    """The schedule of the weights in ``options`` (computed once per parameters, Ts and weights)."""
+    weights = tuple(float(options[k]) for k in ("q_theta", "q_psi", "q_theta_dot", "q_psi_dot", "q_int_ratio", "r"))
+    return _gain_schedule(params, ts_s, weights)
+
+
+@functools.lru_cache(maxsize=64)
+def _gain_schedule(params: HeliParams, ts_s: float, weights: tuple[float, ...]) -> GainSchedule:
+    options = dict(zip(("q_theta", "q_psi", "q_theta_dot", "q_psi_dot", "q_int_ratio", "r"), weights, strict=True))
     ratio = options["q_int_ratio"]
     q = np.diag(
         [
