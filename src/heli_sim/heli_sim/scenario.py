@@ -245,9 +245,10 @@ def _pwm_limits(value: Any, where: str) -> PwmLimits:
 
 
 def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerChoice:
-    """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry), ``controller: {external: true, name}``
-    (a node the user starts) or the legacy form ``controller: {scheme, theta_gains, reference, ...}`` (one of
-    the paper's schemes, validated by :class:`ControllerConfig`); plus the top-level ``reference``."""
+    """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry),
+    ``controller: {external: true, name}`` (a node the user starts) or the legacy form
+    ``controller: {scheme, theta_gains, reference, ...}`` (one of the paper's schemes, validated by
+    :class:`ControllerConfig`); plus the top-level ``reference``."""
     raw = data.get("controller")
     controller = {"name": raw} if isinstance(raw, str) else mapping_field(raw, where, "controller")
     if "ts_s" in controller:
