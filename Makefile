@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo compare study bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo compare study study-controllers bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -33,6 +33,10 @@ compare: setup
 # the shipped robustness study (sweeps/paper_robustness.yaml, 2800 runs, batched engine) -> runs/study-*/report
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
+
+# the controller study (sweeps/controllers.yaml, 1000 runs, batched engine) -> runs/study-controllers/report
+study-controllers: setup
+	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \

@@ -35,7 +35,12 @@ CALL_ATTEMPTS = 5
             ["-p", "estimator:=cnn", "-p", "options.backend:=onnx"],
             "parameter 'options.backend' = 'onnx' is not one of",
         ),
-        ("heli_controller.controller_node", ["-p", "scheme:=pid"], "parameter 'scheme' = 'pid' is not one of"),
+        ("heli_controller.controller_node", ["-p", "scheme:=mpc"], "parameter 'scheme' = 'mpc' is not one of"),
+        (
+            "heli_controller.controller_node",
+            ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=-1.0"],
+            "omega_theta_rad_s",
+        ),
         ("heli_controller.controller_node", ["-p", "theta_gains.k3:=-1.0"], "theta_gains"),
     ],
 )
@@ -95,6 +100,18 @@ def _get_parameters(node_name: str, names: list[str], timeout_s: float = 30.0) -
                 "reference.theta.t_start_s": 40.0,
                 "pwm_limits.u_psi_max_pwm": 100.0,
                 "anti_windup": True,
+            },
+        ),
+        (
+            "heli_controller.controller_node",
+            "controller",
+            ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=3.5", "-p", "reference.kind:=steps"],
+            {
+                "scheme": "pid",
+                "omega_theta_rad_s": 3.5,
+                "anti_windup": True,
+                "reference.kind": "steps",
+                "reference.steps.t_s": [0.0],
             },
         ),
         (

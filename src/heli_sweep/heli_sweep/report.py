@@ -8,6 +8,9 @@ Writes ``DIR/report/report.md`` with PNG figures beside it and ``DIR/report/summ
 * the paired comparison (``report.compare``, default CNN vs the integral-reconstructor scheme): the
   probability that A has the smaller metric than B on the same scenario and seed, with its Clopper–Pearson
   95 % interval, per condition and pooled;
+* the pairwise comparison (``report.pairwise``: a list of methods, e.g. controllers): for every pair (A, B)
+  of the list, P(A beats B on the same scenario and seed) on each metric and on all four at once, with its
+  Clopper–Pearson 95 % interval, per condition and pooled (:func:`pairwise_comparisons`);
 * box plots per group, and the robustness-degradation curve (median and P5–P95 of each metric against
   ``report.curve``, default the friction scale).
 
@@ -121,6 +124,7 @@ def analysis_settings(rows: Sequence[Mapping[str, Any]], doc: Mapping[str, Any])
         "curve": curve_col,
         "compare": (a, b) if a in methods and b in methods else None,
         "metrics": metrics,
+        "pairwise": [m for m in rep.get("pairwise") or () if m in methods],
     }
 
 
@@ -173,6 +177,8 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
                     }
                 )
         out["comparison"] = comparisons
+    if len(settings.get("pairwise") or ()) >= 2:
+        out["pairwise"] = pairwise_comparisons(rows, settings["pairwise"], group_by)
     if settings["curve"]:
         curve_by = [c for c in group_by if c != settings["curve"]]
         curves = {}
@@ -184,6 +190,56 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
             ]
         out["curve"] = {"x": _label(settings["curve"]), "by": [_label(c) for c in curve_by], "metrics": curves}
     return out
+
+
+def pairwise_comparisons(
+    rows: Sequence[Mapping[str, Any]], methods: Sequence[str], group_by: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Every pair (A, B) of ``methods`` (A listed first): P(A beats B on the same seed) per metric and on all
+    four at once, per condition (the group-by columns constant within a pair) and pooled."""
+    chosen = [r for r in rows if r.get("method") in methods]
+    split = _pair_constant(chosen, [c for c in group_by if c not in ("method", "scheme", "estimator")])
+    out = []
+    for i, a in enumerate(methods):
+        for b in methods[i + 1 :]:
+            for by in ([split] if split else []) + [[]]:
+                for res in stats.paired_comparison(chosen, a, b, COMPARE_METRICS, by=by, all_metrics=ALL_METRICS):
+                    out.append(
+                        {
+                            "a": a,
+                            "b": b,
+                            "metric": res.metric,
+                            "group": dict(zip([_label(c) for c in by], res.key, strict=True)) or "pooled",
+                            "wins": res.wins,
+                            "pairs": res.pairs,
+                            "probability": res.probability,
+                            "ci95": list(res.interval),
+                        }
+                    )
+    return out
+
+
+def _pairwise_markdown(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    metrics = list(dict.fromkeys(e["metric"] for e in entries))
+    lines = [
+        "## Pairwise comparison: P(A beats B on the same seed)",
+        "",
+        "Per pair of methods and condition: wins / pairs and P with its Clopper–Pearson 95 % interval; 'beats':",
+        f"strictly smaller metric from the window start ('{ALL_METRICS}': on all four at once).",
+        "",
+        "| condition | A | B | " + " | ".join(METRIC_LABELS.get(m, m) for m in metrics) + " |",
+        "|" + "---|" * (3 + len(metrics)),
+    ]
+    cells: dict[tuple[str, str, str], dict[str, str]] = {}
+    for e in entries:
+        group = e["group"] if isinstance(e["group"], str) else _group_name(e["group"])
+        lo, hi = e["ci95"]
+        cells.setdefault((group, e["a"], e["b"]), {})[e["metric"]] = (
+            f"{e['wins']}/{e['pairs']} P={_fmt(e['probability'])} [{_fmt(lo)}, {_fmt(hi)}]"
+        )
+    for (group, a, b), by_metric in cells.items():
+        lines.append(f"| {group} | {a} | {b} | " + " | ".join(by_metric.get(m, "—") for m in metrics) + " |")
+    return [*lines, ""]
 
 
 def _group_name(group: Mapping[str, Any]) -> str:
@@ -323,6 +379,8 @@ def _markdown(
                 f"{_fmt(c['probability'])} | [{_fmt(lo)}, {_fmt(hi)}] |"
             )
         lines.append("")
+    if numbers.get("pairwise"):
+        lines += _pairwise_markdown(numbers["pairwise"])
     if numbers.get("curve"):
         x = numbers["curve"]["x"]
         lines += [f"## Robustness against {x}", "", f"Median of each metric per value of `{x}`:", ""]

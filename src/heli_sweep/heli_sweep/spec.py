@@ -23,7 +23,8 @@ mistake one line naming the file and the field.
     keep: {trajectories: 2, bags: none}    # none | all | N (the first N runs) | {where: {axis: label}, first: N}
     metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricSettings fields
     report: {group_by: [method, plant.disturbance_case], curve: friction_scale,
-             compare: {a: cnn, b: integral_reconstructor}}
+             compare: {a: cnn, b: integral_reconstructor},
+             pairwise: [cnn, kalman, pid+kalman]}   # every pair of these methods, same seed (optional)
     backend: batched                       # batched | inprocess | graph (the command line wins)
     engine: {exact_learned: false}         # true: the batched learned forward pass bitwise the scalar one
 
@@ -139,6 +140,7 @@ class ReportSpec:
     compare_a: str | None = None
     compare_b: str | None = None
     metrics: tuple[str, ...] | None = None
+    pairwise: tuple[str, ...] | None = None  # methods compared pair by pair on the same seed (report)
 
 
 @dataclass
@@ -399,10 +401,11 @@ def _metrics(value: Any, where: str) -> MetricSettings:
 
 def _report(value: Any, where: str) -> ReportSpec:
     data = _mapping(value, where, "report")
-    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics"})
+    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics", "pairwise"})
     if unknown:
         raise _fail(
-            where, f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, metrics"
+            where,
+            f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, metrics, pairwise",
         )
 
     def names(key: str) -> tuple[str, ...] | None:
@@ -424,7 +427,9 @@ def _report(value: Any, where: str) -> ReportSpec:
             "field 'report.compare' must be {a: METHOD, b: METHOD} (methods: estimator names, or "
             "'integral_reconstructor' for the comparison scheme)",
         )
-    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"))
+    return ReportSpec(
+        names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), names("pairwise")
+    )
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:
