@@ -427,9 +427,7 @@ def _report(value: Any, where: str) -> ReportSpec:
             "field 'report.compare' must be {a: METHOD, b: METHOD} (methods: estimator names, or "
             "'integral_reconstructor' for the comparison scheme)",
         )
-    return ReportSpec(
-        names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), names("pairwise")
-    )
+    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), names("pairwise"))
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:
