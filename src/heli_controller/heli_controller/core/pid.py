@@ -33,8 +33,8 @@ from heli_controller.core.reference import ReferencePoint
 
 NAME = "pid"
 # Tuned on validation seeds (docs/decisions.md#baseline-controllers, python -m heli_bringup.controller_tuning).
-DEFAULT_OMEGA_THETA_RAD_S = 4.0
-DEFAULT_OMEGA_PSI_RAD_S = 2.0
+DEFAULT_OMEGA_THETA_RAD_S = 12.0
+DEFAULT_OMEGA_PSI_RAD_S = 12.0
 
 PID_OPTIONS = (
     ParamSpec(
