@@ -41,8 +41,8 @@ SCHEDULE_THETA_RAD = tuple(np.linspace(-1.4, 1.4, 29))
 N_STATES = 6  # e_θ, e_ψ, ė_θ, ė_ψ, I_θ, I_ψ
 JACOBIAN_STEP = 1e-6
 # Tuned on validation seeds (docs/decisions.md#baseline-controllers, python -m heli_bringup.controller_tuning).
-DEFAULT_Q_THETA = 1000.0
-DEFAULT_Q_PSI = 1000.0
+DEFAULT_Q_THETA = 1e7
+DEFAULT_Q_PSI = 1e7
 
 LQR_OPTIONS = (
     ParamSpec("q_theta", DEFAULT_Q_THETA, "state weight of the pitch error [1/rad^2]", 1e-6, 1e9),
