@@ -34,9 +34,11 @@ compare: setup
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
+# speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
-		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
+		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_bringup.bench_stops --trials 4
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

@@ -10,7 +10,6 @@ import random
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -337,9 +336,25 @@ def test_a_snapshot_of_a_live_writer_loses_only_the_open_chunk(tmp_path, typesto
     assert not is_provisional(metadata(writer.path)) and PROVISIONAL_KEY not in (metadata(writer.path)["custom_data"])
 
 
-def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore):
+class ManualClock:
+    """The writer's monotonic clock, moved by the test: the time bound without real waits, so neither a
+    loaded machine (slow writes) nor a fast one changes what is due."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore, monkeypatch):
+    from heli_bringup import bag_writer
+
+    clock = ManualClock()
+    monkeypatch.setattr(bag_writer, "time", clock)
+    period_s = 0.05
     messages = step_messages(typestore, 3)
-    writer = BagWriter(tmp_path / "bag", flush_period_s=0.05)
+    writer = BagWriter(tmp_path / "bag", flush_period_s=period_s)
     writer.open()
     conns = {t: writer.add_connection(t, topics.MSG_TYPES[t], typestore=typestore) for t in TOPICS}
     mcap = writer.path / "bag.mcap"
@@ -347,13 +362,14 @@ def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore):
     for topic, log_time, data in messages[:4]:
         writer.write(conns[topic], log_time, data)
     assert writer.pending_messages == 4 and mcap.stat().st_size == size0
+    clock.now += 0.9 * period_s
     assert not writer.flush_if_due()  # younger than the period
-    time.sleep(0.06)
+    clock.now += 0.2 * period_s
     assert writer.flush_if_due()  # what the recorder's wall timer calls
     assert writer.pending_messages == 0 and mcap.stat().st_size > size0
     topic, log_time, data = messages[4]
     writer.write(conns[topic], log_time, data)
-    time.sleep(0.06)
+    clock.now += 1.1 * period_s
     topic, log_time, data = messages[5]
     writer.write(conns[topic], log_time, data)  # a write after the period flushes by itself
     assert writer.pending_messages == 0

@@ -57,7 +57,8 @@ def _failed(result, *needles: str) -> None:
 
 
 def test_hung_commander_makes_the_plant_time_out(tmp_path):
-    s = scenario(OPENLOOP, duration_s=30.0, scripted={"stop_at_step": 500}, timeouts={"command_s": 1.0})
+    # the default 5 s: a loaded machine never stalls a normal step that long, so the time-out fires at step 500
+    s = scenario(OPENLOOP, duration_s=30.0, scripted={"stop_at_step": 500}, timeouts={"command_s": 5.0})
     result = run(s, tmp_path)
     _failed(result, "process 'plant' exited with code 1", "timed out", topics.COMMAND, "step 500")
     counts = assert_readable(result.bag_path)

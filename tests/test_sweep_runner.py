@@ -147,54 +147,63 @@ def _env():
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
+N_KILL_RUNS = 24  # 4 grid points × 6 repeats: after the first row, 23 runs are still to come
+
+
+def _wait_for_first_row(proc: subprocess.Popen, out: Path) -> None:
+    """Block until the running sweep has written its first result row (a part file), whatever a run takes on
+    this machine; the sweep must still be running then (it has 23 runs to go)."""
+    parts = out / "results"
+    deadline = time.monotonic() + 120  # a bound for a sweep that never writes a row, not a speed assumption
+    while not list(parts.glob("part-*.parquet")):
+        assert proc.poll() is None, "the sweep ended before it wrote a row"
+        assert time.monotonic() < deadline, "no result row within 120 s"
+        time.sleep(0.01)
+
+
 def test_killed_mid_sweep_then_resumed_has_every_run_once(tmp_path):
-    path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})  # ~0.3 s a run: a kill lands mid-sweep
+    path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})
     out = tmp_path / "out"
     cmd = _sweep_cmd(path, out)
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(), start_new_session=True
     )
-    parts_dir = out / "results"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(parts_dir.glob("part-*.parquet"))) < 3:
-        assert proc.poll() is None, "the sweep finished before it could be killed"
-        time.sleep(0.05)
+    _wait_for_first_row(proc, out)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    killed_at = time.time()
+    assert proc.returncode == -signal.SIGKILL  # the kill landed while the sweep ran, not after it ended
     before = {r["run_id"]: r["finished_at"] for r in ResultsTable(out).rows()}
-    assert 3 <= len(before) < 24
+    assert 1 <= len(before) < N_KILL_RUNS
     done = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"{len(before)} already finished" in done.stdout
     table = pq.read_table(out / "results.parquet").to_pylist()
     ids = [r["run_id"] for r in table]
-    assert len(ids) == len(set(ids)) == 24
+    assert len(ids) == len(set(ids)) == N_KILL_RUNS
     assert sorted(ids) == sorted(p["run_id"] for p in read_plan(out))
     for r in table:  # the runs finished before the kill were not run again
         if r["run_id"] in before:
             assert r["finished_at"] == before[r["run_id"]]
-    assert not list(parts_dir.glob("part-*.parquet"))  # compacted
-    assert killed_at > 0
+    assert not list((out / "results").glob("part-*.parquet"))  # compacted
 
 
 def test_ctrl_c_stops_and_resumes(tmp_path):
-    path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})  # ~0.3 s a run: a kill lands mid-sweep
+    path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})
     out = tmp_path / "out"
     cmd = _sweep_cmd(path, out)
     proc = subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), start_new_session=True
     )
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list((out / "results").glob("part-*.parquet"))) < 2:
-        time.sleep(0.05)
+    _wait_for_first_row(proc, out)
     os.killpg(proc.pid, signal.SIGINT)
     stdout, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stdout
+    assert proc.returncode == 130, stdout  # interrupted mid-sweep (a finished sweep exits 0)
     assert "re-run the same command to resume" in stdout
+    interrupted = {r["run_id"] for r in ResultsTable(out).rows()}
+    assert 1 <= len(interrupted) < N_KILL_RUNS
     assert subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=300).returncode == 0
     ids = [r["run_id"] for r in pq.read_table(out / "results.parquet").to_pylist()]
-    assert len(ids) == len(set(ids)) == 24
+    assert len(ids) == len(set(ids)) == N_KILL_RUNS and interrupted <= set(ids)
 
 
 def test_cli_bad_file_and_dry_run(tmp_path, capsys):
