@@ -22,6 +22,12 @@ test-core: setup
 test-fast: setup
 	@$(ENV) python -m pytest tests -m "not slow and not graph"
 
+# the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
+# core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
+LOAD_LIMIT_S ?= 3600
+test-loaded: setup
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+
 demo: setup
 	@$(ENV) python bringup/demo.py
 
