@@ -11,8 +11,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-import yaml
-
 
 class ParameterValidationError(ValueError):
     """A parameter or scenario field is out of range or inconsistent; the message names it."""
@@ -76,19 +74,6 @@ def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamS
         )
         for label in labels
     ]
-
-
-def parse_yaml_mapping(text: str, name: str) -> dict[str, Any]:
-    """A string parameter holding a YAML mapping (e.g. ``options_yaml``); empty means {}."""
-    try:
-        value = yaml.safe_load(text) if text else {}
-    except yaml.YAMLError as exc:
-        raise ParameterValidationError(f"parameter '{name}' is not valid YAML: {exc}") from exc
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ParameterValidationError(f"parameter '{name}' must be a YAML mapping")
-    return value
 
 
 def spec_defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:

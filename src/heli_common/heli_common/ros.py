@@ -60,12 +60,6 @@ class RunFault(RuntimeError):
 
 
 # ---------------------------------------------------------------------------------------------- time
-def t_s_to_time_msg(t_s: float) -> Time:
-    from builtin_interfaces.msg import Time
-
-    return set_stamp(Time(), t_s)
-
-
 def set_stamp(stamp: Time, t_s: float) -> Time:
     """Write t_s [s] into a ``builtin_interfaces/Time`` (whole ns, rounded) in place; returns it."""
     stamp.sec, stamp.nanosec = divmod(int(round(t_s * NS_PER_S)), NS_PER_S)
@@ -101,11 +95,6 @@ class RecordMessage:
         for name, value in zip(self._names, self._values(record), strict=True):
             setattr(msg, name, value)
         return msg
-
-
-def record_to_msg(record: Any, msg_cls: Any, **extra: object) -> Any:
-    """A new message from a record (tools and tests; nodes keep a :class:`RecordMessage`)."""
-    return RecordMessage(type(record), msg_cls, **extra).fill(record)
 
 
 _FROM_MSG: dict[type, tuple[int, Callable[[Any], tuple[Any, ...]]]] = {}

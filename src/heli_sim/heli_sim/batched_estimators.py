@@ -25,7 +25,7 @@ import numpy as np
 
 from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
-from heli_common.signals import Estimate, Measurement, PlantTruth
+from heli_common.signals import Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
@@ -566,18 +566,4 @@ def make_batched_estimator(
             make_estimator(c.name, ts_s=ts_s, params=params, options=c.options, sensors=s)
             for c, s in zip(choices, sensors, strict=True)
         ]
-    )
-
-
-def estimate_record(arrays: EstimateArrays, i: int, step: int, t_s: float, name: str) -> Estimate:
-    """Run i's Estimate(k) from the arrays (for trajectories and checks)."""
-    return Estimate(
-        step,
-        t_s,
-        float(arrays.beta_theta[i]),
-        float(arrays.beta_psi[i]),
-        float(arrays.theta_dot[i]),
-        float(arrays.psi_dot[i]),
-        name,
-        bool(arrays.warmed_up[i]),
     )

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -499,8 +498,3 @@ def run_sweep(
 
         outcome.report = write_report(out)
     return outcome
-
-
-def clean_graph_runs(out: Path) -> None:
-    """Remove the graph run directories (bags included) of a sweep directory."""
-    shutil.rmtree(out / GRAPH_RUNS_DIR, ignore_errors=True)

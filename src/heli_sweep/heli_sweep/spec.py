@@ -65,7 +65,6 @@ from heli_sim.batched_metrics import MetricSettings
 BACKENDS = ("batched", "inprocess", "graph")
 DEFAULT_BACKEND = "batched"
 FRICTION_SCALE = "friction_scale"
-VIRTUAL_AXES = (FRICTION_SCALE,)
 METHOD_FIELDS = ("controller", "estimator", "shadow_estimators")
 NUMERIC_SPECS = ("range", "linspace", "values")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")

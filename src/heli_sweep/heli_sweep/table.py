@@ -11,7 +11,6 @@ re-run, appears once). ``results.csv`` is an export of the same rows.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import UTC, datetime
@@ -138,7 +137,3 @@ class ResultsTable:
             tmp.write_text("", encoding="utf-8")
         os.replace(tmp, target)
         return target
-
-
-def is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
