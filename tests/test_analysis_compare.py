@@ -16,12 +16,12 @@ from heli_analysis import compare as cmp
 from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.record import RunRecord, Table
+from heli_common.timing import NS_PER_S
 
 TS_S = 0.1
 N_STEPS = 600  # 60 s: the 45 s window holds 150 samples
 WINDOW_S = 45.0
 WARMUP_S = 1.0
-NS_PER_S = 1_000_000_000
 ROOT = Path(__file__).resolve().parents[1]
 
 

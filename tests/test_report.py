@@ -14,10 +14,10 @@ from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.paper_tables import PAPER_TABLES
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
+from heli_common.timing import NS_PER_S
 
 TS_S = 0.25
 N_STEPS = 240  # 60 s, so the 45 s tracking window holds 60 samples
-NS_PER_S = 1_000_000_000
 
 
 def _signals(case: int, scale: float) -> dict[str, np.ndarray]:

@@ -19,11 +19,11 @@ from heli_common.bags import heli_typestore
 from heli_common.paper_tables import PAPER_TABLE2
 from heli_common.record import RunLoadError
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
+from heli_common.timing import NS_PER_S
 
 TS_S = 0.25
 N_STEPS = 80  # 20 s
 WINDOW_S = 10.0
-NS_PER_S = 1_000_000_000
 OPTIONS = ReportOptions(window_start_s=WINDOW_S)
 
 

@@ -13,6 +13,7 @@ import pytest
 from heli_analysis import metrics as mt
 from heli_bringup.scenario import load_scenario
 from heli_common.sensing import sensor_config
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_plant.core.sensors import SensorModel
 from heli_sim import batched
 from heli_sim.batched import batch_key, run_batch, run_batched, unsupported_reason
@@ -21,7 +22,6 @@ from heli_sim.batched_plant import NOISE_BLOCK, BatchedSensors
 from heli_sim.scenario_run import run_inprocess
 
 TOL = 1e-9
-LEARNED = ("cnn", "mlp", "dnn")
 ESTIMATORS = ("truth", "reconstructor", "cnn", "mlp", "dnn", "backward_difference", "levant", "kalman")
 # Mixed physics per batch: cases 1-3, seeds, true friction, initial state, gains, sensors, actuators.
 VARIANTS = (
@@ -48,7 +48,7 @@ def _scenario(method: str, variant: dict, duration_s: float = 2.0, **extra):
     if method == "integral_reconstructor":
         over = {"controller.scheme": "integral_reconstructor", "estimator": None}
     else:
-        options = {"allow_sensor_mismatch": True} if method in LEARNED else {}
+        options = {"allow_sensor_mismatch": True} if method in LEARNED_KINDS else {}
         over = {"estimator": {"name": method, "options": options}}
     return load_scenario(
         "bringup/scenarios/case2_feedforward_cnn.yaml", {**variant, **over, "duration_s": duration_s, **extra}

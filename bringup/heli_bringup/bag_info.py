@@ -8,7 +8,7 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
-NS_PER_S = 1_000_000_000
+from heli_common.timing import NS_PER_S
 
 
 def info_text(bag_dir: Path) -> str:

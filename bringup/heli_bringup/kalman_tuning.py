@@ -21,12 +21,12 @@ import numpy as np
 
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
+from heli_common.signals import AXES
 
 VALIDATION_SEED = 4242
 VALIDATION_CASES = ("case2_feedforward_truth", "case3_feedforward_truth")
 VALIDATION_SENSORS = "realistic"
 DEFAULT_GRID = (0.01, 0.02, 0.03, 0.07, 0.1, 0.15, 0.2, 0.5, 1.0, 10.0)
-AXES = ("theta", "psi")
 
 
 @dataclass(frozen=True)

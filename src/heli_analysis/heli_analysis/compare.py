@@ -84,10 +84,8 @@ from heli_analysis.compare_runs import (
     IR_SCHEME,
     ORACLE,
     PLAN_FILE,
-    STATUS_FAILED,
     STATUS_FILE,
     STATUS_INTERRUPTED,
-    STATUS_OK,
     Condition,
     RunEntry,
     _read_json,
@@ -115,6 +113,7 @@ from heli_analysis.compare_verdicts import (
     cnn_vs_reconstructor,
     lag_rows,
 )
+from heli_common.execution import STATUS_FAILED, STATUS_OK
 
 __all__ = [
     # compare_runs

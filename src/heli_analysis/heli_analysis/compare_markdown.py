@@ -20,7 +20,7 @@ from heli_analysis.compare_format import (
     brief,
     row_label,
 )
-from heli_analysis.compare_runs import CNN, IR_LABEL, IR_SCHEME, ORACLE, STATUS_OK, condition_title, lag_pairs
+from heli_analysis.compare_runs import CNN, IR_LABEL, IR_SCHEME, ORACLE, condition_title, lag_pairs
 from heli_analysis.compare_verdicts import (
     LAG_BREAKS,
     LAG_BREAKS_MIN_RATIO,
@@ -34,6 +34,7 @@ from heli_analysis.compare_verdicts import (
     lag_rows,
 )
 from heli_analysis.run_metrics import AXES, AXIS_SYMBOLS
+from heli_common.execution import STATUS_OK
 
 
 def condition_table(results: CompareResults, condition: str) -> str:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from heli_common.execution import STATUS_OK
 from heli_common.record import CLOSED_LOOP_REQUIRED, RunLoadError, RunRecord, read_scenario
 from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_common.sensing import actuator_config, sensor_config
@@ -25,8 +26,6 @@ IR_LABEL = "integral-reconstructor scheme"
 # Catalogue order (heli_estimator.core.registry) for a run directory without plan.json.
 ESTIMATOR_ORDER = ("truth", "reconstructor", "cnn", "mlp", "dnn", "backward_difference", "levant", "kalman")
 
-STATUS_OK = "ok"
-STATUS_FAILED = "failed"
 STATUS_INTERRUPTED = "interrupted"
 
 

@@ -30,8 +30,8 @@ from typing import Any, TypeGuard
 from heli_analysis import metrics as mt
 from heli_common.paper_tables import PAPER_CONVERGENCE_S, PAPER_TABLE2, PAPER_TABLES
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
+from heli_common.signals import AXES
 
-AXES = ("theta", "psi")
 AXIS_LABELS = {"theta": "pitch", "psi": "yaw"}
 BETA_SYMBOLS = {"theta": "β̂θ", "psi": "β̂ψ"}
 MISSING = "—"

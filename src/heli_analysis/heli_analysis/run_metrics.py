@@ -19,8 +19,8 @@ from heli_analysis import metrics as mt
 from heli_analysis import paper
 from heli_analysis.runs import bag_label, run_group
 from heli_common.record import RunRecord, Table
+from heli_common.signals import AXES
 
-AXES = paper.AXES
 AXIS_LABELS = {"theta": "Pitch", "psi": "Yaw"}
 AXIS_SYMBOLS = {"theta": "θ", "psi": "ψ"}
 

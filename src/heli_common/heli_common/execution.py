@@ -1,4 +1,5 @@
-"""How a run executes, one definition each: the stepping modes and the rclpy executors (pure, no rclpy)."""
+"""How a run executes, one definition each: the stepping modes, the rclpy executors, the process layouts and
+the status of a finished run (pure, no rclpy)."""
 
 from __future__ import annotations
 
@@ -17,3 +18,7 @@ PARENT_PID_ENV = "HELI_SIL_PARENT_PID"
 LAYOUT_SEPARATE = "separate"
 LAYOUT_COMPOSED = "composed"
 LAYOUTS = (LAYOUT_SEPARATE, LAYOUT_COMPOSED)
+
+# How a run ended, as a sweep's results table and a comparison's status record it.
+STATUS_OK = "ok"
+STATUS_FAILED = "failed"

@@ -29,6 +29,7 @@ from std_srvs.srv import Trigger
 from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
+from heli_common.timing import NS_PER_S
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -52,7 +53,6 @@ INTERRUPT_ACK_BUDGET_S = 0.25  # total, over every publisher, when told to stop 
 TEARDOWN_DEADLINE_S = 2.0  # destroying the node and shutting rclpy down; past it the process exits
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 SPIN_SLICE_S = 0.1
-NS_PER_S = 1_000_000_000
 
 
 class RunFault(RuntimeError):

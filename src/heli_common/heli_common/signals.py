@@ -18,6 +18,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
+# The two axes, in the order every per-axis table, network pair and metric uses: pitch θ, then yaw ψ.
+AXIS_THETA = "theta"
+AXIS_PSI = "psi"
+AXES = (AXIS_THETA, AXIS_PSI)
+
 
 class NonFiniteSignal(ValueError):
     """A signal record holds NaN or inf."""

@@ -12,6 +12,7 @@ DEFAULT_DT_S = 0.001
 DEFAULT_DURATION_S = 120.0  # scenario length of Section IV-B
 GRID_TOLERANCE = 1e-9
 TS_MATCH_TOLERANCE_S = 1e-9  # two sample periods are "the same Ts" within this
+NS_PER_S = 1_000_000_000  # ROS time stamps and bag log times are integer nanoseconds
 
 
 def is_whole_multiple(ts_s: float, dt_s: float) -> bool:

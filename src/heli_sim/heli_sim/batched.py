@@ -38,8 +38,9 @@ import numpy as np
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_sim.batched_control import BatchedController
-from heli_sim.batched_estimators import LEARNED, EstimateArrays, StepSignals, learned_identity, make_batched_estimator
+from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
 from heli_sim.batched_plant import BatchedPlant, shared_params_key
 from heli_sim.config import LOOP_CONTROLLER, EstimatorChoice, RunConfig
@@ -82,7 +83,7 @@ def _options_key(choice: EstimatorChoice) -> tuple[Any, ...]:
 def _estimator_key(choice: EstimatorChoice | None, config: RunConfig) -> tuple[Any, ...] | None:
     if choice is None:
         return None
-    if choice.name in LEARNED:  # the checkpoints depend on the run's sensors and Ts
+    if choice.name in LEARNED_KINDS:  # the checkpoints depend on the run's sensors and Ts
         return ("learned", learned_identity(choice, config.ts_s, HeliParams(), config.plant.config.sensors))
     return _options_key(choice)
 

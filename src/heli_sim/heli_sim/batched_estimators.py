@@ -27,11 +27,10 @@ from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
 from heli_common.signals import Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
-
-LEARNED = ("cnn", "mlp", "dnn")
 
 
 @dataclass
@@ -553,7 +552,7 @@ def make_batched_estimator(
             return BatchedTruth(n)
         if choice.name == "reconstructor":
             return BatchedReconstructorEstimator(n, ts_s, params, options)
-        if choice.name in LEARNED:
+        if choice.name in LEARNED_KINDS:
             return BatchedLearned(n, choices, ts_s, params, sensors, exact_learned)
         if choice.name == "backward_difference":
             return BatchedBackwardDifference(n, ts_s, params)

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-AXES = ("theta", "psi")
+from heli_common.signals import AXES
+
 LOOP_SOURCE = "loop"
 DEFAULT_CHUNK = 256
 SATURATION_TOLERANCE_PWM = 1e-9

@@ -31,6 +31,7 @@ from typing import Any
 
 import yaml
 
+from heli_common.execution import STATUS_FAILED, STATUS_OK
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_sweep import tasks
@@ -44,7 +45,7 @@ from heli_sweep.spec import (
     load_sweep,
     resolved_document,
 )
-from heli_sweep.table import STATUS_FAILED, STATUS_OK, ResultsTable, now_utc
+from heli_sweep.table import ResultsTable, now_utc
 
 SWEEP_FILE = "sweep.yaml"
 PLAN_FILE = "plan.jsonl"

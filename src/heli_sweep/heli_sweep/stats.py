@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-STATUS_OK = "ok"
+from heli_common.execution import STATUS_OK
+
 DEFAULT_ALPHA = 0.05
 BISECTION_STEPS = 200
 

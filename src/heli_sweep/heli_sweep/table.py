@@ -22,13 +22,13 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from heli_common.execution import STATUS_OK
+
 RESULTS_FILE = "results.parquet"
 CSV_FILE = "results.csv"
 PARTS_DIR = "results"
 KEY = "run_id"
 STAMP = "finished_at"
-STATUS_OK = "ok"
-STATUS_FAILED = "failed"
 
 _sequence = count()
 

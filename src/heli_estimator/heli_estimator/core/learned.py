@@ -60,10 +60,11 @@ from heli_common.params import HeliParams
 from heli_common.sensing import PRESET_CUSTOM, SENSOR_PRESET_EXACT, SensorConfig
 from heli_common.signals import Estimate, Measurement, NonFiniteSignal, PlantTruth
 from heli_common.timing import DEFAULT_TS_S, same_ts
+from heli_estimator.core.kinds import KINDS
 from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA, NarxHistory, NarxOrder
 from heli_estimator.core.paths import default_model_dir
 
-LEARNED_KINDS = ("cnn", "mlp", "dnn")
+LEARNED_KINDS = KINDS  # each network kind is an estimator of the same name
 WARMUP_ZERO = "zero"
 WARMUP_NETWORK = "network"
 WARMUP_POLICIES = (WARMUP_ZERO, WARMUP_NETWORK)

@@ -40,12 +40,9 @@ from typing import Any
 import torch
 from torch import nn
 
+from heli_estimator.core.kinds import KIND_CNN, KIND_DNN, KIND_MLP, KINDS
 from heli_estimator.core.scaling import Scaling
 
-KIND_CNN = "cnn"
-KIND_MLP = "mlp"
-KIND_DNN = "dnn"
-KINDS = (KIND_CNN, KIND_MLP, KIND_DNN)
 INIT_ALGORITHM1 = "algorithm1"
 INIT_PYTORCH = "pytorch"
 CNN_DEFAULT_INIT = INIT_PYTORCH  # documented deviation from Algorithm 1 (module docstring)

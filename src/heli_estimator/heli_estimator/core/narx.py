@@ -27,12 +27,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from heli_common.signals import AXES, AXIS_PSI, AXIS_THETA
+
 if TYPE_CHECKING:  # dataset.py imports this module (contiguous_segments); the type only, for the hints
     from heli_estimator.core.dataset import NarxDataset
 
-AXIS_THETA = "theta"
-AXIS_PSI = "psi"
-AXES = (AXIS_THETA, AXIS_PSI)
 
 # Section IV-A: regression orders (r₁ torques, r₂ angles).
 THETA_R1 = 4
