@@ -110,7 +110,7 @@ def preflight(name: str, options: dict[str, Any], scenario: Any) -> str:
         entry.build(
             ts_s=scenario.ts_s, params=HeliParams(), options=options, sensors=scenario.config.plant.config.sensors
         )
-    except Exception as exc:  # noqa: BLE001 (any start-up error of the estimator is the cell's message)
+    except Exception as exc:  # any start-up error of the estimator is the cell's message
         return (
             f"estimator {name!r} cannot start (sensors {scenario.config.plant.config.sensors.preset!r}, "
             f"Ts {scenario.ts_s:g} s): {type(exc).__name__}: {exc}"
@@ -252,7 +252,7 @@ def execute(run: PlannedRun, out: Path, verbose: bool) -> dict[str, Any]:
         except KeyboardInterrupt:
             _write_status(run_dir, run.status("interrupted", "interrupted (Ctrl-C)"))
             raise
-        except Exception as exc:  # noqa: BLE001 (a bug of the bringup fails this run, not the comparison)
+        except Exception as exc:  # a bug of the bringup fails this run, not the comparison
             trace = "".join(traceback.format_exception(exc)[-6:])
             status = run.status(
                 "failed",

@@ -164,7 +164,7 @@ def test_mutated_scenarios_fail_with_one_line_and_start_nothing(tmp_path, monkey
             continue
         try:
             code = run_cli.main([str(path), "--out", str(tmp_path / "out" / name)])
-        except BaseException as exc:  # noqa: BLE001 — the point of the test: nothing may escape
+        except BaseException as exc:  # the point of the test: nothing may escape
             failures.append(f"{name}: raised {type(exc).__name__}: {exc}\n{text}")
             continue
         err = capsys.readouterr().err.strip().splitlines()

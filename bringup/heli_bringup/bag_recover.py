@@ -111,7 +111,7 @@ def _load_information(bag_dir: Path) -> dict[str, Any] | None:
         data = load_yaml(path.read_text(encoding="utf-8"))
         info = data["rosbag2_bagfile_information"]
         return info if isinstance(info, dict) else None
-    except Exception:  # noqa: BLE001 - unreadable metadata is rebuilt from the MCAP
+    except Exception:  # unreadable metadata is rebuilt from the MCAP
         return None
 
 
@@ -147,7 +147,7 @@ def complete_counts(mcap_path: Path) -> dict[str, int] | None:
                 return None
             f.seek(0)
             summary = make_reader(f).get_summary()
-    except Exception:  # noqa: BLE001 - any failure means "not complete"
+    except Exception:  # any failure means "not complete"
         return None
     if summary is None or summary.statistics is None:
         return None
@@ -165,7 +165,7 @@ def _rosbags_opens(bag_dir: Path) -> bool:
     try:
         with Reader(bag_dir):
             return True
-    except Exception:  # noqa: BLE001
+    except Exception:
         return False
 
 
@@ -300,7 +300,7 @@ def _scan(source: Path, rewriter: _Rewriter) -> _Scan:
                 scan.good_end = f.tell()
             scan.complete = True
             scan.good_end = f.tell()
-        except Exception as exc:  # noqa: BLE001 - the cut: a truncated record, a bad CRC, garbage
+        except Exception as exc:  # the cut: a truncated record, a bad CRC, garbage
             scan.stop_reason = _stop_reason(exc, scan.good_end, scan.size)
     return scan
 
@@ -316,7 +316,7 @@ def _type_hash(schema: Schema | None, msgtype: str) -> str:
         store = get_typestore(Stores.EMPTY)
         store.register(get_types_from_msg(schema.data.decode(), msgtype))
         return store.hash_rihs01(msgtype)
-    except Exception:  # noqa: BLE001
+    except Exception:
         return ""
 
 
@@ -346,7 +346,7 @@ def _recovered_information(file_name: str, scan: _Scan, previous: dict[str, Any]
             try:
                 qos = load_yaml(qos_text)
                 meta["offered_qos_profiles"] = qos if isinstance(qos, list) else []
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         topics.append((meta, by_topic.get(ch.topic, 0)))
         seen.add(ch.topic)

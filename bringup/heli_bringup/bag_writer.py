@@ -60,7 +60,7 @@ class BagWriterError(RuntimeError):
 
 
 # ------------------------------------------------------------------------------------------ metadata
-def _yaml():  # noqa: ANN202 - ruamel has no stubs here
+def _yaml():  # ruamel has no stubs here
     from ruamel.yaml import YAML
 
     yaml = YAML(typ="safe")
@@ -79,7 +79,7 @@ def load_yaml(text: str) -> Any:
     """Parse YAML (PyYAML's C loader when available: ruamel's pure-Python one is ~30x slower)."""
     import yaml
 
-    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506 - a safe loader
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # a safe loader
 
 
 def topic_metadata(

@@ -112,7 +112,7 @@ class Recorder(FinishableNode):
         self.flush_timer = self.create_timer(self.p["flush_period_s"], self._on_flush, clock=self._wall)
         self.get_logger().info(f"recording {len(topics)} topics to {bag}")
 
-    def _make_callback(self, topic: str, conn: BagConnection):  # noqa: ANN202 - an rclpy callback
+    def _make_callback(self, topic: str, conn: BagConnection):  # an rclpy callback
         writer = self.writer
         counts = self.counts
 

@@ -389,7 +389,7 @@ _Loader.add_implicit_resolver(
 def load_yaml(text: str, where: str) -> Any:
     """Parse YAML text (exponent floats accepted); a syntax error is a :class:`ScenarioError` naming ``where``."""
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
+        return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass
     except (yaml.YAMLError, ValueError, TypeError, RecursionError) as exc:  # PyYAML raises ValueError for `!!float x`
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ScenarioError(f"scenario {where}: not valid YAML: {first}") from exc

@@ -345,7 +345,7 @@ def _rows_kernel() -> Any:
         from heli_estimator.core.forward_numpy import forward_row
 
         @njit(cache=False)
-        def rows(program, weights, x):  # noqa: ANN001, ANN202
+        def rows(program, weights, x):  # noqa: ANN001
             out = np.empty(x.shape[0])
             for i in range(x.shape[0]):
                 out[i] = forward_row(program, weights, x[i])

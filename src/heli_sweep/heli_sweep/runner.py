@@ -460,7 +460,7 @@ def run_sweep(
                 task = futures[fut]
                 try:
                     results = fut.result()
-                except Exception as exc:  # noqa: BLE001 (a lost worker, a crashed task: error rows)
+                except Exception as exc:  # a lost worker, a crashed task: error rows
                     results = [
                         {
                             "run_id": p.run_id,

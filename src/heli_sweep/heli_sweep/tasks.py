@@ -126,7 +126,7 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
             settings=settings,
             exact_learned=bool(payload.get("exact_learned", False)),
         )
-    except Exception as exc:  # noqa: BLE001 (a task reports every failure as rows, never crashes the sweep)
+    except Exception as exc:  # a task reports every failure as rows, never crashes the sweep
         message = _error_text(exc)
         wall = time.perf_counter() - t0
         return [
@@ -172,7 +172,7 @@ def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
         scenario = _parse(point["scenario"])
         record = run_inprocess(scenario.config, scenario.mapping())
         metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return [
             {
                 "run_id": point["run_id"],
@@ -207,7 +207,7 @@ class DomainSlot:
     def __init__(self) -> None:
         DOMAIN_SLOT_DIR.mkdir(parents=True, exist_ok=True)
         for slot in range(DOMAIN_SLOTS):
-            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # noqa: SIM115 (held for the thread's life)
+            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # held for the thread's life
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -363,7 +363,7 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     else:
         try:
             result = base | _graph_metrics(point, out_dir, payload)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             result = base | {"status": "failed", "error": f"reading the bag: {_error_text(exc)}", "exit_code": code}
     if not keep_bag and out_dir.exists():
         shutil.rmtree(out_dir / "bag", ignore_errors=True)
