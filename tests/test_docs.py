@@ -24,9 +24,6 @@ README = ROOT / "README.md"
 DECISIONS = ROOT / "docs" / "decisions.md"
 CODE_DIRS = ("src", "bringup", "tests")
 
-# Modules whose move is in progress: their entries are skipped while they do not import.
-PENDING_MODULES = ("heli_sim", "heli_common.reconstructor")
-
 # What the equation index must cover (substrings of its "paper" column).
 REQUIRED_ITEMS = (
     "eq. (6)",
@@ -108,21 +105,10 @@ def equation_index_entries() -> list[tuple[str, str, str]]:
     return entries
 
 
-def is_pending(module: str) -> bool:
-    return any(module == p or module.startswith(p + ".") for p in PENDING_MODULES)
-
-
 def entry_params():
-    params = []
-    for paper, module, name in equation_index_entries():
-        marks = ()
-        if is_pending(module):
-            try:
-                importlib.import_module(module)
-            except ImportError as exc:
-                marks = (pytest.mark.skip(reason=f"{module} does not import yet (move in progress): {exc}"),)
-        params.append(pytest.param(module, name, id=f"{paper} {module}:{name}", marks=marks))
-    return params
+    return [
+        pytest.param(module, name, id=f"{paper} {module}:{name}") for paper, module, name in equation_index_entries()
+    ]
 
 
 def test_equation_index_covers_the_paper():
