@@ -4,10 +4,7 @@ Pure (no ROS graph, no processes): the README table "Equation index" maps each n
 to ``module:name`` entries, and every entry must import and have that attribute (dotted names such as
 ``Class.method`` are walked attribute by attribute). Every ``docs/decisions.md#anchor`` cited in the code
 (src/, bringup/, tests/) or in README.md must name an existing heading of docs/decisions.md, with GitHub's
-anchor rules.
-
-Entries in modules that are being moved right now (``heli_sim``, ``heli_common.reconstructor``) are skipped,
-with the import error as the reason, while their module does not import yet.
+anchor rules. And the repository stands alone: no file of it cites a file outside it.
 """
 
 from __future__ import annotations
@@ -195,3 +192,22 @@ def test_cited_decision_anchors_exist():
     anchors = set(decision_anchors(DECISIONS.read_text(encoding="utf-8")))
     broken = [f"{where}: #{anchor}" for where, anchor in cited_anchors() if anchor not in anchors]
     assert not broken, "docs/decisions.md anchors cited but missing:\n" + "\n".join(broken)
+
+
+# Text files of the repository (the generated and installed trees excluded) and what citing outside it looks like.
+OWN_DIRS = ("src", "bringup", "tests", "tools", "docs", "examples", "sweeps", ".ci")
+TEXT_SUFFIXES = {".py", ".md", ".sh", ".yaml", ".yml", ".toml", ".cfg", ".txt", ".xml", ""}
+OUTSIDE = re.compile(r"\.\./shared/|/work/shared|ROS2_FROM_PIP")
+
+
+def test_the_repository_cites_no_file_outside_it():
+    files = [p for p in ROOT.iterdir() if p.is_file() and p.suffix in TEXT_SUFFIXES]
+    for d in OWN_DIRS:
+        files += [p for p in (ROOT / d).rglob("*") if p.is_file() and p.suffix in TEXT_SUFFIXES]
+    cited = [
+        f"{p.relative_to(ROOT)}: {m.group(0)}"
+        for p in files
+        if p.name != Path(__file__).name
+        for m in OUTSIDE.finditer(p.read_text(encoding="utf-8", errors="replace"))
+    ]
+    assert cited == []

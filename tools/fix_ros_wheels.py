@@ -4,7 +4,7 @@
 The wheels were built in a manylinux container; their CMake export files for the Python generator name
 ``/opt/python/cp311-cp311/include/python3.11`` and that container's numpy include dir. We rewrite those two
 paths, in files under ``<venv>/share`` only, to this interpreter's include dir and this venv's numpy include
-dir (fix 3 of shared/ROS2_FROM_PIP.md). Idempotent: files already fixed are left alone.
+dir (fix 3 of docs/ros2_from_pip.md). Idempotent: files already fixed are left alone.
 """
 
 from __future__ import annotations
