@@ -161,6 +161,8 @@ def _wait_for_first_row(proc: subprocess.Popen, out: Path) -> None:
         time.sleep(0.01)
 
 
+@pytest.mark.slow  # two sweeps of 24 runs in subprocesses: tens of seconds, minutes when loaded
+@pytest.mark.timeout(600)  # above its own bounds: 120 s to the first row, 300 s for the resumed sweep
 def test_killed_mid_sweep_then_resumed_has_every_run_once(tmp_path):
     path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})
     out = tmp_path / "out"
@@ -187,6 +189,8 @@ def test_killed_mid_sweep_then_resumed_has_every_run_once(tmp_path):
     assert not list((out / "results").glob("part-*.parquet"))  # compacted
 
 
+@pytest.mark.slow  # two sweeps of 24 runs in subprocesses: tens of seconds, minutes when loaded
+@pytest.mark.timeout(600)  # above its own bounds: 120 s to the first row, 300 s for the resumed sweep
 def test_ctrl_c_stops_and_resumes(tmp_path):
     path = write_sweep(tmp_path, repeats=6, set={"duration_s": 5.0})
     out = tmp_path / "out"
