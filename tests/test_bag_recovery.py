@@ -214,6 +214,7 @@ def test_provisional_metadata_marks_an_unfinished_bag(reference, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ truncation
+@pytest.mark.slow  # ~100 recoveries: ~10 s of CPU, minutes on a loaded machine
 def test_recovery_at_every_kind_of_cut(reference, tmp_path):
     messages, size = reference["messages"], reference["size"]
     max_chunk_messages = max(n for _, _, n in reference["layout"])
