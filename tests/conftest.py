@@ -27,6 +27,7 @@ WORKSPACE_PACKAGES = (
     "heli_analysis",
     "heli_bringup",
     "heli_sweep",
+    "heli_sil",
     "heli_msgs",
 )
 # Graph tests: the slowest takes ~20 s, and their own bounds (start-up 60 s, drain 30 s, the Ctrl-C test's two

@@ -8,6 +8,8 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from heli_common.command_line import parse_args, prog
+
 NS_PER_S = 1_000_000_000
 
 
@@ -47,9 +49,9 @@ def info_text(bag_dir: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     from rosbags.rosbag2 import ReaderError
 
-    ap = argparse.ArgumentParser(prog="heli-sil bag info", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.bag_info"), description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", type=Path, help="rosbag2 directory")
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     try:
         print(info_text(args.bag))
     except (ReaderError, OSError, KeyError, TypeError, ValueError) as exc:

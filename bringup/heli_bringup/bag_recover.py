@@ -44,6 +44,7 @@ from heli_bringup.bag_writer import (
     topic_metadata,
     write_metadata_file,
 )
+from heli_common.command_line import parse_args, prog
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TRUNCATED_SUFFIX = ".truncated"
@@ -438,11 +439,11 @@ def recover_bag(bag_dir: str | os.PathLike, chunk_size: int = DEFAULT_CHUNK_SIZE
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m heli_bringup.bag_recover",
+        prog=prog("python -m heli_bringup.bag_recover"),
         description="Rebuild a complete rosbag2 (MCAP) bag whose recorder died.",
     )
     parser.add_argument("bag_dir", nargs="+", type=Path, help="rosbag2 directory (holds metadata.yaml and .mcap)")
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     code = 0
     for bag_dir in args.bag_dir:
         try:

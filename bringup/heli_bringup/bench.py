@@ -31,6 +31,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from heli_common.command_line import parse_args, prog
+
 CNN_SCENARIO = "case2_feedforward_cnn"
 UPDATE_CALLS = 5000
 
@@ -144,10 +146,10 @@ def read_bag_rate(bag: Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="heli-sil bench", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.bench"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3000, help="steps of each graph run and bare chain")
     ap.add_argument("--out", type=Path, default=Path("runs"), help="directory of the JSON table")
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     rows: list[dict[str, Any]] = []
 
     def row(

@@ -1,6 +1,10 @@
 """Replay a recorded bag into one or more estimators (no plant, no controller) and record a new bag.
 
-    python -m heli_bringup.replay runs/<run>/bag --estimator cnn --shadow mlp --shadow dnn --out runs/replay-x
+    heli-sil replay runs/<run>/bag --estimator cnn --shadow mlp --shadow dnn --out runs/replay-x
+    heli-sil replay runs/<run>/bag --estimator cnn --set estimator.options.backend=torch --set layout=composed
+
+``--set KEY=VALUE`` sets one of the fields a replay has, named as in a scenario (``estimator``,
+``shadow_estimators``, ``executor``, ``layout``, ``timeouts``), validated like a scenario's.
 
 The new bag holds the replayed measurements and plant truth (copied byte for byte) and every estimator's
 estimates (the first on /heli/estimate, the rest on /heli/shadow/<name>/estimate), so the analysis can
@@ -11,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,13 +24,14 @@ import yaml
 from heli_bringup.graph import NodeProcess, RunPlan, estimator_process, recorder_process
 from heli_bringup.supervisor import EXIT_SETUP_FAILED, bag_message_counts, run_scenario
 from heli_common import topics
+from heli_common.command_line import add_set_option, parse_args, prog
 from heli_common.execution import LAYOUT_SEPARATE
 from heli_common.record import read_scenario
 from heli_common.sensing import sensor_config
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.registry import needs_truth
 from heli_sim.config import EstimatorChoice
-from heli_sim.scenario import TIMEOUT_SPECS, ScenarioError, estimator_choice
+from heli_sim.scenario import TIMEOUT_SPECS, ScenarioError, merge_overrides, parse_replay_settings, parse_set
 
 
 def replay_plan(
@@ -35,6 +41,7 @@ def replay_plan(
     ts_s: float,
     executor: str = "events",
     layout: str = LAYOUT_SEPARATE,
+    timeouts: Mapping[str, Any] | None = None,
 ) -> RunPlan:
     counts = bag_message_counts(source_bag)
     if topics.MEASUREMENT not in counts:
@@ -77,7 +84,7 @@ def replay_plan(
         },
     )
     nodes = [recorder_process(bag_path, recorded, n_steps, source_text), *est_nodes, player]
-    timeouts: dict[str, Any] = {k: spec.default for k, spec in TIMEOUT_SPECS.items()}
+    all_timeouts: dict[str, Any] = {k: spec.default for k, spec in TIMEOUT_SPECS.items()} | dict(timeouts or {})
     names = ", ".join(c.name for c in estimators)
     return RunPlan(
         f"replay-{estimators[0].name}",
@@ -87,7 +94,7 @@ def replay_plan(
         n_steps,
         ts_s,
         executor,
-        timeouts,
+        all_timeouts,
         source_text,
         driver="player",
         layout=layout,
@@ -105,18 +112,24 @@ def source_ts_s(source_bag: Path) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.replay"), description=__doc__.split("\n\n")[0])
     ap.add_argument("source_bag", type=Path)
     ap.add_argument("--estimator", required=True, help="estimator on /heli/estimate")
     ap.add_argument("--shadow", action="append", default=[], help="further estimators (repeatable)")
     ap.add_argument("--out", type=Path, required=True, help="run directory for the new bag")
-    args = ap.parse_args(argv)
+    add_set_option(ap, "the replay's")
+    args = parse_args(ap, argv)
+    settings = {"estimator": {"name": args.estimator}, "shadow_estimators": [{"name": n} for n in args.shadow]}
     try:
+        resolved = parse_replay_settings(merge_overrides(settings, parse_set(args.set)), "of the replay")
         plan = replay_plan(
             args.source_bag,
-            [estimator_choice(n) for n in [args.estimator, *args.shadow]],
+            list(resolved.estimators),
             args.out / "bag",
             source_ts_s(args.source_bag),
+            executor=resolved.executor,
+            layout=resolved.layout,
+            timeouts=resolved.timeouts,
         )
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,6 +1,10 @@
-"""``run_scenario`` / ``python -m heli_bringup.run``: run one scenario file through the ROS graph.
+"""``heli-sil run`` / ``python -m heli_bringup.run``: run one scenario file through the ROS graph.
 
-    python -m heli_bringup.run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --out runs/x
+    heli-sil run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --set plant.disturbance_case=3
+
+``--set KEY=VALUE`` (repeatable) overrides one field of the file, dotted, the value read as YAML; it is
+validated like the file's fields (a mistake: one line, exit 3). ``--print-scenario`` prints the resolved
+scenario and exits.
 
 Exit code 0 when the run completed and the bag holds exactly N messages per per-step topic; non-zero
 otherwise, with the cause printed.
@@ -13,15 +17,19 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from heli_bringup.supervisor import EXIT_SETUP_FAILED, default_run_dir, run_scenario
+from heli_common.command_line import add_set_option, prog
+from heli_common.command_line import parse_args as parse_command_line
 from heli_common.execution import LAYOUTS, MODES
-from heli_sim.scenario import ScenarioError, load_scenario
+from heli_sim.scenario import ScenarioError, load_scenario, parse_set
 
 DEFAULT_RUNS_DIR = Path("runs")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="run_scenario", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.run"), description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", type=Path, help="scenario YAML file")
     ap.add_argument("--estimator", help="estimator by name (overrides the scenario's 'estimator')")
     ap.add_argument(
@@ -41,7 +49,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
-    return ap.parse_args(argv)
+    add_set_option(ap)
+    ap.add_argument(
+        "--print-scenario",
+        action="store_true",
+        help="print the resolved scenario (the file with every option applied, as the bag records it) and exit",
+    )
+    return parse_command_line(ap, argv)
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -64,10 +78,15 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario, overrides_from_args(args))
+        scenario = load_scenario(
+            args.scenario, overrides_from_args(args) | parse_set(args.set), "the command-line options"
+        )
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_SETUP_FAILED
+    if args.print_scenario:
+        print(yaml.safe_dump(scenario.mapping(), sort_keys=False), end="", flush=True)
+        return 0
     run_dir = args.out or default_run_dir(DEFAULT_RUNS_DIR, scenario)
     if run_dir.exists():
         print(f"error: run directory {run_dir} exists already", file=sys.stderr)

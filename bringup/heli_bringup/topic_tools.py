@@ -23,6 +23,8 @@ import time
 from collections import deque
 from typing import Any
 
+from heli_common.command_line import parse_args, prog
+
 DISCOVERY_WAIT_S = 2.0
 SPIN_SLICE_S = 0.05
 DEFAULT_HZ_WINDOW = 10_000
@@ -200,7 +202,7 @@ def _spin_until(s: _Session, done: Any, timeout_s: float) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="heli-sil topic", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.topic_tools"), description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="verb", required=True)
     p = sub.add_parser("list", help="list topics")
     p.add_argument("-t", "--show-types", action="store_true", help="also print each topic's type")
@@ -223,7 +225,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    args = parse_args(parser(), argv)
     return int(args.func(args))
 
 

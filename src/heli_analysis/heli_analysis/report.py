@@ -38,6 +38,7 @@ from heli_analysis.run_metrics import (
     mean_cells,
 )
 from heli_analysis.runs import load_replay, load_run, split_replays
+from heli_common.command_line import parse_args, prog
 from heli_common.paper_tables import PAPER_CONVERGENCE_S
 
 METRIC_UNITS = {"IE": "rad·s", "IAE": "rad·s", "MSE": "rad²"}
@@ -223,7 +224,9 @@ def build_report(
 
 def _parser() -> argparse.ArgumentParser:
     d = ReportOptions()
-    p = argparse.ArgumentParser(prog="heli_report", description=(__doc__ or "").splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog=prog("python -m heli_analysis.report"), description=(__doc__ or "").splitlines()[0]
+    )
     p.add_argument("runs", nargs="*", help="bag directories (rosbag2 layout, one run each; replay bags allowed)")
     p.add_argument("--out", required=True, help="output directory for report.md and the figures")
     p.add_argument("--window-start", type=float, default=d.window_start_s, help="tracking-window start [s]")
@@ -259,7 +262,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``heli_report`` command line (module docstring)."""
-    args = _parser().parse_args(argv)
+    args = parse_args(_parser(), argv)
     options = ReportOptions(
         window_start_s=args.window_start,
         velocity_warmup_s=args.velocity_warmup,

@@ -57,6 +57,7 @@ from typing import Any
 
 import torch
 
+from heli_common.command_line import parse_args, prog
 from heli_common.paper_tables import PAPER_TABLE2
 from heli_common.params import HeliParams
 from heli_common.sensing import SENSOR_PRESET_EXACT, SENSOR_PRESETS
@@ -147,7 +148,7 @@ __all__ = [
 
 # --- the CLI ------------------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m heli_estimator.train", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_estimator.train"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", choices=list(KINDS) + ["all"], default="all")
     ap.add_argument("--axis", choices=list(AXES) + ["both"], default="both")
     ap.add_argument(
@@ -314,7 +315,7 @@ def train_set(
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The training CLI (module docstring); returns the summary (Table 2 rows and this run's metrics)."""
-    args = _parser().parse_args(argv)
+    args = parse_args(_parser(), argv)
     torch.set_num_threads(args.threads)
     out_dir = Path(args.out) if args.out else default_model_dir()
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """``heli-sil``: one command line with verbs, the way ``ros2`` has them.
 
-    heli-sil run SCENARIO [--estimator NAME] ...     one scenario through the ROS graph
-    heli-sil replay BAG --estimator NAME ...         a recorded bag into other estimators
+    heli-sil run SCENARIO [--estimator NAME] [--set KEY=VALUE] ...   one scenario through the ROS graph
+    heli-sil replay BAG --estimator NAME [--set KEY=VALUE] ...       a recorded bag into other estimators
     heli-sil report BAG... --out DIR                 metrics, tables and figures from bags
     heli-sil train [--model cnn] ...                 train the learned estimators
     heli-sil data [--out DIR] ...                    generate the identification data sets
@@ -10,62 +10,136 @@
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
 
-Each verb takes ``--help``. Every verb is also a module with ``python -m`` (listed by ``heli-sil --help``).
+Each verb takes ``--help``; usage and error lines name it as typed (``heli-sil run``). Every verb is also a
+module with ``python -m`` (listed by ``heli-sil --help``). The verbs are loaded by name when called, so that
+``heli-sil --help`` and shell completion (argcomplete: ``eval "$(register-python-argcomplete heli-sil)"``) stay
+quick; this package sits above every layer and may load any of them.
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 
-# verb -> (module with a main(argv) -> int, one line of help)
-VERBS: dict[str, tuple[str, str]] = {
-    "run": ("heli_bringup.run", "run one scenario through the ROS graph"),
-    "replay": ("heli_bringup.replay", "replay a recorded bag into other estimators"),
-    "report": ("heli_analysis.report", "metrics, tables and figures from bags"),
-    "train": ("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
-    "data": ("heli_sim.identification", "generate the identification data sets DTR / DTE"),
-    "bench": ("heli_bringup.bench", "lockstep speed against the bare transport"),
-    "sweep": ("heli_sweep.cli", "a sweep file: run (batched, in-process, graph; local or Dask) | report DIR"),
-    "topic": ("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
+from heli_common.command_line import complete, completing, invoked_as
+
+PROG = "heli-sil"
+
+
+@dataclass(frozen=True)
+class Verb:
+    """A verb: the module and function that take its arguments (``main(argv) -> int``), one line of help, and
+    the same command without the dispatcher (default ``python -m <module>``)."""
+
+    module: str
+    help: str
+    function: str = "main"
+    command: str = ""
+
+
+VERBS: dict[str, Verb] = {
+    "run": Verb("heli_bringup.run", "run one scenario through the ROS graph"),
+    "replay": Verb("heli_bringup.replay", "replay a recorded bag into other estimators"),
+    "report": Verb("heli_analysis.report", "metrics, tables and figures from bags"),
+    "train": Verb("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
+    "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
+    "bench": Verb("heli_bringup.bench", "lockstep speed against the bare transport"),
+    "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
 }
-# `bag` has verbs of its own.
-BAG_VERBS: dict[str, tuple[str, str]] = {
-    "info": ("heli_bringup.bag_info", "what ros2 bag info prints"),
-    "recover": ("heli_bringup.bag_recover", "rebuild a bag whose recorder died (index, summary, metadata)"),
+# Verbs with verbs of their own.
+GROUPS: dict[str, tuple[str, dict[str, Verb]]] = {
+    "sweep": (
+        "a sweep file: run (batched, in-process, graph; local or Dask) | report DIR",
+        {
+            "run": Verb("heli_sweep.cli", "run a sweep file (resumable)", "run_main", "python -m heli_sweep run"),
+            "report": Verb("heli_sweep.report", "the statistics and figures of a sweep directory"),
+        },
+    ),
+    "bag": (
+        "info | recover: inspect or repair a rosbag2 directory",
+        {
+            "info": Verb("heli_bringup.bag_info", "what ros2 bag info prints"),
+            "recover": Verb("heli_bringup.bag_recover", "rebuild a bag whose recorder died (index, summary, metadata)"),
+        },
+    ),
 }
 
 
-def usage(verbs: dict[str, tuple[str, str]], prog: str) -> str:
-    width = max(len(v) for v in verbs) + 2
+def usage(verbs: dict[str, Verb], prog: str, groups: dict[str, tuple[str, dict[str, Verb]]] | None = None) -> str:
+    groups = groups or {}
+    width = max(len(v) for v in [*verbs, *groups]) + 2
     lines = [f"usage: {prog} VERB [ARGS...]   ({prog} VERB --help for a verb's options)", "", "verbs:"]
-    lines += [f"  {verb:<{width}s}{text}   [python -m {module}]" for verb, (module, text) in verbs.items()]
-    if prog == "heli-sil":
-        lines.append(f"  {'bag':<{width}s}info | recover: inspect or repair a rosbag2 directory")
+    for verb, entry in verbs.items():
+        lines.append(f"  {verb:<{width}s}{entry.help}   [{entry.command or f'python -m {entry.module}'}]")
+    lines += [f"  {verb:<{width}s}{text}" for verb, (text, _) in groups.items()]
     return "\n".join(lines)
 
 
-def _entry(module: str) -> Callable[[list[str]], object]:
-    return importlib.import_module(module).main
+def _entry(verb: Verb) -> Callable[[list[str]], object]:
+    return getattr(importlib.import_module(verb.module), verb.function)
 
 
-def dispatch(argv: list[str], verbs: dict[str, tuple[str, str]], prog: str) -> int:
+def parser() -> argparse.ArgumentParser:
+    """The verbs (and the verbs of each group) as an argparse tree, without their options: what completes the
+    first words of a command line."""
+    top = argparse.ArgumentParser(prog=PROG, description=(__doc__ or "").splitlines()[0])
+    sub = top.add_subparsers(dest="verb")
+    for verb, entry in VERBS.items():
+        sub.add_parser(verb, help=entry.help, add_help=False)
+    for group, (text, verbs) in GROUPS.items():
+        inner = sub.add_parser(group, help=text).add_subparsers(dest="group_verb")
+        for verb, entry in verbs.items():
+            inner.add_parser(verb, help=entry.help, add_help=False)
+    return top
+
+
+def _complete() -> int:
+    """Shell completion: the verb (and a group's verb) from this table; a verb's options from its own parser,
+    loaded for that verb alone."""
+    import os
+
+    from argcomplete import split_line
+
+    words = split_line(os.environ.get("COMP_LINE", ""), int(os.environ.get("COMP_POINT", "0")))[3]
+    words = words[int(os.environ.get("_ARGCOMPLETE", "1")) - 1 :]  # from the command's own word on
+    path: list[str] = []
+    verbs: dict[str, Verb] = VERBS
+    rest = words[1:]
+    if rest and rest[0] in GROUPS:
+        path, verbs, rest = [rest[0]], GROUPS[rest[0]][1], rest[1:]
+    if not rest or rest[0] not in verbs:
+        complete(parser())  # the cursor is on a verb: exits
+        return 1
+    with invoked_as(" ".join([PROG, *path, rest[0]])):
+        _entry(verbs[rest[0]])([])  # its parser completes and exits
+    return 1  # a verb that does not complete (never run it for real here)
+
+
+def dispatch(
+    argv: list[str], verbs: dict[str, Verb], prog: str, groups: dict[str, tuple[str, dict[str, Verb]]] | None = None
+) -> int:
+    groups = groups or {}
     if not argv or argv[0] in ("-h", "--help", "help"):
-        print(usage(verbs, prog))
+        print(usage(verbs, prog, groups))
         return 0
     verb, rest = argv[0], argv[1:]
-    if prog == "heli-sil" and verb == "bag":
-        return dispatch(rest, BAG_VERBS, "heli-sil bag")
+    if verb in groups:
+        return dispatch(rest, groups[verb][1], f"{prog} {verb}")
     if verb not in verbs:
-        print(f"{prog}: unknown verb {verb!r}\n\n{usage(verbs, prog)}", file=sys.stderr)
+        print(f"{prog}: unknown verb {verb!r}\n\n{usage(verbs, prog, groups)}", file=sys.stderr)
         return 2
-    result = _entry(verbs[verb][0])(rest)
+    with invoked_as(f"{prog} {verb}"):
+        result = _entry(verbs[verb])(rest)
     return result if isinstance(result, int) else 0  # some mains return their result object (train)
 
 
 def main(argv: list[str] | None = None) -> int:
-    return dispatch(list(sys.argv[1:] if argv is None else argv), VERBS, "heli-sil")
+    if argv is None and completing():
+        return _complete()
+    return dispatch(list(sys.argv[1:] if argv is None else argv), VERBS, PROG, GROUPS)
 
 
 if __name__ == "__main__":

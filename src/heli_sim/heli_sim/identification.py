@@ -81,6 +81,7 @@ from typing import Any
 
 import numpy as np
 
+from heli_common.command_line import parse_args, prog
 from heli_common.params import HeliParams, hover_pwm
 from heli_common.sensing import SENSOR_PRESETS, SensorConfig
 from heli_common.timing import DEFAULT_TS_S
@@ -307,7 +308,8 @@ def generate_openloop_dataset(
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m heli_sim.identification``: generate and write DTR and DTE (module docstring)."""
     ap = argparse.ArgumentParser(
-        prog="python -m heli_sim.identification", description="Generate the open-loop identification data sets DTR/DTE."
+        prog=prog("python -m heli_sim.identification"),
+        description="Generate the open-loop identification data sets DTR/DTE.",
     )
     ap.add_argument("--out", default=None, help="output directory (default: src/heli_estimator/data)")
     ap.add_argument("--n-samples", type=int, default=None, help="samples per set (default: 92.5 s at --ts)")
@@ -321,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--case", type=int, default=OPENLOOP_CASE, help="disturbance case (1: φ ≡ 0)")
     ap.add_argument("--train-seed", type=int, default=TRAIN_SEED)
     ap.add_argument("--test-seed", type=int, default=TEST_SEED)
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     if args.train_seed == args.test_seed:
         raise SystemExit("DTR and DTE must use different seeds (Algorithm 1: DTR ≠ DTE)")
     out = Path(args.out) if args.out else source_resource_dir(DATA_DIR_NAME)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import copy
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -236,6 +236,59 @@ def _controller_config(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
         raise _fail(where, str(exc)) from exc
 
 
+def _timeouts(data: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The ``timeouts`` section, validated, with every default filled in."""
+    timeouts: dict[str, Any] = {k: spec.default for k, spec in TIMEOUT_SPECS.items()}
+    for key, value in mapping_field(data.get("timeouts"), where, "timeouts").items():
+        if key not in TIMEOUT_SPECS:
+            raise _fail(where, f"unknown field 'timeouts.{key}'; known: {sorted(TIMEOUT_SPECS)}")
+        try:
+            timeouts[key] = validate_value(TIMEOUT_SPECS[key], value, where="field")
+        except ParameterValidationError as exc:
+            raise _fail(where, str(exc).replace("field '", "field 'timeouts.", 1)) from exc
+    return timeouts
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """What a replay takes besides the recorded bag: the estimators (the first on /heli/estimate), the
+    executor, the layout and the timeouts; fields named as in a scenario."""
+
+    estimators: tuple[EstimatorChoice, ...]
+    executor: str
+    layout: str
+    timeouts: dict[str, Any]
+
+
+REPLAY_KEYS = ("estimator", "shadow_estimators", "executor", "layout", "timeouts")
+
+
+def parse_replay_settings(data: Mapping[str, Any], where: str = "of the replay") -> ReplaySettings:
+    """Validate a replay's settings (the scenario fields a replay has: :data:`REPLAY_KEYS`) like a scenario's."""
+    data = mapping_field(data, where, "<document>")
+    unknown = sorted(set(data) - set(REPLAY_KEYS))
+    if unknown:
+        raise _fail(where, f"unknown field(s) {unknown}; a replay has {list(REPLAY_KEYS)} (the rest was recorded)")
+    if data.get("estimator") is None:
+        raise _fail(where, "field 'estimator' is required: the estimator to replay the bag into")
+    shadows = data.get("shadow_estimators") or []
+    if not isinstance(shadows, list):
+        raise _fail(where, "field 'shadow_estimators' must be a list")
+    estimators = (_estimator_choice(data["estimator"], where, "estimator"),) + tuple(
+        _estimator_choice(v, where, f"shadow_estimators[{i}]") for i, v in enumerate(shadows)
+    )
+    names = [e.name for e in estimators]
+    if len(set(names)) != len(names):
+        raise _fail(where, f"estimators must have distinct names, got {names}")
+    top: dict[str, Any] = {}
+    for key in ("executor", "layout"):
+        try:
+            top[key] = validate_value(TOP_SPECS[key], data.get(key, TOP_SPECS[key].default), where="field")
+        except ParameterValidationError as exc:
+            raise _fail(where, str(exc)) from exc
+    return ReplaySettings(estimators, top["executor"], top["layout"], _timeouts(data, where))
+
+
 def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") -> Scenario:
     """Validate a loaded YAML document into a typed :class:`Scenario`; raises :class:`ScenarioError` naming
     the field."""
@@ -262,17 +315,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     if n_steps < 1:
         raise _fail(where, "field 'duration_s' must cover at least one sample period")
 
-    timeouts_raw = mapping_field(data.get("timeouts"), where, "timeouts")
-    timeouts: dict[str, Any] = {}
-    for key, value in timeouts_raw.items():
-        if key not in TIMEOUT_SPECS:
-            raise _fail(where, f"unknown field 'timeouts.{key}'; known: {sorted(TIMEOUT_SPECS)}")
-        try:
-            timeouts[key] = validate_value(TIMEOUT_SPECS[key], value, where="field")
-        except ParameterValidationError as exc:
-            raise _fail(where, str(exc).replace("field '", "field 'timeouts.", 1)) from exc
-    timeout_defaults: dict[str, Any] = {k: s.default for k, s in TIMEOUT_SPECS.items()}
-    timeouts = timeout_defaults | timeouts
+    timeouts = _timeouts(data, where)
 
     plant = _validate_section(
         mapping_field(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant", PLANT_FIELDS_FROM_TOP
@@ -423,15 +466,56 @@ def merge_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> di
     return out
 
 
-def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+SET_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def parse_set(items: Sequence[str], where: str = "--set") -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (``--set plant.disturbance_case=3``) as dotted overrides for :func:`merge_overrides`:
+    the key a dotted field name, the value read as YAML like a file's (``3`` an integer, ``1e-3`` a float,
+    ``true``, ``null`` or nothing, ``[mlp, kalman]``); later pairs win. A malformed pair raises :class:`ScenarioError`
+    naming it (whether the field exists is checked with the scenario)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not SET_KEY.match(key):
+            raise ScenarioError(
+                f"{where} {item!r}: expected KEY=VALUE with a dotted field name, e.g. plant.disturbance_case=3"
+            )
+        try:
+            out[key] = load_yaml(text, f"{where} {key}")
+        except ScenarioError as exc:
+            raise ScenarioError(str(exc).removeprefix("scenario ")) from exc
+    return out
+
+
+def scenario_from_mapping(
+    data: Mapping[str, Any], overrides: Mapping[str, Any] | None = None, where: str = "<memory>"
+) -> Scenario:
+    """A scenario built in code: ``data`` (what a file would hold, e.g. ``{"name": "x", "plant":
+    {"disturbance_case": 2}}``) with ``overrides`` deep-merged (dotted keys too), validated exactly like a file;
+    the source text recorded in the bag is the merged mapping as YAML."""
+    merged = merge_overrides(data, overrides or {})
+    return parse_scenario(merged, where=where, source_text=yaml.safe_dump(merged, sort_keys=False))
+
+
+def load_scenario(
+    path: str | Path, overrides: Mapping[str, Any] | None = None, overrides_from: str = "overrides"
+) -> Scenario:
     """Read and validate a scenario file; ``overrides`` win over the file's values, deep-merged
-    (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``)."""
+    (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``). A mistake
+    the overrides bring in names them (``scenario x.yaml with --set: field ...``), one of the file's the file."""
     path = Path(path)
     text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
-    if overrides:
-        if data is not None and not isinstance(data, Mapping):
-            raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
-        data = merge_overrides(data or {}, overrides)
-        text = yaml.safe_dump(data, sort_keys=False)
-    return parse_scenario(data, where=str(path), source_text=text)
+    if not overrides:
+        return parse_scenario(data, where=str(path), source_text=text)
+    if data is not None and not isinstance(data, Mapping):
+        raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
+    merged = merge_overrides(data or {}, overrides)
+    try:
+        return parse_scenario(merged, where=str(path), source_text=yaml.safe_dump(merged, sort_keys=False))
+    except ScenarioError as exc:
+        parse_scenario(data, where=str(path), source_text=text)  # the file's own mistake, if it has one
+        prefix = f"scenario {path}: "
+        raise ScenarioError(f"scenario {path} with {overrides_from}: {str(exc).removeprefix(prefix)}") from exc

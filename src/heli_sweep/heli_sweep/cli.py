@@ -1,16 +1,18 @@
 """``python -m heli_sweep``: run a sweep file, report a sweep directory.
 
     python -m heli_sweep run sweeps/paper_robustness.yaml [--out runs/sweep-paper_robustness]
-        [--backend batched|inprocess|graph] [--scheduler local|tcp://host:8786] [--jobs N] [--batch-size 250]
-        [--retry-failed] [--run-timeout S] [--env KEY=VALUE ...] [--worker-dir DIR] [--no-report] [--no-progress]
-        [--max-runs N] [--dry-run]
+        [--set KEY=VALUE ...] [--backend batched|inprocess|graph] [--scheduler local|tcp://host:8786] [--jobs N]
+        [--batch-size 250] [--retry-failed] [--run-timeout S] [--env KEY=VALUE ...] [--worker-dir DIR]
+        [--no-report] [--no-progress] [--max-runs N] [--dry-run]
     python -m heli_sweep report DIR [--out DIR/report]        (also: python -m heli_sweep sweep-report DIR)
 
 ``run`` validates the sweep file and every one of its runs before anything starts (a mistake is one line
 naming the file and the field, exit 3), writes the directory (runner module docstring), skips every run that
 already has a row (re-run the same command after Ctrl-C or a crash to resume; ``--retry-failed`` re-runs the
-failed ones), shows a progress bar (runs done, failed, ETA) and ends with the report. Exit code 0 when the
-sweep finished (failed runs are rows, not a failure of the sweep), 130 when interrupted, 3 for a bad file.
+failed ones), shows a progress bar (runs done, failed, ETA) and ends with the report. ``--set KEY=VALUE``
+overrides a field of the base scenario, under the file's ``set`` and axes (a field the sweep sets or sweeps
+keeps the sweep's values). Exit code 0 when the sweep finished (failed runs are rows, not a failure of the
+sweep), 130 when interrupted, 3 for a bad file.
 """
 
 from __future__ import annotations
@@ -33,11 +35,12 @@ def _env_pair(text: str) -> tuple[str, str]:
 
 
 def run_main(argv: Sequence[str] | None = None) -> int:
-    from heli_sim.scenario import ScenarioError
+    from heli_common.command_line import add_set_option, parse_args, prog
+    from heli_sim.scenario import ScenarioError, parse_set
     from heli_sweep.runner import DEFAULT_BATCH, SweepOptions, run_sweep
-    from heli_sweep.spec import BACKENDS, SweepError, expand, load_sweep
+    from heli_sweep.spec import BACKENDS, SweepError, expand, load_sweep, with_base_overrides
 
-    ap = argparse.ArgumentParser(prog="python -m heli_sweep run", description="Run a sweep file.")
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_sweep run"), description="Run a sweep file.")
     ap.add_argument("sweep", type=Path, help="sweep YAML file")
     ap.add_argument("--out", type=Path, help="sweep directory (default runs/sweep-<name>[-<backend>])")
     ap.add_argument("--backend", choices=BACKENDS, help="batched (default), inprocess or graph")
@@ -66,9 +69,10 @@ def run_main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--dry-run", action="store_true", help="validate and print the plan, run nothing")
-    args = ap.parse_args(argv)
+    add_set_option(ap, "the base scenario's")
+    args = parse_args(ap, argv)
     try:
-        spec = load_sweep(args.sweep)
+        spec = with_base_overrides(load_sweep(args.sweep), parse_set(args.set))
         backend = args.backend or spec.backend or "batched"
         if args.dry_run:
             points = expand(spec)

@@ -26,6 +26,7 @@ from typing import Any
 
 import yaml
 
+from heli_common.command_line import parse_args, prog
 from heli_sweep import stats
 from heli_sweep.table import ResultsTable
 
@@ -375,10 +376,10 @@ def write_report(directory: str | Path, out: Path | None = None) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m heli_sweep report", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_sweep report"), description=__doc__.split("\n\n")[0])
     ap.add_argument("directory", type=Path, help="a sweep directory (python -m heli_sweep run ... --out DIR)")
     ap.add_argument("--out", type=Path, help="report directory (default DIR/report)")
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     try:
         path = write_report(args.directory, args.out)
     except FileNotFoundError as exc:

@@ -454,11 +454,7 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise _fail(where, f"field 'base': cannot read scenario {path}: {exc.strerror or exc}") from exc
-        try:
-            base = load_yaml(text, str(path))
+            base = load_yaml(read_text(path, ScenarioError, "scenario"), str(path))
         except ScenarioError as exc:
             raise _fail(where, f"field 'base': {exc}") from exc
         base = _mapping(base, where, "base")
@@ -522,6 +518,26 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
     if total > MAX_POINTS:
         raise _fail(where, f"the sweep has {total} runs (more than {MAX_POINTS})")
     return spec
+
+
+def with_base_overrides(spec: SweepSpec, overrides: Mapping[str, Any], overrides_from: str = "--set") -> SweepSpec:
+    """The sweep with ``overrides`` (dotted keys, :func:`~heli_sim.scenario.merge_overrides`) merged into its base
+    scenario, under ``set`` and the axes; a field they break is named like a file's (``sweep x.yaml with
+    --set: field ...``). Where the base needs its axes to be complete, :func:`expand` checks every point."""
+    if not overrides:
+        return spec
+    new = copy.copy(spec)
+    new.base = merge_overrides(spec.base, overrides)
+    try:
+        parse_scenario(merge_overrides(new.base, new.set), where="resolved")
+    except ScenarioError as exc:
+        try:
+            parse_scenario(merge_overrides(spec.base, spec.set), where="resolved")
+        except ScenarioError:
+            return new
+        message = str(exc).removeprefix("scenario resolved: ")
+        raise SweepError(f"sweep {spec.where} with {overrides_from}: base scenario: {message}") from exc
+    return new
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
