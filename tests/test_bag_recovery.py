@@ -164,9 +164,15 @@ def test_complete_bag_reads_as_the_rosbags_writer_bag(tmp_path, typestore):
     old = write_bag(Writer(tmp_path / "old" / "bag", version=9, storage_plugin=StoragePlugin.MCAP), typestore, messages)
     new = write_bag(BagWriter(tmp_path / "new" / "bag"), typestore, messages)
 
-    assert (old / "metadata.yaml").read_text() == (new / "metadata.yaml").read_text()
+    # the same metadata, except the distribution: rosbag2 on Jazzy says jazzy, the rosbags writer rosbags
+    rosbags_text = (old / "metadata.yaml").read_text()
+    assert "  ros_distro: rosbags\n" in rosbags_text
+    assert (
+        rosbags_text.replace("  ros_distro: rosbags\n", "  ros_distro: jazzy\n") == (new / "metadata.yaml").read_text()
+    )
     assert sorted(p.name for p in new.iterdir()) == ["bag.mcap", "metadata.yaml"]
     meta = metadata(new)
+    assert meta["ros_distro"] == "jazzy"
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["relative_file_paths"] == ["bag.mcap"]
     assert meta["custom_data"] == {"heli_sil.scenario": SCENARIO}
     assert metadata_counts(new) == dict.fromkeys(TOPICS, 500)

@@ -36,7 +36,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 BAG_VERSION = 9
 STORAGE_IDENTIFIER = "mcap"
-ROS_DISTRO = "rosbags"  # what the rosbags writer put there; the analysis does not read it
+ROS_DISTRO = "jazzy"  # as rosbag2 on Jazzy writes it (the rosbags writer put "rosbags"); the analysis does not read it
 # 32 KiB bounds what a SIGKILL loses to well under 1 s of simulated time for Ts up to 10 ms. A step is 4-7
 # messages of 12-106 bytes of CDR + 31 bytes of MCAP record each: 401 B open loop (measurement, truth, clock,
 # command), 638 B closed loop (+ estimate, tracking), more with shadow estimators. So a chunk holds at most
