@@ -7,6 +7,7 @@
   <maintainer email="maintainers@heli-sil.org">heli-sil developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>heli_analysis</exec_depend>
+  <exec_depend>heli_common</exec_depend>
   <exec_depend>heli_bringup</exec_depend>
   <exec_depend>heli_estimator</exec_depend>
   <exec_depend>heli_sim</exec_depend>
