@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo compare study bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -22,8 +22,13 @@ test-core: setup
 test-fast: setup
 	@$(ENV) python -m pytest tests -m "not slow and not graph"
 
+# writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
 	@$(ENV) python bringup/demo.py
+
+# the README's results block and docs/results.json from a full demo: DEMO=runs/demo-<time> (default the newest)
+readme-results: setup
+	@$(ENV) python -m heli_analysis.readme_results $(or $(DEMO),$(lastword $(sort $(wildcard runs/demo-*))),runs/demo-none)
 
 # estimators x sensor/actuator conditions through the ROS graph -> runs/compare-<time>/report/compare.md;
 # COMPARE_ARGS passes options, e.g. COMPARE_ARGS="--out runs/compare-<time>" resumes that comparison

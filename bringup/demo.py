@@ -5,8 +5,9 @@ Runs disturbance cases 1–3 with the CNN scheme (feedforward-GPI fed by the CNN
 scheme of the paper's [15], and the truth oracle (upper bound), each 120 s in lockstep, recorded to MCAP
 bags; replays the case-2 and case-3 CNN bags into every estimator (CNN, MLP, DNN, reconstructor) to compare
 them on the same data; then writes report.md with Tables 2, 5–7 (ours beside the paper's), Figs. 5–10 and
-the paper's claims checked against our numbers. A full demo (all cases, the scenarios' duration) then
-publishes the report's numbers: ``docs/results.json`` and the README's results block rendered from them.
+the paper's claims checked against our numbers. It writes under ``runs/`` only (the numbers in
+``report/results.json``, what it ran in ``demo.json``); ``make readme-results`` publishes a full demo's numbers
+(all cases, the scenarios' duration) to ``docs/results.json`` and the README's results block.
 
     python bringup/demo.py [--out runs/demo-<time>] [--duration 120] [--cases 1 2 3] [--jobs 2]
                            [--layout composed]
@@ -28,23 +29,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = ROOT / "bringup" / "scenarios"
 TABLE2_SUMMARY = ROOT / "src" / "heli_estimator" / "models" / "train_summary.json"
-README = ROOT / "README.md"
-DOCS_RESULTS = ROOT / "docs" / "results.json"
 ALL_CASES = (1, 2, 3)
 SCHEMES = ("feedforward_cnn", "integral_reconstructor", "feedforward_truth")
 REPLAY_CASES = (2, 3)
 REPLAY_ESTIMATORS = ("cnn", "mlp", "dnn", "reconstructor")
-
-
-def publish_results(report_dir: Path) -> None:
-    """Copy the report's results.json to docs/ and rewrite the README block between its markers from it."""
-    from heli_analysis.readme_results import RESULTS_FILE, render_results_block, replace_results_block
-
-    text = (report_dir / RESULTS_FILE).read_text(encoding="utf-8")
-    DOCS_RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    DOCS_RESULTS.write_text(text, encoding="utf-8")
-    readme = README.read_text(encoding="utf-8")
-    README.write_text(replace_results_block(readme, render_results_block(json.loads(text))), encoding="utf-8")
 
 
 def scenario_run(name: str, overrides: dict, out: Path) -> object:
@@ -85,6 +73,7 @@ def run_all(jobs: list[tuple[str, object, tuple]], workers: int) -> list[tuple[s
 
 
 def main(argv: list[str] | None = None) -> int:
+    from heli_analysis.readme_results import DEMO_FILE, RESULTS_FILE
     from heli_analysis.report import ReportOptions, build_report
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -115,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     options = ReportOptions(table2_summary=TABLE2_SUMMARY, replay_bag_dirs=tuple(replays))
     report = build_report([bags[n] for n in names], args.out / "report", options)
     full = args.duration is None and set(args.cases) == set(ALL_CASES)
-    if full:
-        publish_results(report.markdown_path.parent)
+    ran = {"full": full, "cases": sorted(args.cases), "duration_s": args.duration, "layout": args.layout}
+    (args.out / DEMO_FILE).write_text(json.dumps(ran, indent=2) + "\n", encoding="utf-8")
     wall = time.monotonic() - t0
 
     print("\n=== heli-sil demo ===")
@@ -125,9 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<40s} {r.n_steps:>7d} {r.wall_s:>8.1f} {r.real_time_factor:>12.1f}")
     print(f"report: {report.markdown_path}")
     print(
-        f"results: {DOCS_RESULTS} and the README results block"
+        f"results: {report.markdown_path.parent / RESULTS_FILE}; `make readme-results DEMO={args.out}` publishes them"
         if full
-        else "results: not published (a partial demo: --duration or --cases given)"
+        else f"results: {report.markdown_path.parent / RESULTS_FILE} (a partial demo: --duration or --cases given)"
     )
     print(f"demo wall time: {wall:.1f} s")
     return 0

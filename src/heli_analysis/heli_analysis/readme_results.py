@@ -3,10 +3,11 @@ its Markdown (the table of Tables 5–7 numbers per case and the bullet points b
 
 :func:`results_numbers` collects the numbers from the report's metrics; :func:`render_results_block` turns
 them into the block; :func:`replace_results_block` puts a block between the README's markers. ``make demo``
-copies the report's ``results.json`` to ``docs/results.json`` and rewrites the README block
-(``bringup/demo.py``); a test checks that the committed README block is the one rendered from
-``docs/results.json``. The paper's values come from :mod:`heli_common.paper_tables`; every verdict is the one
-of the report's claims (:mod:`heli_analysis.paper`).
+writes under ``runs/`` only; ``make readme-results`` (``python -m heli_analysis.readme_results DEMO_DIR``,
+:func:`publish`) copies a full demo's ``report/results.json`` to ``docs/results.json`` and rewrites the README
+block from it; a test checks that the committed README block is the one rendered from ``docs/results.json``.
+The paper's values come from :mod:`heli_common.paper_tables`; every verdict is the one of the report's claims
+(:mod:`heli_analysis.paper`).
 
 Rounding: "at most N % above" is rounded up; "up to N % higher" is rounded to the nearest percent. "Dominated
 by the initial transient": more than half of a group's whole-run IAE, in every case and axis, accumulates
@@ -15,9 +16,13 @@ before the tracking window.
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import sys
 import textwrap
 from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,11 +40,13 @@ from heli_analysis.run_metrics import (
     mean_cells,
 )
 from heli_analysis.runs import run_group
+from heli_common.command_line import parse_args, prog
 from heli_common.paper_tables import PAPER_CONVERGENCE_S, PAPER_TABLE2, PAPER_TABLES
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord
 
 RESULTS_FILE = "results.json"
+DEMO_FILE = "demo.json"  # what a demo ran (bringup/demo.py): {"full": bool, "cases": [...], "duration_s": ...}
 BEGIN_MARKER = "<!-- results:begin -->"
 END_MARKER = "<!-- results:end -->"
 CLOSE_TO_ORACLE = 0.10  # "stays close to the truth oracle": whole-run IAE at most 10 % above the oracle's
@@ -462,3 +469,43 @@ def replace_results_block(readme: str, block: str) -> str:
     """``readme`` with the text between its markers replaced by ``block``."""
     start, end = readme.index(BEGIN_MARKER), readme.index(END_MARKER)
     return readme[: start + len(BEGIN_MARKER)] + "\n" + block + readme[end:]
+
+
+def publish(report_dir: Path, readme_path: Path, results_path: Path) -> None:
+    """Copy ``report_dir/results.json`` to ``results_path`` and rewrite the block of ``readme_path`` from it."""
+    text = (report_dir / RESULTS_FILE).read_text(encoding="utf-8")
+    block = render_results_block(json.loads(text))
+    readme = readme_path.read_text(encoding="utf-8")
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    results_path.write_text(text, encoding="utf-8")
+    readme_path.write_text(replace_results_block(readme, block), encoding="utf-8")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``make readme-results``: publish a full demo's numbers (the README block and docs/results.json)."""
+    ap = argparse.ArgumentParser(
+        prog=prog("python -m heli_analysis.readme_results"),
+        description="Rewrite the README's results block and docs/results.json from a full `make demo` run.",
+    )
+    ap.add_argument("demo", type=Path, help="a demo directory (runs/demo-<time>, holding report/results.json)")
+    ap.add_argument("--readme", type=Path, default=Path("README.md"), help="the README to rewrite")
+    ap.add_argument("--json", type=Path, default=Path("docs") / RESULTS_FILE, help="where results.json goes")
+    ap.add_argument("--partial", action="store_true", help="accept a partial demo (--duration / --cases given)")
+    args = parse_args(ap, argv)
+    report = args.demo / "report"
+    try:
+        ran = json.loads((args.demo / DEMO_FILE).read_text(encoding="utf-8"))
+        (report / RESULTS_FILE).stat()
+    except (OSError, ValueError) as exc:
+        print(f"error: {args.demo} is not a finished demo run ({exc.__class__.__name__}: {exc})", file=sys.stderr)
+        return 3
+    if not ran.get("full") and not args.partial:
+        print(f"error: {args.demo} is a partial demo ({ran}); publish a full one, or give --partial", file=sys.stderr)
+        return 3
+    publish(report, args.readme, args.json)
+    print(f"published {report / RESULTS_FILE} to {args.json} and the results block of {args.readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -317,10 +317,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             why = machine_differences(path, Path(args.dir_b) / path.name)
             if why:
                 other_machines.setdefault("; ".join(why), []).append(path.name)
-    for why, files in other_machines.items():
+    for reason, files in other_machines.items():
         print(
             f"note: {len(files)} checkpoint(s) ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}) were "
-            f"trained on machines whose fingerprints differ ({why}): bitwise equality is expected only on the same "
+            f"trained on machines whose fingerprints differ ({reason}): bitwise equality is expected only on the same "
             "fingerprint; elsewhere a retraining agrees within the tolerance of "
             "docs/decisions.md#training-reproducibility"
         )
