@@ -199,3 +199,14 @@ def test_completion_of_verbs_and_options(tmp_path):
 )
 def test_every_verb_completes_its_options_and_runs_nothing(tmp_path, verb):
     assert "--help" in completions(f"heli-sil {verb} --", tmp_path)
+
+
+def test_a_sweep_or_base_that_is_not_utf8_is_one_line(tmp_path):
+    sweep = tmp_path / "s.yaml"
+    sweep.write_bytes("name: café\n".encode("latin-1"))
+    assert "not UTF-8" in one_error_line(heli_sil("sweep", "run", str(sweep), "--dry-run"))
+    base = tmp_path / "base.yaml"
+    base.write_bytes("name: café\n".encode("latin-1"))
+    sweep.write_text(f"name: s\nbase: {base}\n", encoding="utf-8")
+    line = one_error_line(heli_sil("sweep", "run", str(sweep), "--dry-run"))
+    assert "field 'base'" in line and "not UTF-8" in line, line

@@ -454,7 +454,13 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         try:
-            base = load_yaml(read_text(path, ScenarioError, "scenario"), str(path))
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise _fail(where, f"field 'base': cannot read scenario {path}: {exc.strerror or exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise _fail(where, f"field 'base': scenario {path} is not UTF-8 text (byte {exc.start})") from exc
+        try:
+            base = load_yaml(text, str(path))
         except ScenarioError as exc:
             raise _fail(where, f"field 'base': {exc}") from exc
         base = _mapping(base, where, "base")
