@@ -16,6 +16,7 @@ import heli_sil
 from heli_analysis.run_metrics import compute_run_metrics
 from heli_analysis.runs import load_run
 from heli_common.record import read_scenario
+from heli_sweep.table import ResultsTable
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "examples" / "bringup_script.py"
@@ -122,3 +123,21 @@ def test_the_example_script_runs_three_schemes_and_compares_them_from_the_bags(t
         assert printed[label][1] == pytest.approx(metrics.whole["psi"].iae_rad_s, abs=6e-5)
     figure = out / "tracking_errors.png"
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 10_000
+
+
+def test_run_sweep_with_base_overrides_runs_and_resumes(tmp_path):
+    sweep = tmp_path / "tiny.yaml"
+    base = ROOT / "bringup" / "scenarios" / "case2_feedforward_truth.yaml"
+    sweep.write_text(
+        f"name: tiny\nbase: {base}\nset: {{duration_s: 2.0}}\ngrid:\n  plant.disturbance_case: [1, 3]\nrepeats: 1\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "out"
+    first = heli_sil.run_sweep(sweep, out, backend="batched", jobs=1, report=False, overrides={"plant.theta0_rad": 0.9})
+    assert (first.planned, first.ran, first.failed) == (2, 2, 0)
+    rows = ResultsTable(out).rows()
+    assert sorted(r["case"] for r in rows) == [1, 3] and all(r["status"] == "ok" for r in rows)
+    again = heli_sil.run_sweep(sweep, out, backend="batched", jobs=1, report=False, overrides={"plant.theta0_rad": 0.9})
+    assert (again.ran, again.skipped) == (0, 2)  # resumable: the finished runs are kept
+    with pytest.raises(heli_sil.SweepError, match="with overrides: base scenario: unknown field 'plant.nope'"):
+        heli_sil.run_sweep(sweep, tmp_path / "bad", overrides={"plant.nope": 1})
