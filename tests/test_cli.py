@@ -61,6 +61,12 @@ def test_run_set_reaches_the_scenario_and_print_scenario_shows_it():
     assert again.config.plant.config.sensors.preset == "realistic"
 
 
+def test_set_into_an_estimator_written_by_name_keeps_the_name():
+    """case2_feedforward_cnn says `estimator: cnn`; a dotted option under it keeps the estimator."""
+    s = load_scenario(CASE2, parse_set(["estimator.options.backend=torch"]))
+    assert s.estimator is not None and s.estimator.name == "cnn" and s.estimator.options["backend"] == "torch"
+
+
 @pytest.mark.parametrize(
     "pair, needle",
     [

@@ -449,16 +449,22 @@ def load_yaml(text: str, where: str) -> Any:
 
 def merge_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
     """``data`` with ``overrides`` deep-merged: nested mappings merge key by key, and a dotted key
-    (``"plant.b_theta_nms_rad"``) sets one nested field; anything else replaces the value."""
+    (``"plant.b_theta_nms_rad"``) sets one nested field; anything else replaces the value. An estimator
+    written by name (``estimator: cnn``) is its mapping ``{name: cnn}`` here, so that ``estimator.options.x``
+    keeps the name."""
     out = copy.deepcopy(dict(data))
     for key, value in overrides.items():
         path = str(key).split(".")
         node = out
         for part in path[:-1]:
+            if part == "estimator" and isinstance(node.get(part), str):
+                node[part] = {"name": node[part]}
             if not isinstance(node.get(part), dict):
                 node[part] = {}
             node = node[part]
         leaf = path[-1]
+        if leaf == "estimator" and isinstance(value, Mapping) and isinstance(node.get(leaf), str):
+            node[leaf] = {"name": node[leaf]}
         if isinstance(value, Mapping) and isinstance(node.get(leaf), dict):
             node[leaf] = merge_overrides(node[leaf], value)
         else:
