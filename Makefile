@@ -22,6 +22,12 @@ test-core: setup
 test-fast: setup
 	@$(ENV) python -m pytest tests -m "not slow and not graph"
 
+# the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
+# core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
+LOAD_LIMIT_S ?= 3600
+test-loaded: setup
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+
 # writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
 	@$(ENV) python bringup/demo.py
@@ -39,9 +45,11 @@ compare: setup
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
+# speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
-		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
+		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_bringup.bench_stops --trials 4
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

@@ -9,8 +9,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from heli_common.command_line import parse_args, prog
-
-NS_PER_S = 1_000_000_000
+from heli_common.timing import NS_PER_S
 
 
 def info_text(bag_dir: Path) -> str:

@@ -314,9 +314,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     other_machines: dict[str, list[str]] = {}
     for path in sorted(Path(args.dir_a).glob(f"*{CHECKPOINT_SUFFIX}")):
         if (Path(args.dir_b) / path.name).is_file():
-            why = machine_differences(path, Path(args.dir_b) / path.name)
-            if why:
-                other_machines.setdefault("; ".join(why), []).append(path.name)
+            differences = machine_differences(path, Path(args.dir_b) / path.name)
+            if differences:
+                other_machines.setdefault("; ".join(differences), []).append(path.name)
     for reason, files in other_machines.items():
         print(
             f"note: {len(files)} checkpoint(s) ({', '.join(files[:3])}{', ...' if len(files) > 3 else ''}) were "
