@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from graph_util import assert_readable, max_abs_diff, run, scenario
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_common.faults import FAULTS_ENV
 from heli_sim.scenario_run import run_inprocess
 
 pytestmark = pytest.mark.graph
@@ -56,8 +57,9 @@ def _failed(result, *needles: str) -> None:
         assert needle in result.failure, result.failure
 
 
-def test_hung_commander_makes_the_plant_time_out(tmp_path):
-    s = scenario(OPENLOOP, duration_s=30.0, scripted={"stop_at_step": 500}, timeouts={"command_s": 1.0})
+def test_hung_commander_makes_the_plant_time_out(tmp_path, monkeypatch):
+    monkeypatch.setenv(FAULTS_ENV, "scripted_commander.stop_at_step=500")
+    s = scenario(OPENLOOP, duration_s=30.0, timeouts={"command_s": 1.0})
     result = run(s, tmp_path)
     _failed(result, "process 'plant' exited with code 1", "timed out", topics.COMMAND, "step 500")
     counts = assert_readable(result.bag_path)
@@ -85,8 +87,9 @@ def test_killed_commander_stops_the_run_and_is_named(tmp_path):
     assert_readable(result.bag_path)
 
 
-def test_nan_command_is_rejected_and_stops_the_run(tmp_path):
-    s = scenario(OPENLOOP, duration_s=30.0, scripted={"fail_at_step": 200})
+def test_nan_command_is_rejected_and_stops_the_run(tmp_path, monkeypatch):
+    monkeypatch.setenv(FAULTS_ENV, "scripted_commander.nan_at_step=200")
+    s = scenario(OPENLOOP, duration_s=30.0)
     result = run(s, tmp_path)
     _failed(result, "plant", "non-finite PWM")
     counts = assert_readable(result.bag_path)

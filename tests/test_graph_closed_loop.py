@@ -18,6 +18,7 @@ from heli_bringup.scenario import estimator_choice
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_common.faults import FAULTS_ENV
 from heli_sim.scenario_run import run_inprocess
 
 pytestmark = pytest.mark.graph
@@ -86,10 +87,10 @@ def test_graph_equals_inprocess_with_sensor_and_actuator_models(tmp_path):
     assert 0.0 < float(np.max(np.abs(measured[1:] - true[1:]))) < 0.05
 
 
-def test_invalid_estimate_stops_the_run_with_a_clear_error(tmp_path):
+def test_invalid_estimate_stops_the_run_with_a_clear_error(tmp_path, monkeypatch):
     s = scenario("case1_feedforward_truth", duration_s=20.0)
     plan = scenario_plan(s, tmp_path / "run" / "bag")
-    next(n for n in plan.nodes if n.name == "estimator").params["fault_nan_at_step"] = 300
+    monkeypatch.setenv(FAULTS_ENV, "estimator.nan_at_step=300")
     result = Runner(plan, tmp_path / "run", echo=False).run()
     assert result.exit_code != 0
     assert "controller" in result.failure and "invalid estimate" in result.failure, result.failure

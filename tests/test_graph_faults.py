@@ -20,6 +20,7 @@ from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
 from heli_common.execution import PARENT_PID_ENV
+from heli_common.faults import FAULTS_ENV
 
 pytestmark = pytest.mark.graph
 SCENARIO = "case2_feedforward_cnn"
@@ -108,11 +109,11 @@ def expected_counts(node: str, k: int) -> dict[str, int]:
 
 
 @pytest.mark.parametrize("node", ["plant", "estimator", "controller"])
-def test_sigkill_of_a_loop_node(tmp_path, node):
+def test_sigkill_of_a_loop_node(tmp_path, monkeypatch, node):
     kill_step = random.Random(f"fault-{node}").randrange(200, 1500)
     s = scenario(SCENARIO, duration_s=DURATION_S)
     plan = scenario_plan(s, tmp_path / "run" / "bag")
-    next(n for n in plan.nodes if n.name == node).params["fault_kill_at_step"] = kill_step
+    monkeypatch.setenv(FAULTS_ENV, f"{node}.kill_at_step={kill_step}")
     runner = Runner(plan, tmp_path / "run", echo=False)
     result = runner.run()
     assert result.exit_code == 1, result.summary()

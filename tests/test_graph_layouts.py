@@ -12,6 +12,7 @@ from heli_bringup.graph import scenario_plan
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_common.faults import FAULTS_ENV
 
 pytestmark = pytest.mark.graph
 RECEIVE_TIME = "log_time_ns"  # the only field that may differ: when the recorder received the message
@@ -39,10 +40,10 @@ def test_composed_and_separate_layouts_give_equal_bags(tmp_path):
         assert steps == 800 and 0.0 < seconds < result.wall_s
 
 
-def test_a_fault_in_the_composed_layout_names_the_node(tmp_path):
+def test_a_fault_in_the_composed_layout_names_the_node(tmp_path, monkeypatch):
     s = scenario("case1_feedforward_truth", duration_s=10.0, layout="composed")
     plan = scenario_plan(s, tmp_path / "run" / "bag")
-    next(n for n in plan.nodes if n.name == "estimator").params["fault_nan_at_step"] = 300
+    monkeypatch.setenv(FAULTS_ENV, "estimator.nan_at_step=300")
     result = Runner(plan, tmp_path / "run", echo=False).run()
     assert result.exit_code == 1, result.summary()
     assert "node 'controller' (composed layout)" in result.failure, result.failure

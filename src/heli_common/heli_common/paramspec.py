@@ -54,17 +54,6 @@ def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> 
     return value
 
 
-def fault_kill_spec() -> ParamSpec:
-    """Fault injection for tests: the node SIGKILLs itself when it reaches this step (-1: never)."""
-    return ParamSpec(
-        "fault_kill_at_step",
-        -1,
-        "fault injection for tests: SIGKILL this process on reaching this step, before publishing it (-1: never)",
-        -1,
-        10_000_000,
-    )
-
-
 def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamSpec]:
     return [
         ParamSpec(

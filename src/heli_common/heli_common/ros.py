@@ -27,6 +27,8 @@ from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
 from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
+from heli_common.faults import InjectedFaults, injected_faults
+from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
 
@@ -225,11 +227,13 @@ def make_executor(kind: str = "events") -> Executor:
     raise ValueError(f"executor must be one of {EXECUTOR_CHOICES}, got {kind!r}")
 
 
-def kill_self_at(step: int, kill_at_step: int) -> None:
-    """Fault injection: SIGKILL this process when ``step`` reaches ``kill_at_step`` (a real SIGKILL, so
-    nothing is flushed or acknowledged — exactly like ``kill -9`` from outside, but at a chosen step)."""
-    if 0 <= kill_at_step == step:
-        os.kill(os.getpid(), signal.SIGKILL)
+def node_faults(node: Node) -> InjectedFaults:
+    """The test-only faults the harness asked this node to inject (:mod:`heli_common.faults`; none in a real
+    run). A malformed ``HELI_SIL_TEST_FAULTS`` stops the node at start-up with one line."""
+    try:
+        return injected_faults(node.get_name())
+    except ValueError as exc:
+        raise RunFault(str(exc)) from None
 
 
 class FinishableNode(Node):

@@ -14,7 +14,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.params import HeliParams
-from heli_common.paramspec import ParamSpec, fault_kill_spec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -27,6 +27,7 @@ from heli_common.ros import (
     exit_process,
     kill_self_at,
     measurement_from_msg,
+    node_faults,
     run_node,
 )
 from heli_common.signals import Command, Tracking
@@ -49,7 +50,6 @@ CONTROLLER_PARAMS = (
             0,
             64,
         ),
-        fault_kill_spec(),
     ]
     + min_subscriber_specs(("command", "tracking"))
 )
@@ -67,6 +67,7 @@ class ControllerNode(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("controller", **node_kwargs)
         self.p = declare_parameters(self, CONTROLLER_PARAMS)
+        self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.config = controller_config(self.p)
         self.core = Controller(self.config, HeliParams())
         self.source = self.config.scheme
@@ -119,7 +120,7 @@ class ControllerNode(FinishableNode):
                     f"buffered measurements (oldest step {min(self._measurements)})",
                 )
             return
-        kill_self_at(step, self.p["fault_kill_at_step"])
+        kill_self_at(step, self.faults.kill_at_step)
         m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
         est_msg = self._estimates.pop(step, None)
         est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])

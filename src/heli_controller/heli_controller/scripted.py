@@ -16,16 +16,6 @@ SOURCE = "scripted"
 COMMANDER_PARAMS = [
     ParamSpec("ts_s", DEFAULT_TS_S, "control sample period Ts [s]", 1e-4, 1.0),
     ParamSpec("theta_bias_rad", DEFAULT_THETA_BIAS_RAD, "pitch angle whose hover PWM biases U_theta [rad]", -1.5, 1.5),
-    ParamSpec(
-        "fail_at_step", -1, "fault injection for tests: publish a NaN command at this step (-1: never)", -1, 10_000_000
-    ),
-    ParamSpec(
-        "stop_at_step",
-        -1,
-        "fault injection for tests: stop answering from this step on, like a hung node (-1: never)",
-        -1,
-        10_000_000,
-    ),
 ] + min_subscriber_specs(("command",))
 
 

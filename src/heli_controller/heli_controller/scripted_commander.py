@@ -18,6 +18,7 @@ from heli_common.ros import (
     declare_parameters,
     exit_process,
     measurement_from_msg,
+    node_faults,
     run_node,
 )
 from heli_common.signals import Command
@@ -28,6 +29,7 @@ class ScriptedCommander(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("scripted_commander", **node_kwargs)
         self.p = declare_parameters(self, COMMANDER_PARAMS)
+        self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.profile = make_profile(self.p)
         self.params = HeliParams()
         from heli_msgs.msg import Command as CommandMsg
@@ -42,13 +44,13 @@ class ScriptedCommander(FinishableNode):
 
     def _on_measurement(self, msg: Any) -> None:
         m = measurement_from_msg(msg, self.p["ts_s"])
-        if 0 <= self.p["stop_at_step"] <= m.step:
-            if m.step == self.p["stop_at_step"]:
+        if 0 <= self.faults.stop_at_step <= m.step:
+            if m.step == self.faults.stop_at_step:
                 self.get_logger().warning(f"fault injection: no longer answering from step {m.step}")
             return
         cmd = scripted_command(self.profile, self.params, m.step, m.t_s)
         out = self._out.fill(cmd)
-        if m.step == self.p["fail_at_step"]:
+        if m.step == self.faults.nan_at_step:
             out.u_theta_pwm = float("nan")
             self.get_logger().warning(f"fault injection: NaN command at step {m.step}")
         self.pub_command.publish(out)

@@ -14,7 +14,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.params import HeliParams
-from heli_common.paramspec import ParamSpec, fault_kill_spec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -27,6 +27,7 @@ from heli_common.ros import (
     exit_process,
     kill_self_at,
     measurement_from_msg,
+    node_faults,
     run_node,
     truth_from_msg,
 )
@@ -48,14 +49,6 @@ ESTIMATOR_PARAMS = [
     ParamSpec(
         "max_pending_steps", 1000, "measurements / truths buffered while waiting for their pair [samples]", 1, 1_000_000
     ),
-    ParamSpec(
-        "fault_nan_at_step",
-        -1,
-        "fault injection for tests: publish a NaN estimate at this step (-1: never)",
-        -1,
-        10_000_000,
-    ),
-    fault_kill_spec(),
 ] + min_subscriber_specs(("estimate",))
 
 
@@ -63,6 +56,7 @@ class EstimatorNode(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("estimator", **node_kwargs)
         self.p = declare_parameters(self, ESTIMATOR_PARAMS)
+        self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         name = self.p["estimator"]
         try:
             entry = estimator_entry(name)
@@ -125,7 +119,7 @@ class EstimatorNode(FinishableNode):
     def _estimate(self, measurement: Any, truth: Any) -> None:
         if self.exit_code is not None:
             return
-        kill_self_at(measurement.step, self.p["fault_kill_at_step"])
+        kill_self_at(measurement.step, self.faults.kill_at_step)
         try:
             estimate = self.core.update(measurement, truth)
             estimate.check_finite()
@@ -133,7 +127,7 @@ class EstimatorNode(FinishableNode):
             self.finish(EXIT_RUNTIME_FAULT, f"estimator {self.core.name!r} at step {measurement.step}: {exc}")
             return
         msg = self._out.fill(estimate)
-        if measurement.step == self.p["fault_nan_at_step"]:
+        if measurement.step == self.faults.nan_at_step:
             self.get_logger().warning(f"fault injection: NaN estimate at step {measurement.step}")
             msg.theta_dot_rad_s = float("nan")
         self.pub_estimate.publish(msg)

@@ -10,7 +10,7 @@ from typing import Any
 
 from heli_common.execution import MODES
 from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams
-from heli_common.paramspec import ParameterValidationError, ParamSpec, fault_kill_spec, min_subscriber_specs
+from heli_common.paramspec import ParameterValidationError, ParamSpec, min_subscriber_specs
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_from_parameters, sensor_from_parameters
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_TS_S
 from heli_plant.core import PlantConfig, PlantSimulator, Saturation, make_disturbance
@@ -106,8 +106,9 @@ PLANT_PARAMS = (
         ParamSpec(
             "autostart",
             True,
-            "start stepping as soon as this node's publishers are matched (false: wait "
-            "for the ~/start service, as the bringup does)",
+            "start stepping as soon as each publisher has its min_subscribers.* matched (by default one "
+            "reader of /heli/measurement, e.g. ros2 topic echo; false: wait for the ~/start service, as the "
+            "bringup does)",
         ),
         ParamSpec(
             "disturbance_case",
@@ -131,11 +132,13 @@ PLANT_PARAMS = (
         ),
         ParamSpec("b_psi_nms_rad", HeliParams.b_psi_nms_rad, "true yaw viscous friction B_psi [N*m*s/rad]", 0.0, 100.0),
         ParamSpec("sensor_seed", 0, "seed of the sensor model's bias and noise draws", 0, 2**31 - 1),
-        fault_kill_spec(),
     ]
     + SENSOR_PARAMS
     + ACTUATOR_PARAMS
-    + min_subscriber_specs(("measurement", "truth", "clock"))
+    # Started by hand (autostart), the plant waits for a reader of what it measures only, as a ROS user expects
+    # (`ros2 topic echo /heli/measurement` is enough); the bringup sets all three from the graph it starts.
+    + min_subscriber_specs(("measurement",))
+    + min_subscriber_specs(("truth", "clock"), default=0)
 )
 
 

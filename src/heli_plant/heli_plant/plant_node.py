@@ -34,6 +34,7 @@ from heli_common.ros import (
     declare_parameters,
     exit_process,
     kill_self_at,
+    node_faults,
     run_node,
     set_stamp,
 )
@@ -45,6 +46,7 @@ class PlantNode(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("plant", **node_kwargs)
         self.p = declare_parameters(self, PLANT_PARAMS)
+        self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.sim = PlantSetup.from_parameters(self.p).simulator()
         self.n_steps = self.p["n_steps"]
         self.lockstep = self.p["mode"] == "lockstep"
@@ -117,7 +119,7 @@ class PlantNode(FinishableNode):
 
     # --------------------------------------------------------------------------------- stepping
     def _publish_sample(self) -> None:
-        kill_self_at(self.sim.step, self.p["fault_kill_at_step"])
+        kill_self_at(self.sim.step, self.faults.kill_at_step)
         self.pub_measurement.publish(self._out_measurement.fill(self.sim.measurement()))
         self.pub_truth.publish(self._out_truth.fill(self.sim.truth()))
         set_stamp(self._out_clock.clock, self.sim.t_s)
