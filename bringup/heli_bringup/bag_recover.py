@@ -17,6 +17,12 @@ counts and times; without one, from the MCAP channels and schemas.
 Safe to repeat and safe on a complete bag: the new MCAP is written as ``<name>.mcap.recovering`` and renamed
 into place only when finished; the original is kept as ``<name>.mcap.truncated``; a run on a complete bag (or
 a second run) changes nothing.
+
+**In place** (:func:`recover_in_place`, ``--in-place``; chosen by itself when the bag's filesystem has no room
+for a copy, e.g. a full disk): the MCAP is cut after its last valid record and finished there — the rosbag2
+metadata record, data end and a footer without summary section (valid MCAP: readers scan the data section,
+as rosbags and the mcap library do) — and metadata.yaml is rewritten with the counts. Nothing is copied, so
+it needs a few KiB; a later copying recovery (on a disk with room) adds the indexes and summary.
 """
 
 from __future__ import annotations
@@ -29,16 +35,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.data_stream import RecordBuilder
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from heli_bringup.bag_writer import (
     DEFAULT_CHUNK_SIZE,
+    MCAP_METADATA_KEY,
     MCAP_METADATA_NAME,
     PROVISIONAL_KEY,
+    RESERVE_NAME,
     McapStorage,
     bag_information,
     dump_yaml,
+    free_bytes,
     is_provisional,
     load_yaml,
     topic_metadata,
@@ -53,6 +63,8 @@ EXIT_NOTHING_RECOVERABLE = 1
 STATUS_COMPLETE = "complete"  # nothing to do
 STATUS_RECOVERED = "recovered"  # MCAP rebuilt from a truncated one (+ metadata.yaml)
 STATUS_METADATA = "metadata_rewritten"  # MCAP was complete, only metadata.yaml was provisional/wrong
+STATUS_IN_PLACE = "finished_in_place"  # MCAP cut after its last valid record and given a footer (no copy)
+COPY_MARGIN_BYTES = 1 << 20  # a copying recovery needs the MCAP's size plus this much free space
 
 
 class BagRecoveryError(RuntimeError):
@@ -93,6 +105,11 @@ class RecoveryResult:
         line = f"recovered {self.messages} messages (per topic {self.per_topic()}) from {self.bag_dir}"
         if self.status == STATUS_METADATA:
             return line + "; the MCAP was complete, metadata.yaml rewritten"
+        if self.status == STATUS_IN_PLACE:
+            return line + (
+                f"; finished in place after {self.chunks_recovered} complete chunks, {self.bytes_dropped} bytes"
+                f" of a partial record cut ({self.stop_reason}); no summary (readers scan the file)"
+            )
         line += (
             f"; {self.chunks_recovered} complete chunks kept, {self.bytes_dropped} bytes of a partial record"
             f" dropped ({self.stop_reason})"
@@ -149,7 +166,12 @@ def complete_counts(mcap_path: Path) -> dict[str, int] | None:
             summary = make_reader(f).get_summary()
     except Exception:  # noqa: BLE001 - any failure means "not complete"
         return None
-    if summary is None or summary.statistics is None:
+    if summary is None:  # a footer without summary section (finished in place): count by reading it
+        scan = _scan(mcap_path, _Rewriter(None))
+        if not scan.complete:
+            return None
+        return {ch.topic: scan.counts.get(cid, 0) for cid, ch in scan.channels.items()}
+    if summary.statistics is None:
         return None
     counts = summary.statistics.channel_message_counts
     return {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
@@ -370,15 +392,20 @@ def _result(
     return result
 
 
-def recover_bag(bag_dir: str | os.PathLike, chunk_size: int = DEFAULT_CHUNK_SIZE) -> RecoveryResult:
+def recover_bag(
+    bag_dir: str | os.PathLike, chunk_size: int = DEFAULT_CHUNK_SIZE, in_place: bool | None = None
+) -> RecoveryResult:
     """Make ``bag_dir`` a complete, readable rosbag2 bag from whatever its recorder left.
 
-    Returns what was done (``status``: complete / recovered / metadata_rewritten) with the message count per
-    topic of the resulting bag. Raises :class:`BagRecoveryError` when no message is recoverable (no MCAP, cut
-    inside the header or the first chunk) — then the directory is left as it was."""
+    Returns what was done (``status``: complete / recovered / metadata_rewritten / finished_in_place) with the
+    message count per topic of the resulting bag. Raises :class:`BagRecoveryError` when no message is
+    recoverable (no MCAP, cut inside the header or the first chunk) — then the directory is left as it was.
+    ``in_place``: True finishes the MCAP where it is (:func:`recover_in_place`), False always copies, None
+    (default) copies when the filesystem has room for the copy and finishes in place otherwise."""
     bag_dir = Path(bag_dir)
     if not bag_dir.is_dir():
         raise BagRecoveryError(f"nothing recoverable: {bag_dir} is not a directory")
+    (bag_dir / RESERVE_NAME).unlink(missing_ok=True)  # a killed recorder's reserved space
     previous = _load_information(bag_dir)
     name = _mcap_name(bag_dir, previous)
     mcap_path = bag_dir / name
@@ -409,6 +436,10 @@ def recover_bag(bag_dir: str | os.PathLike, chunk_size: int = DEFAULT_CHUNK_SIZE
         source = truncated  # an earlier recovery stopped between its two renames
     else:
         raise BagRecoveryError(f"nothing recoverable in {bag_dir}: {name} does not exist")
+    if in_place is None:
+        in_place = source == mcap_path and free_bytes(bag_dir) < source.stat().st_size + COPY_MARGIN_BYTES
+    if in_place and source == mcap_path:
+        return recover_in_place(bag_dir)
 
     recovering.unlink(missing_ok=True)
     storage = McapStorage(recovering, chunk_size=chunk_size, flush_period_s=float("inf"))
@@ -436,17 +467,68 @@ def recover_bag(bag_dir: str | os.PathLike, chunk_size: int = DEFAULT_CHUNK_SIZE
     return _result(bag_dir, STATUS_RECOVERED, info, scan, mcap_path, truncated)
 
 
+def recover_in_place(bag_dir: str | os.PathLike) -> RecoveryResult:
+    """Finish a truncated MCAP where it lies, without a copy (a full disk): cut it after its last valid record,
+    append the rosbag2 metadata record, data end, a footer without summary and the magic, and write the final
+    metadata.yaml. A few KiB of free space suffice. Raises :class:`BagRecoveryError` when it holds no message."""
+    bag_dir = Path(bag_dir)
+    previous = _load_information(bag_dir)
+    name = _mcap_name(bag_dir, previous)
+    mcap_path = bag_dir / name
+    if not mcap_path.exists():
+        raise BagRecoveryError(f"nothing recoverable in {bag_dir}: {name} does not exist")
+    (bag_dir / RESERVE_NAME).unlink(missing_ok=True)
+    scan = _scan(mcap_path, _Rewriter(None))
+    if scan.complete:
+        raise BagRecoveryError(f"{mcap_path} is complete already; nothing to finish in place")
+    if sum(scan.counts.values()) == 0:
+        why = scan.stop_reason or "the file holds no message"
+        raise BagRecoveryError(
+            f"nothing recoverable in {bag_dir}: no complete chunk in {name} ({scan.size} bytes; {why})"
+        )
+    info = _recovered_information(name, scan, previous)
+    tail = RecordBuilder()
+    Metadata(name=MCAP_METADATA_NAME, metadata={MCAP_METADATA_KEY: dump_yaml(info).strip()}).write(tail)
+    DataEnd(data_section_crc=0).write(tail)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(tail)
+    data = tail.end() + MCAP_MAGIC
+    fd = os.open(mcap_path, os.O_WRONLY)
+    try:
+        os.ftruncate(fd, scan.good_end)
+        os.lseek(fd, scan.good_end, os.SEEK_SET)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+    finally:
+        os.close(fd)
+    write_metadata_file(bag_dir, info)
+    return _result(bag_dir, STATUS_IN_PLACE, info, scan, mcap_path, None)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m heli_bringup.bag_recover",
         description="Rebuild a complete rosbag2 (MCAP) bag whose recorder died.",
     )
     parser.add_argument("bag_dir", nargs="+", type=Path, help="rosbag2 directory (holds metadata.yaml and .mcap)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--in-place",
+        dest="in_place",
+        action="store_true",
+        default=None,
+        help="finish the MCAP where it is, without a copy (default: only when the disk has no room for one)",
+    )
+    mode.add_argument("--copy", dest="in_place", action="store_false", help="always rebuild a full copy")
+    parser.set_defaults(in_place=None)
     args = parser.parse_args(argv)
     code = 0
     for bag_dir in args.bag_dir:
         try:
-            print(recover_bag(bag_dir).describe(), flush=True)
+            print(recover_bag(bag_dir, in_place=args.in_place).describe(), flush=True)
+        except OSError as exc:
+            print(f"bag_recover: {bag_dir}: {exc}", file=sys.stderr, flush=True)
+            code = EXIT_NOTHING_RECOVERABLE
         except BagRecoveryError as exc:
             print(f"bag_recover: {exc}", file=sys.stderr, flush=True)
             code = EXIT_NOTHING_RECOVERABLE

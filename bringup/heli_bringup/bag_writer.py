@@ -18,12 +18,22 @@ readable. This writer uses the ``mcap`` library's :class:`mcap.writer.Writer` wi
   counts 0, ``custom_data`` marked with :data:`PROVISIONAL_KEY`), so a killed recorder leaves a directory
   that :mod:`heli_bringup.bag_recover` recognises and rebuilds into a complete bag.
 
-So a SIGKILL loses at most the open chunk: ``min(chunk_size, flush_period_s of traffic)``.
+So a SIGKILL loses at most the open chunk: ``min(chunk_size, max_pending_messages, flush_period_s of
+traffic)``.
+
+A full disk loses nothing that reached it and leaves a readable bag: :meth:`BagWriter.open` reserves
+``reserve_bytes`` (a file in the bag directory, :data:`RESERVE_NAME`) that is released before the summary is
+written at :meth:`BagWriter.close` and when a write fails with ``ENOSPC``. Then the MCAP is finished in place
+(:func:`heli_bringup.bag_recover.recover_in_place`: cut after the last complete record, data end and footer
+appended, final metadata.yaml with what is on disk; no copy, so no extra space) and :class:`DiskFullError`
+tells the caller what was kept.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -46,6 +56,14 @@ ROS_DISTRO = "rosbags"  # what the rosbags writer put there; the analysis does n
 DEFAULT_CHUNK_SIZE = 32 * 1024
 # ... and the open chunk goes to disk after at most 0.5 s of wall time (real-time runs, pauses, slow runs).
 DEFAULT_FLUSH_PERIOD_S = 0.5
+# ... and holds at most this many messages (0: no count bound): the count bound in steps, whatever the
+# message sizes (the recorder sets it from its topics, see heli_bringup.recorder).
+DEFAULT_MAX_PENDING_MESSAGES = 0
+# Room kept on the bag's filesystem for the end of the bag (last chunk, summary, metadata.yaml, the nodes'
+# last log lines) when the disk fills: a summary is ~40 B per chunk and channel plus the schemas; metadata.yaml
+# holds the scenario text (a few KiB).
+DEFAULT_RESERVE_BYTES = 256 * 1024
+RESERVE_NAME = ".heli-sil-reserve"
 PROVISIONAL_KEY = "heli_sil.bag_state"
 PROVISIONAL_VALUE = "recording; if the recorder died, run: python -m heli_bringup.bag_recover <bag dir>"
 MCAP_METADATA_NAME = "rosbag2"
@@ -57,6 +75,50 @@ _MAX_TIME = 2**63 - 1
 
 class BagWriterError(RuntimeError):
     """The bag cannot be written (exists already, not open, unknown connection, ...)."""
+
+
+class DiskFullError(BagWriterError):
+    """A write failed with ENOSPC; the bag was finished in place with what reached the disk.
+
+    ``messages_by_topic``: what the bag holds now (readable as it stands); ``free_bytes``: free space on the
+    bag's filesystem after the bag was finished."""
+
+    def __init__(self, bag_dir: Path, free_bytes: int, messages_by_topic: dict[str, int], detail: str = ""):
+        self.bag_dir, self.free_bytes, self.messages_by_topic = bag_dir, free_bytes, messages_by_topic
+        kept = sum(messages_by_topic.values())
+        super().__init__(
+            f"disk full: {bag_dir} ({free_bytes} bytes free); the bag holds the {kept} messages that reached "
+            f"the disk and is readable as it stands" + (f" ({detail})" if detail else "")
+        )
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
+def free_bytes(path: Path) -> int:
+    """Free space for this user on the filesystem holding ``path`` (its nearest existing ancestor)."""
+    path = Path(path).absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def reserve_space(path: Path, size: int) -> None:
+    """Create ``path`` holding ``size`` bytes of the filesystem (fallocate; zeros where unsupported)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        try:
+            os.posix_fallocate(fd, 0, size)
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise
+            block = bytes(min(size, 1 << 16))
+            left = size
+            while left > 0:
+                left -= os.write(fd, block[: min(left, len(block))])
+    finally:
+        os.close(fd)
 
 
 # ------------------------------------------------------------------------------------------ metadata
@@ -199,13 +261,18 @@ class McapStorage:
     data end, summary (schemas, channels, statistics, chunk/metadata indexes, summary offsets), footer."""
 
     def __init__(
-        self, path: Path, chunk_size: int = DEFAULT_CHUNK_SIZE, flush_period_s: float = DEFAULT_FLUSH_PERIOD_S
+        self,
+        path: Path,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+        max_pending_messages: int = DEFAULT_MAX_PENDING_MESSAGES,
     ):
         if chunk_size <= 0:
             raise BagWriterError(f"chunk_size must be positive, got {chunk_size}")
         self.path = path
         self.chunk_size = chunk_size
         self.flush_period_s = flush_period_s
+        self.max_pending_messages = max_pending_messages if max_pending_messages > 0 else 2**62
         self._file = _KernelFile(path)
         self._writer = Writer(
             cast(IO[Any], self._file), chunk_size=chunk_size, compression=CompressionType.NONE, enable_crcs=True
@@ -255,7 +322,7 @@ class McapStorage:
         if self._pending == 0:
             self._pending_since = now
         self._pending += 1
-        if now - self._pending_since >= self.flush_period_s:
+        if self._pending >= self.max_pending_messages or now - self._pending_since >= self.flush_period_s:
             self.flush()
 
     def _chunk_written(self) -> None:
@@ -303,6 +370,14 @@ class McapStorage:
         self.finished = True
         self._file.close()
 
+    def abort_at_last_chunk(self) -> None:
+        """After a failed write: cut the file after the last chunk written whole (what a failed write left
+        beyond it is a partial record), then close it without summary."""
+        self.finished = True
+        if self._file.fd >= 0:
+            os.ftruncate(self._file.fd, self._written_pos)
+        self._file.close()
+
 
 # ------------------------------------------------------------------------------------------ the bag
 class BagWriter:
@@ -317,12 +392,17 @@ class BagWriter:
         *,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         flush_period_s: float = DEFAULT_FLUSH_PERIOD_S,
+        max_pending_messages: int = DEFAULT_MAX_PENDING_MESSAGES,
+        reserve_bytes: int = 0,
     ):
         self.path = Path(path)
         if self.path.exists():
             raise BagWriterError(f"{self.path} exists already, not overwriting")
         self.chunk_size = chunk_size
         self.flush_period_s = flush_period_s
+        self.max_pending_messages = max_pending_messages
+        self.reserve_bytes = reserve_bytes
+        self.disk_full: DiskFullError | None = None
         self.file_name = f"{self.path.name}.mcap"
         self.custom_data: dict[str, str] = {}
         self.connections: list[BagConnection] = []
@@ -347,12 +427,17 @@ class BagWriter:
             raise BagWriterError(f"{self.path} exists already, not overwriting") from None
         # Created under a temporary name and renamed once its header is written: whenever metadata.yaml
         # exists, the .mcap it names starts with a valid magic and header.
+        if self.reserve_bytes > 0:
+            reserve_space(self.path / RESERVE_NAME, self.reserve_bytes)
         tmp = self.path / f"{self.file_name}.starting"
-        storage = McapStorage(tmp, self.chunk_size, self.flush_period_s)
+        storage = McapStorage(tmp, self.chunk_size, self.flush_period_s, self.max_pending_messages)
         os.replace(tmp, self.path / self.file_name)
         storage.path = self.path / self.file_name
         self.storage = storage
         self._write_provisional_metadata()
+
+    def release_reserve(self) -> None:
+        (self.path / RESERVE_NAME).unlink(missing_ok=True)
 
     def add_connection(
         self,
@@ -400,7 +485,12 @@ class BagWriter:
         counts = self.counts
         if connection.id not in counts:
             raise BagWriterError(f"tried to write to unknown connection {connection!r}")
-        storage.write(connection.id, timestamp, data)
+        try:
+            storage.write(connection.id, timestamp, data)
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise self._finish_after_disk_full() from None
+            raise
         counts[connection.id] += 1
         if timestamp < self.min_timestamp:
             self.min_timestamp = timestamp
@@ -409,10 +499,20 @@ class BagWriter:
 
     def flush(self) -> bool:
         """Hand the open chunk to the kernel now (the recorder's wall timer calls this)."""
-        return self.storage.flush() if self.storage is not None else False
+        try:
+            return self.storage.flush() if self.storage is not None else False
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise self._finish_after_disk_full() from None
+            raise
 
     def flush_if_due(self) -> bool:
-        return self.storage.flush_if_due() if self.storage is not None else False
+        try:
+            return self.storage.flush_if_due() if self.storage is not None else False
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise self._finish_after_disk_full() from None
+            raise
 
     @property
     def pending_messages(self) -> int:
@@ -430,18 +530,45 @@ class BagWriter:
 
     def close(self) -> None:
         """Last chunk, MCAP summary and footer, then the final metadata.yaml (atomically replacing the
-        provisional one)."""
+        provisional one). The reserved space is released first; if the disk is full even so, the bag is
+        finished in place (:class:`DiskFullError`)."""
         storage = self._storage()
         info = self.information()
-        storage.finish(dump_yaml(info).strip())
-        self.storage = None
-        write_metadata_file(self.path, info)
+        self.release_reserve()
+        try:
+            storage.finish(dump_yaml(info).strip())
+            self.storage = None
+            write_metadata_file(self.path, info)
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise self._finish_after_disk_full() from None
+            raise
+
+    def _finish_after_disk_full(self) -> DiskFullError:
+        """ENOSPC: cut the MCAP after its last whole chunk, release the reserve, finish the bag in place (no
+        copy: nothing more than a footer and metadata.yaml is written) and describe it."""
+        from heli_bringup.bag_recover import BagRecoveryError, recover_in_place
+
+        if self.disk_full is not None:
+            return self.disk_full
+        storage, self.storage = self.storage, None
+        if storage is not None:
+            storage.abort_at_last_chunk()
+        self.release_reserve()
+        try:
+            result = recover_in_place(self.path)
+            kept, detail = result.messages_by_topic, ""
+        except (BagRecoveryError, OSError) as exc:  # no whole chunk yet, or not even room for the footer
+            kept, detail = {c.topic: 0 for c in self.connections}, f"not finished: {exc}"
+        self.disk_full = DiskFullError(self.path, free_bytes(self.path), kept, detail)
+        return self.disk_full
 
     def abort(self) -> None:
         """Stop without summary or final metadata (the provisional metadata stays: recoverable)."""
         storage, self.storage = self.storage, None
         if storage is not None:
             storage.abort()
+        self.release_reserve()
 
     def __enter__(self) -> BagWriter:
         self.open()

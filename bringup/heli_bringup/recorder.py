@@ -10,6 +10,10 @@
   Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
 * With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages.
   On Ctrl-C/SIGINT (the bringup's stop) or a fault it closes the bag, so what was written stays readable.
+* A full disk (ENOSPC): the bag is finished in place with everything that reached the disk (space reserved
+  at start, ``reserve_bytes``, is released for its end; :mod:`heli_bringup.bag_writer`) and the recorder
+  stops the run with exit code :data:`~heli_common.ros.EXIT_DISK_FULL` and one line naming the directory and
+  the free space.
 """
 
 from __future__ import annotations
@@ -20,9 +24,17 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 
-from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagConnection, BagWriter
+from heli_bringup.bag_writer import (
+    DEFAULT_CHUNK_SIZE,
+    DEFAULT_FLUSH_PERIOD_S,
+    DEFAULT_RESERVE_BYTES,
+    BagConnection,
+    BagWriter,
+    DiskFullError,
+)
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
+    EXIT_DISK_FULL,
     EXIT_OK,
     STEP_DATA_QOS,
     FinishableNode,
@@ -39,6 +51,9 @@ DRAIN_QUIET_S = 0.25
 DRAIN_MAX_S = 20.0
 DRAIN_SLICE_S = 0.05
 CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
+# The open chunk's count bound, in steps (x the number of topics = messages): a SIGKILL loses at most this
+# many steps of the open chunk whatever the message sizes; 25 steps = 0.25 s simulated at Ts = 10 ms.
+DEFAULT_MAX_PENDING_STEPS = 25
 
 RECORDER_PARAMS = [
     ParamSpec("bag_path", "", "rosbag2 directory to create (must not exist)"),
@@ -61,6 +76,20 @@ RECORDER_PARAMS = [
         "wall time [s] after which the open chunk goes to disk even if it is not full",
         0.01,
         60.0,
+    ),
+    ParamSpec(
+        "max_pending_steps",
+        DEFAULT_MAX_PENDING_STEPS,
+        "the open chunk goes to disk once it holds this many steps (messages / topics; 0: no count bound)",
+        0,
+        1_000_000,
+    ),
+    ParamSpec(
+        "reserve_bytes",
+        DEFAULT_RESERVE_BYTES,
+        "space [bytes] reserved at start for the bag's end, released when it closes or the disk is full",
+        0,
+        1 << 30,
     ),
 ]
 
@@ -86,8 +115,17 @@ class Recorder(FinishableNode):
         if bag.exists():
             raise ParameterValidationError(f"parameter 'bag_path': {bag} exists already; bags are never overwritten")
         typestore = heli_typestore()
-        self.writer = BagWriter(bag, chunk_size=self.p["chunk_size_bytes"], flush_period_s=self.p["flush_period_s"])
-        self.writer.open()
+        self.writer = BagWriter(
+            bag,
+            chunk_size=self.p["chunk_size_bytes"],
+            flush_period_s=self.p["flush_period_s"],
+            max_pending_messages=self.p["max_pending_steps"] * len(topics),
+            reserve_bytes=self.p["reserve_bytes"],
+        )
+        try:
+            self.writer.open()
+        except OSError as exc:
+            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}") from None
         if self.p["scenario_yaml"]:
             self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
         self._closed = False
@@ -118,9 +156,14 @@ class Recorder(FinishableNode):
 
         def on_message(raw: bytes) -> None:
             if self._closed:
-                self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
+                if self.writer.disk_full is None:
+                    self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
                 return
-            writer.write(conn, time.time_ns(), raw)
+            try:
+                writer.write(conn, time.time_ns(), raw)
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
+                return
             counts[topic] += 1
             if self.expected and counts[topic] == self.expected and all(c >= self.expected for c in counts.values()):
                 self.close_bag()
@@ -147,7 +190,17 @@ class Recorder(FinishableNode):
             # is written now, at most one flush period late, instead of waiting for the drain at the stop.
             self.take_pending()
         if not self._closed:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
+
+    def _on_disk_full(self, exc: DiskFullError) -> None:
+        """ENOSPC: the writer finished the bag in place; stop recording and stop the run (one line)."""
+        self._closed = True
+        for topic, kept in exc.messages_by_topic.items():
+            self.counts[topic] = kept
+        self.finish(EXIT_DISK_FULL, str(exc))
 
     def _on_progress(self) -> None:
         self.get_logger().info("recorded: " + ", ".join(f"{t}={c}" for t, c in self.counts.items()))
@@ -155,7 +208,10 @@ class Recorder(FinishableNode):
     def close_bag(self) -> None:
         if not self._closed:
             self._closed = True
-            self.writer.close()
+            try:
+                self.writer.close()
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
 
     def destroy_node(self) -> None:
         self.close_bag()

@@ -3,7 +3,10 @@
     python -m heli_bringup.run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --out runs/x
 
 Exit code 0 when the run completed and the bag holds exactly N messages per per-step topic; non-zero
-otherwise, with the cause printed.
+otherwise, with the cause printed: 1 a run failure, 3 a bad scenario or run directory, 130 Ctrl-C, and
+4 (``EXIT_DISK_FULL``) a full disk — before the start (the free space of ``--out``'s filesystem is below the
+estimated size of the bag; ``--no-space-check`` skips the check) or during the run (the bag holds what
+reached the disk and is readable as it stands). Each failure is one line on stderr.
 """
 
 from __future__ import annotations
@@ -13,8 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from heli_bringup.graph import scenario_plan
 from heli_bringup.scenario import ScenarioError, load_scenario
-from heli_bringup.supervisor import EXIT_SETUP_FAILED, default_run_dir, run_scenario
+from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
 from heli_common.execution import LAYOUTS, MODES
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -41,6 +45,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
+    ap.add_argument(
+        "--no-space-check",
+        action="store_true",
+        help="start even if the free space of the run directory's filesystem is below the bag's estimated size",
+    )
     return ap.parse_args(argv)
 
 
@@ -72,8 +81,16 @@ def main(argv: list[str] | None = None) -> int:
     if run_dir.exists():
         print(f"error: run directory {run_dir} exists already", file=sys.stderr)
         return EXIT_SETUP_FAILED
+    if not args.no_space_check:
+        problem = space_problem(scenario_plan(scenario, run_dir / "bag"), run_dir)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return EXIT_DISK_FULL
     result = run_scenario(scenario, run_dir, domain_id=args.domain_id)
-    print(result.summary(), flush=True)
+    if result.exit_code == EXIT_DISK_FULL:
+        print(f"error: {result.failure}", file=sys.stderr, flush=True)
+    else:
+        print(result.summary(), flush=True)
     return result.exit_code
 
 

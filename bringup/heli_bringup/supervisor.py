@@ -9,6 +9,10 @@ wait until the graph is connected, start the plant, supervise, stop everything c
 * Supervision: any process exiting before the run is complete stops the run; the bringup names it, shows
   its last log lines and exits non-zero. Stopping sends SIGINT to the loop nodes first and to the recorder
   last, so the bag is always closed and readable. Ctrl-C does the same.
+* A full disk: before the start, the free space of the run directory is compared with an estimate of the
+  bag (:func:`space_problem`); too little, and the run does not start. ENOSPC during the run: the recorder
+  finishes the bag in place and exits with :data:`EXIT_DISK_FULL`; the run stops with that exit code and
+  one line (:class:`DiskFull`: directory, free space, last step recorded).
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess,
 from heli_bringup.scenario import Scenario
 from heli_common import topics
 from heli_common.execution import PARENT_PID_ENV
+from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a full disk (run.py)
 
 STOP_GRACE_S = 10.0
 READY_POLL_S = 0.05
@@ -42,6 +47,12 @@ START_CALL_RETRY_S = 1.0  # a ~/start call unanswered this long is made again (u
 EXIT_RUN_FAILED = 1
 EXIT_INTERRUPTED = 130
 EXIT_SETUP_FAILED = 3
+# Bytes of a recorded message beyond its CDR payload: the MCAP message record (opcode, length, channel,
+# sequence, log and publish time: 31 B) and its message index entry (16 B); plus a margin per message for
+# strings (source, estimator names).
+MCAP_PER_MESSAGE_BYTES = 31 + 16 + 8
+SPACE_MARGIN = 1.05  # on the estimate: chunk headers, metadata, logs
+SPACE_FIXED_BYTES = 1024 * 1024  # metadata.yaml, params, logs, the recorder's reserve (256 KiB)
 
 
 @dataclass
@@ -99,6 +110,41 @@ def write_params_file(path: Path, node: NodeProcess) -> None:
 # ---------------------------------------------------------------------------------------- the runner
 class RunFailed(RuntimeError):
     """The run failed; the message names the cause."""
+
+
+class DiskFull(RunFailed):
+    """The recorder's disk filled during the run (exit code :data:`EXIT_DISK_FULL`); the bag holds what
+    reached the disk and is readable as it stands."""
+
+
+def message_bytes(msgtype: str) -> int:
+    """CDR size of a default message of ``msgtype`` ('heli_msgs/msg/Measurement'); strings empty."""
+    import importlib
+
+    from rclpy.serialization import serialize_message
+
+    pkg, kind, name = msgtype.split("/")
+    return len(serialize_message(getattr(importlib.import_module(f"{pkg}.{kind}"), name)()))
+
+
+def estimate_bag_bytes(plan: RunPlan) -> int:
+    """The run's bag and its directory, estimated: N steps x one message per recorded topic."""
+    per_step = sum(message_bytes(t) + MCAP_PER_MESSAGE_BYTES for t in plan.recorded.values())
+    return int(plan.n_steps * per_step * SPACE_MARGIN) + SPACE_FIXED_BYTES
+
+
+def space_problem(plan: RunPlan, run_dir: Path) -> str:
+    """One line when the filesystem of ``run_dir`` has less free space than the run's bag needs, else ''."""
+    from heli_bringup.bag_writer import free_bytes
+
+    need, free = estimate_bag_bytes(plan), free_bytes(run_dir)
+    if free >= need:
+        return ""
+    return (
+        f"not enough space for the run: {run_dir} has {free / 2**20:.1f} MiB free, its bag needs about "
+        f"{need / 2**20:.1f} MiB ({plan.n_steps} steps x {len(plan.recorded)} topics); free some space, choose "
+        f"another --out, or pass --no-space-check"
+    )
 
 
 class Runner:
@@ -195,6 +241,8 @@ class Runner:
         code = n.proc.returncode
         how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
         who = f"process '{n.name}'"
+        if code == EXIT_DISK_FULL and RECORDER in n.hosts:
+            return DiskFull(f"{n.name} exited with code {code} (disk full)")
         if n.name == COMPOSED:  # one process for every node: the status file names the node that failed
             status = read_status(self._status_path)
             who = f"node '{status['node']}' (composed layout)" if status.get("node") else "the composed process"
@@ -344,6 +392,8 @@ class Runner:
         self.processes = self._plan_processes()
         expected = dict.fromkeys(recorded, self.plan.n_steps)
         lease = DomainLease(self.preferred_domain)
+        if lease.note:
+            self.log(lease.note)
         env = dds_environment(
             dict(
                 os.environ,
@@ -370,6 +420,9 @@ class Runner:
             self._supervise(t_start + run_limit if run_limit > 0 else None)
             wall_s = time.monotonic() - t_start
             completed = True
+        except DiskFull as exc:
+            exit_code, failure = EXIT_DISK_FULL, str(exc)
+            wall_s = time.monotonic() - t_start
         except RunFailed as exc:
             exit_code, failure = EXIT_RUN_FAILED, str(exc)
             wall_s = time.monotonic() - t_start
@@ -380,7 +433,7 @@ class Runner:
             self.log("interrupted; stopping all nodes, closing the bag")
         finally:
             t_stop = time.monotonic()
-            self._stop_all(at_once=completed or exit_code == EXIT_RUN_FAILED)
+            self._stop_all(at_once=completed or exit_code in (EXIT_RUN_FAILED, EXIT_DISK_FULL))
             stop_s = time.monotonic() - t_stop
             lease.release()
             for k, v in saved_env.items():
@@ -388,10 +441,15 @@ class Runner:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
-        notes = self._recover_bag_if_recorder_died()
+        notes = [] if exit_code == EXIT_DISK_FULL else self._recover_bag_if_recorder_died()
         if (self.bag_path / "metadata.yaml").exists():
-            (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
+            try:
+                (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
+            except OSError as exc:  # a full disk: the scenario is in metadata.yaml's custom_data too
+                notes.append(f"bag/scenario.yaml not written: {exc.strerror}")
         counts = bag_message_counts(self.bag_path)
+        if exit_code == EXIT_DISK_FULL:
+            failure = self._disk_full_line(counts.get(self.plan.step_topic, 0))
         if exit_code == 0 and counts != expected:
             exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.plan.n_steps} per topic"
         if topics.TIMING in self.plan.recorded and counts.get(topics.TIMING):
@@ -412,6 +470,15 @@ class Runner:
             notes=notes,
         )
 
+    def _disk_full_line(self, steps_recorded: int) -> str:
+        from heli_bringup.bag_writer import free_bytes
+
+        last = f"last step recorded {steps_recorded - 1}" if steps_recorded else "no step recorded"
+        return (
+            f"disk full: {self.run_dir} ({free_bytes(self.run_dir)} bytes free); the run stopped, {last} of "
+            f"{self.plan.n_steps}; the bag is readable as it stands"
+        )
+
     def _recover_bag_if_recorder_died(self) -> list[str]:
         """The recorder died (SIGKILL, crash, killed after the stop grace): rebuild a complete bag from what
         reached disk (everything but the chunk in memory, see heli_bringup.bag_recover) and say so."""
@@ -425,8 +492,8 @@ class Runner:
         code = recorder.proc.returncode
         how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
         try:
-            recovery = recover_bag(self.bag_path)
-        except BagRecoveryError as exc:
+            recovery = recover_bag(self.bag_path)  # in place when the disk has no room for a copy
+        except (BagRecoveryError, OSError) as exc:
             self.log(f"recorder died ({how}); bag not recoverable: {exc}")
             return [f"recorder died ({how}); bag not recoverable: {exc}"]
         if not recovery.changed:

@@ -49,6 +49,7 @@ CLOCK_QOS = STEP_DATA_QOS
 EXIT_OK = 0
 EXIT_RUNTIME_FAULT = 1
 EXIT_BAD_PARAMETER = 2
+EXIT_DISK_FULL = 4  # the recorder's disk is full: the bag holds what reached it (readable); the run stops
 ACK_TIMEOUT_S = 2.0
 INTERRUPT_ACK_BUDGET_S = 0.25  # total, over every publisher, when told to stop (live readers ack within ms)
 TEARDOWN_DEADLINE_S = 2.0  # destroying the node and shutting rclpy down; past it the process exits
