@@ -23,6 +23,7 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 
 from heli_bringup.bag_recover import (
     STATUS_COMPLETE,
+    STATUS_IN_PLACE,
     STATUS_METADATA,
     STATUS_RECOVERED,
     BagRecoveryError,
@@ -380,3 +381,22 @@ def test_command_line(reference, tmp_path, capsys):
     )
     assert proc.returncode == 1 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and "nothing recoverable" in proc.stderr
+
+
+def test_recovery_in_place_needs_no_copy(reference, tmp_path):
+    """What a full disk needs: the MCAP cut after its last valid record and finished where it lies (a footer,
+    no summary), nothing copied; readers scan it; a second recovery finds it complete."""
+    messages, layout = reference["messages"], reference["layout"]
+    cuts = [layout[1][1], layout[3][1] + 1, layout[5][0] + 10, reference["size"] - 30]
+    for cut in cuts:
+        bag = killed_copy(reference, tmp_path / f"inplace{cut}" / "bag", cut)
+        n_expected = expected_prefix(reference, cut)
+        result = recover_bag(bag, in_place=True)
+        assert result.status == STATUS_IN_PLACE, cut
+        assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"], cut  # no copy kept
+        assert (bag / "bag.mcap").stat().st_size <= cut + 16 * 1024  # grew by its footer and metadata record
+        assert bag_messages(bag, deserialize=True) == messages[:n_expected], cut
+        assert metadata_counts(bag) == result.messages_by_topic and not is_provisional(metadata(bag))
+        assert result.messages == n_expected and "finished in place" in result.describe()
+        again = recover_bag(bag)
+        assert again.status == STATUS_COMPLETE and again.messages_by_topic == result.messages_by_topic
