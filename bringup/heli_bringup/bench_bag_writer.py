@@ -3,7 +3,8 @@
 ``python -m heli_bringup.bench_bag_writer [--messages 100000] [--repeat 3]`` writes the same messages (real
 heli_msgs CDR bytes on the four per-step topics of an open-loop run, wall-clock log times) into fresh bags in
 one process and prints messages/s (best of ``--repeat``, open + writes + close) and the bytes per step, from
-which the chunk size's loss bound follows.
+which the chunk size's loss bound follows; and the cost of the open chunk's count bound (the recorder's
+``max_pending_steps``: a chunk goes to disk every N steps whatever its size). Part of ``make bench``.
 """
 
 from __future__ import annotations
@@ -13,10 +14,12 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, BagWriter
+from heli_bringup.recorder import DEFAULT_MAX_PENDING_STEPS
 from heli_common import topics
 from heli_common.bags import heli_typestore
 
@@ -52,7 +55,9 @@ def _write(writer: Any, typestore: Any, messages: list[tuple[str, bytes]], custo
     return time.perf_counter() - t0
 
 
-def bench(n_messages: int, repeat: int, chunk_sizes: list[int]) -> list[tuple[str, float, int]]:
+def bench(
+    n_messages: int, repeat: int, chunk_sizes: list[int], pending_steps: Sequence[int] = ()
+) -> list[tuple[str, float, int]]:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     typestore = heli_typestore()
@@ -73,6 +78,14 @@ def bench(n_messages: int, repeat: int, chunk_sizes: list[int]) -> list[tuple[st
                     lambda p, size=size: BagWriter(p, chunk_size=size),
                 )
             )
+        for steps in pending_steps:
+            default = " (the recorder's default)" if steps == DEFAULT_MAX_PENDING_STEPS else ""
+            makers.append(
+                (
+                    f"BagWriter, {DEFAULT_CHUNK_SIZE // 1024} KiB chunks, at most {steps} steps open{default}",
+                    lambda p, steps=steps: BagWriter(p, max_pending_messages=steps * len(PER_STEP)),
+                )
+            )
         for i, (label, make) in enumerate(makers):
             best = float("inf")
             for r in range(repeat):
@@ -90,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--messages", type=int, default=100_000)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--chunk-kib", type=int, nargs="*", default=[32, 64, 1024])
+    parser.add_argument("--pending-steps", type=int, nargs="*", default=[DEFAULT_MAX_PENDING_STEPS, 10])
     args = parser.parse_args(argv)
     typestore = heli_typestore()
     step = step_messages(typestore, 1)
@@ -104,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         f"default chunk {DEFAULT_CHUNK_SIZE // 1024} KiB = {steps:.0f} steps of these four topics "
         f"= {steps * 1e-3:.3f} s simulated at Ts = 1 ms, {steps * 1e-2:.2f} s at Ts = 10 ms"
     )
-    for label, rate, size in bench(args.messages, args.repeat, [k * 1024 for k in args.chunk_kib]):
+    results = bench(args.messages, args.repeat, [k * 1024 for k in args.chunk_kib], args.pending_steps)
+    for label, rate, size in results:
         print(f"  {label:<60s} {rate:>10,.0f} messages/s   ({size / 1e6:.2f} MB)")
     return 0
 

@@ -5,8 +5,10 @@ to stop, messages lost, processes left behind. The figures of the robustness cla
     python -m heli_bringup.fault_trials [--trials 5] [--duration 20] [--seed 1]
 
 Messages lost: for a loop node, steps missing from a topic that was ahead of the killed node (the bag must
-hold every step up to the kill: 0 expected); for the recorder, the steps the plant had reached minus the
-steps recovered from the bag (at most one unflushed chunk expected).
+hold every step up to the kill: 0 expected); for the recorder, the steps the plant had published when the
+recorder was killed (seen by a subscriber of /heli/measurement, like ``ros2 topic echo``) minus the steps
+recovered from the bag: what the recorder held in memory (its open chunk and what its readers had not yet
+dispatched). The recorder is killed when the plant reaches a random step of the run (10-90 %).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ class TrialRow(TypedDict):
     lost_steps: int
     orphans: int
     recovered: str
+    slowest: str  # the process that took longest to exit after its SIGINT, and its stop trace
 
 
 def run_children(parent_pid: int) -> list[int]:
@@ -57,6 +60,50 @@ def run_children(parent_pid: int) -> list[int]:
     return found
 
 
+class StepProbe:
+    """Subscribes to /heli/measurement in a run's domain (like ``ros2 topic echo``) in a thread; keeps the
+    latest step seen."""
+
+    def __init__(self, domain_id: int):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from heli_common import topics
+        from heli_common.ros import STEP_DATA_QOS
+        from heli_msgs.msg import Measurement
+
+        self.latest = -1
+        self.reached = threading.Event()
+        self.target = 2**62
+        self._context = Context()
+        rclpy.init(context=self._context, domain_id=domain_id)
+        self._node = rclpy.create_node("fault_probe", context=self._context)
+        self._node.create_subscription(Measurement, topics.MEASUREMENT, self._on_measurement, STEP_DATA_QOS)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _on_measurement(self, msg) -> None:  # noqa: ANN001 - an rclpy callback
+        self.latest = max(self.latest, msg.step)
+        if self.latest >= self.target:
+            self.reached.set()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
+
+
 def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
     from heli_bringup.graph import scenario_plan
     from heli_bringup.scenario import load_scenario, shipped_scenario
@@ -69,13 +116,19 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
     runner = Runner(scenario_plan(s, run_dir / "bag"), run_dir, echo=False)
     killed: list[int] = []
     started = threading.Event()
+    # the recorder: killed when the plant reaches a random step (delay_s in KILL_WINDOW_S mapped to 10-90 %)
+    frac = 0.1 + 0.8 * (delay_s - KILL_WINDOW_S[0]) / (KILL_WINDOW_S[1] - KILL_WINDOW_S[0])
+    kill_step = int(frac * s.n_steps)
+    probe: list[StepProbe] = []
+    at_kill: list[int] = []
 
     def killer() -> None:
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and not (run_dir / "logs" / "plant.log").exists():
-            time.sleep(0.05)  # a fault injector waiting for its moment, not synchronisation of the run
         started.wait(timeout=120.0)
-        time.sleep(delay_s)
+        if target == "recorder":
+            probe[0].reached.wait(timeout=300.0)
+            at_kill.append(probe[0].latest)
+        else:
+            time.sleep(delay_s)  # the fault's moment
         for proc in runner.processes:
             if proc.name == target and proc.proc is not None and proc.proc.poll() is None:
                 os.kill(proc.proc.pid, signal.SIGKILL)
@@ -84,6 +137,9 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
     original = runner._wait_ready_and_start
 
     def ready_then_signal(deadline: float) -> None:
+        if target == "recorder":
+            probe.append(StepProbe(int(os.environ["ROS_DOMAIN_ID"])))  # the run's domain, set by run()
+            probe[0].target = kill_step
         original(deadline)
         started.set()
 
@@ -91,14 +147,17 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
     runner._wait_ready_and_start = ready_then_signal  # type: ignore[method-assign]
     thread = threading.Thread(target=killer, daemon=True)
     thread.start()
-    result = runner.run()
-    thread.join(timeout=5)
+    try:
+        result = runner.run()
+    finally:
+        thread.join(timeout=5)
+        for p in probe:
+            p.close()
     data = read_bag(result.bag_path) if (result.bag_path / "metadata.yaml").exists() else {}
     lost = 0
     if target == "recorder":
-        reached = max((n for n in (len(data.get(t, {}).get("step", [])) for t in (topics.MEASUREMENT,))), default=0)
-        plant_log = (run_dir / "logs" / "plant.log").read_text(errors="replace") if (run_dir / "logs").exists() else ""
-        lost = -1 if not plant_log else max(0, _plant_last_step(plant_log) + 1 - reached)
+        recovered = len(data.get(topics.MEASUREMENT, {}).get("step", []))
+        lost = at_kill[0] + 1 - recovered if at_kill else -1
     else:
         for cols in data.values():
             if "step" in cols:
@@ -113,15 +172,21 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
         "lost_steps": lost,
         "orphans": len(run_children(os.getpid())),
         "recovered": "; ".join(result.notes),
+        "slowest": slowest_stop(runner, run_dir),
     }
 
 
-def _plant_last_step(log: str) -> int:
-    """The step the plant had reached when the run stopped (its log names it on every stop)."""
-    import re
-
-    found = [int(m) for m in re.findall(r"stopped at step (\d+)", log)]
-    return max(found) if found else -1
+def slowest_stop(runner: object, run_dir: Path) -> str:
+    """'<process> <s> (<its stop trace>)': the process that took longest to exit after its SIGINT."""
+    times: dict[str, float] = getattr(runner, "stop_times", {})
+    if not times:
+        return ""
+    name = max(times, key=times.__getitem__)
+    log = run_dir / "logs" / f"{name}.log"
+    trace = [
+        ln.split("stop trace: ", 1)[1] for ln in log.read_text(errors="replace").splitlines() if "stop trace: " in ln
+    ]
+    return f"{name} {times[name]:.2f} s ({'; '.join(trace)})"
 
 
 def bringup_trial(delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
@@ -167,6 +232,7 @@ def bringup_trial(delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
         "lost_steps": 0,
         "orphans": len(alive),
         "recovered": "",
+        "slowest": "",
     }
 
 

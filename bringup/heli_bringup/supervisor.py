@@ -156,6 +156,7 @@ class Runner:
         self.preferred_domain = domain_id
         self.nodes: list[NodeProcess] = []  # the graph's nodes (names, parameters, ~/ready)
         self.processes: list[NodeProcess] = []  # what runs: one per node (separate) or one for all (composed)
+        self.stop_times: dict[str, float] = {}  # process -> wall time [s] from its SIGINT to its exit
 
     def log(self, text: str) -> None:
         if self.echo:
@@ -261,20 +262,31 @@ class Runner:
             raise self._exited(dead[0], context)
 
     def _stop(self, nodes: list[NodeProcess], grace_s: float = STOP_GRACE_S) -> None:
-        """SIGINT to every live node of ``nodes`` at once, then wait for all (bounded); SIGKILL stragglers."""
+        """SIGINT to every live node of ``nodes`` at once, then wait for all (bounded, on their pidfds);
+        SIGKILL stragglers. How long each took is kept in ``stop_times`` (fault trials read it)."""
         live = [n for n in nodes if n.proc is not None and n.proc.poll() is None]
+        t0 = time.monotonic()
         for node in live:
             node.proc.send_signal(signal.SIGINT)
             if process_state(node) == "T":  # a stopped process handles SIGINT only once continued
                 node.proc.send_signal(signal.SIGCONT)
-        deadline = time.monotonic() + grace_s
-        for node in live:
-            try:
-                node.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.log(f"{node.name} did not stop within {grace_s} s of SIGINT; killing it")
-                node.proc.kill()
+        deadline = t0 + grace_s
+        waiting = {n.pidfd: n for n in live if n.pidfd is not None}
+        while waiting and time.monotonic() < deadline:
+            ready, _, _ = select.select(list(waiting), [], [], max(0.0, deadline - time.monotonic()))
+            for fd in ready:
+                node = waiting.pop(fd)
                 node.proc.wait()
+                self.stop_times[node.name] = time.monotonic() - t0
+        for node in live:
+            if node.proc.poll() is None:
+                try:
+                    node.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    self.log(f"{node.name} did not stop within {grace_s} s of SIGINT; killing it")
+                    node.proc.kill()
+                    node.proc.wait()
+                self.stop_times.setdefault(node.name, time.monotonic() - t0)
 
     def _stop_all(self, at_once: bool) -> None:
         """After a failure, or a completed run (the recorder has every message: nothing is in flight),

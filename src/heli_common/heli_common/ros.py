@@ -292,11 +292,11 @@ def run_node(
     watch_parent(interrupted)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     previous = {
-        signum: signal.signal(signum, lambda signum, _frame: interrupted.append(signum))
-        for signum in (signal.SIGINT, signal.SIGTERM)
+        signum: signal.signal(signum, _on_stop_signal(interrupted)) for signum in (signal.SIGINT, signal.SIGTERM)
     }
     node = None
     code = EXIT_OK
+    trace = StopTrace(interrupted)
     try:
         try:
             node = node_factory()
@@ -312,11 +312,14 @@ def run_node(
         # and the interrupt flag is checked between slices.
         while rclpy.ok() and not node.finish_future.done() and not interrupted:
             executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
+        trace.mark("spin")
         if interrupted and not node.finish_future.done() and drain_on_interrupt is not None:
             drain_on_interrupt(executor, node)
+            trace.mark("drain")
         # A node told to stop (or orphaned) waits a short total budget: a reader that died never acknowledges,
         # and the run must stop within a second; a node that finished by itself waits the full bound.
         wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S)
+        trace.mark("acks")
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
             print(f"[ERROR] {node.get_name()}: {node.exit_reason}", file=sys.stderr, flush=True)
@@ -330,11 +333,51 @@ def run_node(
         guard.start()
         if node is not None:
             node.destroy_node()
+        trace.mark("destroy")
         rclpy.try_shutdown()
+        trace.mark("shutdown")
         guard.cancel()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        trace.report()
     return code
+
+
+class StopTrace:
+    """Where a stopped node's time goes, from the signal (SIGINT/SIGTERM) to the end of its ``main``: one
+    line in its log (``stop trace: spin 0.05 s, drain 0.26 s, acks 0.25 s, ...``), read by the fault
+    trials (:mod:`heli_bringup.fault_trials`) to find a slow stop."""
+
+    def __init__(self, interrupted: list[int]):
+        self._interrupted = interrupted
+        self._since = 0.0
+        self._phases: list[tuple[str, float]] = []
+
+    def mark(self, phase: str) -> None:
+        if not self._interrupted:
+            return
+        now = time.monotonic()
+        if not self._since:
+            self._since = SIGNAL_TIMES[0] if SIGNAL_TIMES else now
+        self._phases.append((phase, now - self._since))
+        self._since = now
+
+    def report(self) -> None:
+        if self._phases:
+            text = ", ".join(f"{name} {seconds:.3f} s" for name, seconds in self._phases)
+            print(f"[INFO] stop trace: {text}", file=sys.stderr, flush=True)
+
+
+SIGNAL_TIMES: list[float] = []  # when this process was first told to stop (monotonic), for StopTrace
+
+
+def _on_stop_signal(interrupted: list[int]) -> Callable[[int, Any], None]:
+    def handler(signum: int, _frame: Any) -> None:
+        if not SIGNAL_TIMES:
+            SIGNAL_TIMES.append(time.monotonic())
+        interrupted.append(signum)
+
+    return handler
 
 
 def _exit_now(code: int) -> None:
@@ -348,10 +391,13 @@ def exit_process(code: int) -> NoReturn:
     That finalisation holds nothing of ours and costs 0.2–0.7 s per process (torch's teardown alone ~0.3 s,
     measured), which every run paid once per process at its end. For ``python -m <node module>`` only; a
     ``main()`` called as a function returns normally."""
+    started = time.monotonic()
     try:  # the DDS participant goes too (announced to peers), not only the nodes' endpoints
         rclpy.utilities.get_default_context().destroy()
     except RuntimeError:  # rclpy's InvalidHandle: already gone
         pass
+    if SIGNAL_TIMES:
+        print(f"[INFO] stop trace: context {time.monotonic() - started:.3f} s", file=sys.stderr)
     sys.stdout.flush()
     sys.stderr.flush()
     ctypes.CDLL(None).fflush(None)  # rcutils logs through C stdio
