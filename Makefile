@@ -36,7 +36,8 @@ study: setup
 
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
-		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
+		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

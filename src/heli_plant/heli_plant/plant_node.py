@@ -48,6 +48,9 @@ class PlantNode(FinishableNode):
         self.p = declare_parameters(self, PLANT_PARAMS)
         self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.sim = PlantSetup.from_parameters(self.p).simulator()
+        # A throwaway period on a second simulator: the RK4 kernel's JIT load (1-4 s under load) happens here,
+        # before ~/ready, not in the run's first step (where it also delayed any stop by as much).
+        PlantSetup.from_parameters(self.p).simulator().advance(0.0, 0.0)
         self.n_steps = self.p["n_steps"]
         self.lockstep = self.p["mode"] == "lockstep"
         self.rejected_commands = 0

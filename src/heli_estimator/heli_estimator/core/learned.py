@@ -150,6 +150,10 @@ class AxisModel:
 
     def __post_init__(self) -> None:
         self.history = NarxHistory(self.order)
+        # One forward pass now, discarded: the compiled kernel's load (1-3 s under load) happens when the
+        # estimator is built, before its node reports ready, not inside the run's first estimate (where it
+        # also delayed any stop by as much).
+        self.predict(np.zeros(self.order.n_inputs))
 
 
 class LearnedEstimator:
