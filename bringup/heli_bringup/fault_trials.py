@@ -8,7 +8,10 @@ Messages lost: for a loop node, steps missing from a topic that was ahead of the
 hold every step up to the kill: 0 expected); for the recorder, the steps the plant had published when the
 recorder was killed (seen by a subscriber of /heli/measurement, like ``ros2 topic echo``) minus the steps
 recovered from the bag: what the recorder held in memory (its open chunk and what its readers had not yet
-dispatched). The recorder is killed when the plant reaches a random step of the run (10-90 %).
+dispatched). The probe lags the plant a little under load, so that figure is a lower bound; the upper bound
+(``lost_steps_max``) counts against the step the plant had reached when the bringup stopped it, which adds
+the steps run between the kill and the stop. The recorder is killed when the plant reaches a random step of
+the run (10-90 %).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class TrialRow(TypedDict):
     named: bool  # the failure names the killed process (the recorder: the bag was recovered)
     stop_s: float
     lost_steps: int
+    lost_steps_max: int
     orphans: int
     recovered: str
     slowest: str  # the process that took longest to exit after its SIGINT, and its stop trace
@@ -154,10 +158,13 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
         for p in probe:
             p.close()
     data = read_bag(result.bag_path) if (result.bag_path / "metadata.yaml").exists() else {}
-    lost = 0
+    lost = lost_max = 0
     if target == "recorder":
         recovered = len(data.get(topics.MEASUREMENT, {}).get("step", []))
         lost = at_kill[0] + 1 - recovered if at_kill else -1
+        plant_log = run_dir / "logs" / "plant.log"
+        stopped = _plant_last_step(plant_log.read_text(errors="replace")) if plant_log.exists() else -1
+        lost_max = stopped + 1 - recovered if stopped >= 0 else -1
     else:
         for cols in data.values():
             if "step" in cols:
@@ -170,10 +177,19 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
         "named": (f"'{target}'" in result.failure) or (target == "recorder" and bool(result.notes)),
         "stop_s": result.stop_s,
         "lost_steps": lost,
+        "lost_steps_max": lost_max,
         "orphans": len(run_children(os.getpid())),
         "recovered": "; ".join(result.notes),
         "slowest": slowest_stop(runner, run_dir),
     }
+
+
+def _plant_last_step(log: str) -> int:
+    """The step the plant had reached when the run stopped (its log names it on every stop)."""
+    import re
+
+    found = [int(m) for m in re.findall(r"stopped at step (\d+)", log)]
+    return max(found) if found else -1
 
 
 def slowest_stop(runner: object, run_dir: Path) -> str:
@@ -230,6 +246,7 @@ def bringup_trial(delay_s: float, duration_s: float, tmp: Path) -> TrialRow:
         "named": True,
         "stop_s": time.monotonic() - t0 if not alive else float("inf"),
         "lost_steps": 0,
+        "lost_steps_max": 0,
         "orphans": len(alive),
         "recovered": "",
         "slowest": "",
@@ -264,14 +281,15 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 rows.append(row)
                 print(row, flush=True)
-    print("\n| process | trials | exit ≠ 0 and named | lost steps (max) | stop time p50 / max [s] | orphans |")
+    print("\n| process | trials | exit ≠ 0 and named | lost steps (max; bounds) | stop time p50 / max [s] | orphans |")
     print("|---|---|---|---|---|---|")
     for target in args.targets.split(","):
         rs = [r for r in rows if r["target"] == target]
         stops = [float(r["stop_s"]) for r in rs]
         print(
             f"| {target} | {len(rs)} | {sum(1 for r in rs if r['exit_code'] != 0 and r['named'])} | "
-            f"{max(int(r['lost_steps']) for r in rs)} | {statistics.median(stops):.2f} / {max(stops):.2f} | "
+            f"{max(int(r['lost_steps']) for r in rs)}–{max(int(r['lost_steps_max']) for r in rs)} | "
+            f"{statistics.median(stops):.2f} / {max(stops):.2f} | "
             f"{sum(int(r['orphans']) for r in rs)} |"
         )
     return 0
