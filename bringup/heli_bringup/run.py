@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from heli_bringup.graph import scenario_plan
-from heli_bringup.scenario import ScenarioError, load_scenario
 from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
 from heli_common.execution import LAYOUTS, MODES
+from heli_sim.scenario import ScenarioError, load_scenario
 
 DEFAULT_RUNS_DIR = Path("runs")
 
