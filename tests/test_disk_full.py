@@ -106,3 +106,13 @@ def test_a_run_that_fills_its_disk_stops_with_one_line_and_a_readable_bag(tmp_pa
         assert counts[topics.COMMAND] in (k, k + 1) and not (bag / RESERVE_NAME).exists()
     finally:
         subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+@pytest.mark.graph
+def test_a_disk_too_full_for_the_recorders_reserve_stops_the_start_with_exit_4(small_disk):
+    (small_disk / "filler").write_bytes(bytes(free_bytes(small_disk) - 64 * 1024))  # less than the reserve left
+    proc = run_cli(small_disk / "run", "--no-space-check", duration_s=5.0)
+    assert proc.returncode == EXIT_DISK_FULL, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].endswith("the run stopped before any step was recorded"), proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr

@@ -93,8 +93,8 @@ def main(argv: list[str] | None = None) -> int:
                 return EXIT_BAD_PARAMETER
             except RunFault as exc:
                 print(f"[ERROR] {entry['name']}: {exc}", file=sys.stderr, flush=True)
-                write_status(args.status, EXIT_RUNTIME_FAULT, entry["name"], str(exc))
-                return EXIT_RUNTIME_FAULT
+                write_status(args.status, exc.exit_code, entry["name"], str(exc))
+                return exc.exit_code
             if getattr(module, "DRAIN", None) is not None:
                 drains[entry["name"]] = module.DRAIN
         executor = make_executor(args.executor)

@@ -31,11 +31,13 @@ from heli_bringup.bag_writer import (
     BagConnection,
     BagWriter,
     DiskFullError,
+    is_disk_full,
 )
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
     EXIT_DISK_FULL,
     EXIT_OK,
+    EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
     FinishableNode,
     ParameterValidationError,
@@ -124,10 +126,11 @@ class Recorder(FinishableNode):
         )
         try:
             self.writer.open()
+            if self.p["scenario_yaml"]:
+                self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
         except OSError as exc:
-            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}") from None
-        if self.p["scenario_yaml"]:
-            self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+            code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
+            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
         self._closed = False
         self.counts: dict[str, int] = {}
         self._subs = []
@@ -143,6 +146,10 @@ class Recorder(FinishableNode):
         except (KeyError, ValueError, ImportError, AttributeError) as exc:
             self.close_bag()
             raise RunFault(f"recorder: cannot record {topic!r} as {msgtype!r}: {exc}") from exc
+        except OSError as exc:  # the provisional metadata.yaml after each connection
+            self.writer.abort()
+            code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
+            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
         self.expected = self.p["expected_messages"]
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.progress_timer = self.create_timer(PROGRESS_PERIOD_S, self._on_progress, clock=self._wall)

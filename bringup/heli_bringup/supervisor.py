@@ -485,10 +485,11 @@ class Runner:
     def _disk_full_line(self, steps_recorded: int) -> str:
         from heli_bringup.bag_writer import free_bytes
 
-        last = f"last step recorded {steps_recorded - 1}" if steps_recorded else "no step recorded"
+        head = f"disk full: {self.run_dir} ({free_bytes(self.run_dir)} bytes free); the run stopped"
+        if not steps_recorded:
+            return f"{head} before any step was recorded"
         return (
-            f"disk full: {self.run_dir} ({free_bytes(self.run_dir)} bytes free); the run stopped, {last} of "
-            f"{self.plan.n_steps}; the bag is readable as it stands"
+            f"{head}, last step recorded {steps_recorded - 1} of {self.plan.n_steps}; the bag is readable as it stands"
         )
 
     def _recover_bag_if_recorder_died(self) -> list[str]:

@@ -59,7 +59,12 @@ NS_PER_S = 1_000_000_000
 
 
 class RunFault(RuntimeError):
-    """A fault that must stop the run with a non-zero exit (the message names the cause)."""
+    """A fault that must stop the run with a non-zero exit (the message names the cause); ``exit_code``
+    :data:`EXIT_RUNTIME_FAULT` unless given (the recorder: :data:`EXIT_DISK_FULL`)."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_RUNTIME_FAULT):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 # ---------------------------------------------------------------------------------------------- time
@@ -305,7 +310,7 @@ def run_node(
             return EXIT_BAD_PARAMETER
         except RunFault as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
-            return EXIT_RUNTIME_FAULT
+            return exc.exit_code
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,
