@@ -3,8 +3,9 @@
 * rosbag2 layout (``metadata.yaml`` version 9 + ``.mcap``), CDR serialization, message definitions embedded
   (heli_msgs registered from their ``.msg`` files), written by :mod:`heli_bringup.bag_writer`: the same bag
   the rosbags writer wrote, but crash-safe. Chunks of ``chunk_size_bytes`` go to the kernel as soon as they
-  are full and at least every ``flush_period_s`` of wall time, and a provisional ``metadata.yaml`` exists from
-  the start, so a SIGKILL loses at most the open chunk and ``python -m heli_bringup.bag_recover BAG``
+  are full, every ``max_pending_steps`` steps (messages / topics) and at least every ``flush_period_s`` of wall
+  time, and a provisional ``metadata.yaml`` exists from the start, so a SIGKILL loses at most the open chunk
+  and what the readers hold undispatched, and ``python -m heli_bringup.bag_recover BAG``
   (:func:`heli_bringup.bag_recover.recover_bag`) rebuilds a complete bag from the rest.
 * Subscriptions are raw (the CDR bytes go to the bag unchanged), reliable and keep-all: nothing is dropped.
   Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
