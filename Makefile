@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo compare study bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -22,8 +22,19 @@ test-core: setup
 test-fast: setup
 	@$(ENV) python -m pytest tests -m "not slow and not graph"
 
+# the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
+# core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
+LOAD_LIMIT_S ?= 3600
+test-loaded: setup
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+
+# writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
 	@$(ENV) python bringup/demo.py
+
+# the README's results block and docs/results.json from a full demo: DEMO=runs/demo-<time> (default the newest)
+readme-results: setup
+	@$(ENV) python -m heli_analysis.readme_results $(or $(DEMO),$(lastword $(sort $(wildcard runs/demo-*))),runs/demo-none)
 
 # estimators x sensor/actuator conditions through the ROS graph -> runs/compare-<time>/report/compare.md;
 # COMPARE_ARGS passes options, e.g. COMPARE_ARGS="--out runs/compare-<time>" resumes that comparison
@@ -34,9 +45,11 @@ compare: setup
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
+# speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_bringup.bench_stops --trials 4 \
 		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5
 
 clean:

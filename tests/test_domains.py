@@ -39,7 +39,7 @@ def lease_as_other_user(lock_dir: Path, preferred: int | None = None) -> tuple[i
                 text = f"{lease.domain_id}|{lease.directory}|{lease.note}"
                 lease.release()
                 code = 0
-            except Exception as exc:  # noqa: BLE001 - reported to the parent, which asserts on it
+            except Exception as exc:
                 text = f"{type(exc).__name__}: {exc}"
             os.write(write_fd, text.encode())
         finally:

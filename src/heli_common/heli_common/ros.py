@@ -31,6 +31,7 @@ from heli_common.faults import InjectedFaults, injected_faults
 from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
+from heli_common.timing import NS_PER_S
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -55,7 +56,6 @@ INTERRUPT_ACK_BUDGET_S = 0.25  # total, over every publisher, when told to stop 
 TEARDOWN_DEADLINE_S = 2.0  # destroying the node and shutting rclpy down; past it the process exits
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 SPIN_SLICE_S = 0.1
-NS_PER_S = 1_000_000_000
 
 
 class RunFault(RuntimeError):
@@ -68,12 +68,6 @@ class RunFault(RuntimeError):
 
 
 # ---------------------------------------------------------------------------------------------- time
-def t_s_to_time_msg(t_s: float) -> Time:
-    from builtin_interfaces.msg import Time
-
-    return set_stamp(Time(), t_s)
-
-
 def set_stamp(stamp: Time, t_s: float) -> Time:
     """Write t_s [s] into a ``builtin_interfaces/Time`` (whole ns, rounded) in place; returns it."""
     stamp.sec, stamp.nanosec = divmod(int(round(t_s * NS_PER_S)), NS_PER_S)
@@ -109,11 +103,6 @@ class RecordMessage:
         for name, value in zip(self._names, self._values(record), strict=True):
             setattr(msg, name, value)
         return msg
-
-
-def record_to_msg(record: Any, msg_cls: Any, **extra: object) -> Any:
-    """A new message from a record (tools and tests; nodes keep a :class:`RecordMessage`)."""
-    return RecordMessage(type(record), msg_cls, **extra).fill(record)
 
 
 _FROM_MSG: dict[type, tuple[int, Callable[[Any], tuple[Any, ...]]]] = {}

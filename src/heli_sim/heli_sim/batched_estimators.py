@@ -25,13 +25,12 @@ import numpy as np
 
 from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
-from heli_common.signals import Estimate, Measurement, PlantTruth
+from heli_common.signals import Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
-
-LEARNED = ("cnn", "mlp", "dnn")
 
 
 @dataclass
@@ -346,7 +345,7 @@ def _rows_kernel() -> Any:
         from heli_estimator.core.forward_numpy import forward_row
 
         @njit(cache=False)
-        def rows(program, weights, x):  # noqa: ANN001, ANN202
+        def rows(program, weights, x):  # noqa: ANN001
             out = np.empty(x.shape[0])
             for i in range(x.shape[0]):
                 out[i] = forward_row(program, weights, x[i])
@@ -553,7 +552,7 @@ def make_batched_estimator(
             return BatchedTruth(n)
         if choice.name == "reconstructor":
             return BatchedReconstructorEstimator(n, ts_s, params, options)
-        if choice.name in LEARNED:
+        if choice.name in LEARNED_KINDS:
             return BatchedLearned(n, choices, ts_s, params, sensors, exact_learned)
         if choice.name == "backward_difference":
             return BatchedBackwardDifference(n, ts_s, params)
@@ -566,18 +565,4 @@ def make_batched_estimator(
             make_estimator(c.name, ts_s=ts_s, params=params, options=c.options, sensors=s)
             for c, s in zip(choices, sensors, strict=True)
         ]
-    )
-
-
-def estimate_record(arrays: EstimateArrays, i: int, step: int, t_s: float, name: str) -> Estimate:
-    """Run i's Estimate(k) from the arrays (for trajectories and checks)."""
-    return Estimate(
-        step,
-        t_s,
-        float(arrays.beta_theta[i]),
-        float(arrays.beta_psi[i]),
-        float(arrays.theta_dot[i]),
-        float(arrays.psi_dot[i]),
-        name,
-        bool(arrays.warmed_up[i]),
     )

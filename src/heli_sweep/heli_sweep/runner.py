@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -32,6 +31,7 @@ from typing import Any
 
 import yaml
 
+from heli_common.execution import STATUS_FAILED, STATUS_OK
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_sweep import tasks
@@ -45,7 +45,7 @@ from heli_sweep.spec import (
     load_sweep,
     resolved_document,
 )
-from heli_sweep.table import STATUS_FAILED, STATUS_OK, ResultsTable, now_utc
+from heli_sweep.table import ResultsTable, now_utc
 
 SWEEP_FILE = "sweep.yaml"
 PLAN_FILE = "plan.jsonl"
@@ -460,7 +460,7 @@ def run_sweep(
                 task = futures[fut]
                 try:
                     results = fut.result()
-                except Exception as exc:  # noqa: BLE001 (a lost worker, a crashed task: error rows)
+                except Exception as exc:  # a lost worker, a crashed task: error rows
                     results = [
                         {
                             "run_id": p.run_id,
@@ -499,8 +499,3 @@ def run_sweep(
 
         outcome.report = write_report(out)
     return outcome
-
-
-def clean_graph_runs(out: Path) -> None:
-    """Remove the graph run directories (bags included) of a sweep directory."""
-    shutil.rmtree(out / GRAPH_RUNS_DIR, ignore_errors=True)
