@@ -9,7 +9,7 @@ import pytest
 
 from heli_common.params import HeliParams, hover_pwm, input_matrix
 from heli_common.signals import NonFiniteSignal
-from heli_plant.core import PlantConfig, PlantSimulator, Saturation, heli_rhs, make_disturbance, rk4_step
+from heli_plant.core import PlantConfig, PlantSimulator, Saturation, heli_rhs, make_disturbance
 from heli_plant.core.disturbance import (
     SINUSOID_AMPLITUDE_RAD,
     SINUSOID_FREQUENCY_HZ,
@@ -18,6 +18,7 @@ from heli_plant.core.disturbance import (
     STEP_FIRST_AFTER_S,
     STEP_GAP_RANGE_S,
 )
+from heli_plant.core.kernels import integrate_period
 
 P = HeliParams()
 
@@ -66,13 +67,26 @@ def test_free_yaw_decay_matches_analytic_solution():
 
 
 def _integrate(dt_s: float, horizon_s: float) -> np.ndarray:
-    phi = make_disturbance(3).phi_rad
+    """The plant's RK4 (:func:`integrate_period`, the code every engine runs) over ``horizon_s`` at ``dt_s``."""
     x = (0.6, 0.1, 0.5, -0.8)
-    u = (2.0, -0.5)
     n = int(round(horizon_s / dt_s))
-    for i in range(n):
-        x = rk4_step(heli_rhs, i * dt_s, x, dt_s, u, P, phi)
-    return np.array(x)
+    out = integrate_period(
+        0.0,
+        *x,
+        0.0,
+        0.0,
+        dt_s,
+        n,
+        2.0,
+        -0.5,
+        P.constants,
+        P.b_theta_nms_rad,
+        P.b_psi_nms_rad,
+        0.0,
+        0.0,
+        *make_disturbance(3).kernel_args(),
+    )
+    return np.array(out[:4])
 
 
 def test_rk4_global_error_is_fourth_order():
@@ -166,38 +180,28 @@ def test_measurement_never_leaks_the_disturbance():
 
 @pytest.mark.parametrize("ts_s", [0.01, 0.001])
 def test_command_is_held_over_the_control_period(ts_s):
-    # One advance integrates ts/dt RK4 steps with the same input: equal to doing them by hand.
+    # One advance integrates ts/dt RK4 steps with the same input: equal to doing them one at a time.
     sim = PlantSimulator(P, PlantConfig(ts_s=ts_s))
-    x = sim.state
+    x = (*sim.state, 0.0, 0.0)
     sim.advance(2.5, -0.4)
-    zero = make_disturbance(1).phi_rad
     for i in range(int(round(ts_s / 1e-3))):
-        x = rk4_step(heli_rhs, i * 1e-3, x, 1e-3, (2.5, -0.4), P, zero)
-    assert sim.state == x
+        x = integrate_period(
+            i * 1e-3,
+            *x,
+            1e-3,
+            1,
+            2.5,
+            -0.4,
+            P.constants,
+            P.b_theta_nms_rad,
+            P.b_psi_nms_rad,
+            0.0,
+            0.0,
+            *make_disturbance(1).kernel_args(),
+        )
+    assert sim.state == x[:4]
 
 
 def test_ts_must_be_a_multiple_of_dt():
     with pytest.raises(ValueError, match="whole multiple"):
         PlantConfig(ts_s=0.0105, dt_s=0.001)
-
-
-@pytest.mark.parametrize("case", [1, 2, 3])
-def test_compiled_period_is_bitwise_the_python_rk4(case):
-    """The numba kernel of the plant's hot loop is the same arithmetic as rk4_step(heli_rhs) x substeps."""
-    import random
-
-    from heli_plant.core.dynamics import heli_rhs as rhs
-    from heli_plant.core.kernels import integrate_period, model_constants
-
-    p = HeliParams(b_theta_nms_rad=0.7)
-    dist = make_disturbance(case, seed=3, duration_s=100.0, dt_s=0.001)
-    rng = random.Random(case)
-    for _ in range(200):
-        x = tuple(rng.uniform(-2.0, 2.0) for _ in range(4))
-        u = (rng.uniform(-50.0, 50.0), rng.uniform(-50.0, 50.0))
-        t0 = round(rng.uniform(0.0, 90.0), 2)
-        ref = x
-        for i in range(10):
-            ref = rk4_step(rhs, t0 + i * 0.001, ref, 0.001, u, p, dist.phi_rad)
-        got = integrate_period(t0, *x, 0.001, 10, u[0], u[1], model_constants(p), *dist.kernel_args())
-        assert tuple(got) == ref

@@ -18,7 +18,7 @@ from heli_common.sensing import (
     sensor_config,
 )
 from heli_plant.core import PlantConfig, PlantSimulator
-from heli_plant.core.actuators import slew_limit
+from heli_plant.core.kernels import limit_command
 from heli_plant.core.sensors import SensorModel
 
 TWO_PI = 2.0 * math.pi
@@ -118,7 +118,7 @@ def test_actuator_lag_step_response_is_first_order():
 
 def test_slew_limit_ramps_the_applied_pwm():
     config = ActuatorConfig(slew_theta_pwm_s=100.0, slew_psi_pwm_s=50.0)
-    assert slew_limit(config, (0.0, 0.0), (5.0, -5.0), 0.01) == (1.0, -0.5)
+    assert limit_command(5.0, -5.0, 0.0, 0.0, -100.0, 100.0, -100.0, 100.0, 100.0 * 0.01, 50.0 * 0.01) == (1.0, -0.5)
     sim = PlantSimulator(HeliParams(), PlantConfig(ts_s=0.01, actuators=config))
     applied = [sim.advance(10.0, 10.0) for _ in range(25)]
     assert [round(a[0], 9) for a in applied[:11]] == [round(min(1.0 * (i + 1), 10.0), 9) for i in range(11)]

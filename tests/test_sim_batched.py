@@ -13,11 +13,10 @@ import pytest
 from heli_analysis import metrics as mt
 from heli_bringup.scenario import load_scenario
 from heli_common.sensing import sensor_config
-from heli_plant.core.sensors import SensorModel
+from heli_plant.core.sensors import NOISE_BLOCK, SensorBank, SensorModel
 from heli_sim import batched
 from heli_sim.batched import batch_key, run_batch, run_batched, unsupported_reason
 from heli_sim.batched_metrics import MetricSettings
-from heli_sim.batched_plant import NOISE_BLOCK, BatchedSensors
 from heli_sim.scenario_run import run_inprocess
 
 TOL = 1e-9
@@ -125,7 +124,7 @@ def test_batched_sensor_draws_are_the_scalar_stream():
         sensor_config({}),
     ]
     seeds = [5, 6, 7, 8]
-    batch = BatchedSensors(configs, seeds)
+    batch = SensorBank(configs, seeds)
     scalar = [SensorModel(c, s) for c, s in zip(configs, seeds, strict=True)]
     rng = np.random.default_rng(0)
     for _ in range(NOISE_BLOCK * 2 + 17):

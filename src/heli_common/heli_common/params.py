@@ -10,7 +10,12 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
+
+import numpy as np
+
+from heli_common import model
 
 GRAVITY_M_S2 = 9.81
 
@@ -77,33 +82,39 @@ class HeliParams:
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
-    # Derived quantities of eq. (6).
+    # Derived quantities of eq. (6), from the one compiled definition (heli_common.model).
+    @cached_property
+    def constants(self) -> np.ndarray:
+        """The constants vector of eq. (6) (:func:`heli_common.model.model_constants`; read-only)."""
+        c = model.model_constants(self)
+        c.flags.writeable = False
+        return c
+
     def pitch_inertia_kgm2(self) -> float:
         """J_eq,p + m_h L_cm² (coefficient of θ̈ in eq. (6))."""
-        return self.j_eq_p_kgm2 + self.m_h_kg * self.l_cm_m**2
+        return float(model.pitch_inertia(self.constants))
 
     def yaw_inertia_kgm2(self, theta_rad: float) -> float:
         """J_eq,y + m_h (cos θ L_cm)² (coefficient of ψ̈ in eq. (6))."""
-        return self.j_eq_y_kgm2 + self.m_h_kg * (math.cos(theta_rad) * self.l_cm_m) ** 2
+        return float(model.yaw_inertia(self.constants, math.cos(theta_rad)))
 
     def gravity_torque_nm(self, theta_rad: float) -> float:
         """m_h g L_cm cos θ (eq. (6))."""
-        return self.m_h_kg * self.g_m_s2 * self.l_cm_m * math.cos(theta_rad)
+        return float(model.gravity_torque(self.constants, math.cos(theta_rad)))
 
 
 def input_matrix(phi_rad: float, p: HeliParams) -> tuple[float, float, float, float]:
     """Row-major 2×2 input matrix of eq. (6) for tail-rotor incidence φ:
 
-    [[k_pp, k_yy sin φ + k_py cos φ], [k_yp, k_yy cos φ + k_py sin φ]].
+    [[k_pp, k_yy sin φ + k_py cos φ], [k_yp, k_yy cos φ + k_py sin φ]] (:func:`heli_common.model.input_entries`).
     """
-    s, c = math.sin(phi_rad), math.cos(phi_rad)
-    return (p.k_pp, p.k_yy * s + p.k_py * c, p.k_yp, p.k_yy * c + p.k_py * s)
+    b, d = model.input_entries(p.constants, phi_rad)
+    return (p.k_pp, b, p.k_yp, d)
 
 
 def torques_nm(u_theta_pwm: float, u_psi_pwm: float, phi_rad: float, p: HeliParams) -> tuple[float, float]:
     """τ = K(φ) U [N·m] (eq. (6))."""
-    a, b, c, d = input_matrix(phi_rad, p)
-    return a * u_theta_pwm + b * u_psi_pwm, c * u_theta_pwm + d * u_psi_pwm
+    return model.torques(p.constants, u_theta_pwm, u_psi_pwm, phi_rad)
 
 
 def nominal_torques_nm(u_theta_pwm: float, u_psi_pwm: float, p: HeliParams) -> tuple[float, float]:

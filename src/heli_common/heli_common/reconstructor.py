@@ -26,6 +26,10 @@ gravity by the trapezoid rule on θ_{k−1}, θ_k; the centripetal term at (θ_{
 thus uses measurements 0..k only; the first update after :meth:`IntegralReconstructor.reset` only sets the
 initial momenta.
 
+One implementation over a run axis: :func:`reconstructor_start` and :func:`reconstructor_step` are the
+per-run functions (compiled); :func:`reconstructor_batch` loops them over N runs (the batched engine),
+:class:`IntegralReconstructor` calls them for one run (controller and estimator nodes, in-process loop).
+
 As an estimator (:mod:`heli_estimator.core.reconstructor`, name ``reconstructor``) it publishes θ̇̂ = θ̇_rec,
 ψ̇̂ = ψ̇_rec and β̂ = B̄·velocity with B̄ the nominal friction
 constants of the given :class:`~heli_common.params.HeliParams` (eq. (7) read backwards), so it can be swapped
@@ -37,11 +41,81 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+from numba import njit
+
+from heli_common.model import centripetal_torque, gravity_torque, pitch_inertia, yaw_inertia
 from heli_common.params import HeliParams
 from heli_common.signals import Measurement
 
-HALF = 0.5
 OPTION_NAMES = ("theta_dot0_rad_s", "psi_dot0_rad_s")
+
+
+@njit(cache=True)
+def reconstructor_start(
+    c: np.ndarray, theta_dot0: float, psi_dot0: float, cos_theta: float
+) -> tuple[float, float, float, float]:
+    """The first sample: momenta (p_θ, p_ψ) from the initial velocities, and (θ̇_rec, ψ̇_rec)."""
+    p_th = pitch_inertia(c) * theta_dot0
+    p_ps = yaw_inertia(c, cos_theta) * psi_dot0
+    return p_th, p_ps, p_th / pitch_inertia(c), p_ps / yaw_inertia(c, cos_theta)
+
+
+@njit(cache=True)
+def reconstructor_step(
+    c: np.ndarray,
+    ts: float,
+    p_th: float,
+    p_ps: float,
+    sin_last: float,
+    cos_last: float,
+    psi_dot_last: float,
+    tau_theta_nom: float,
+    tau_psi_nom: float,
+    cos_theta: float,
+) -> tuple[float, float, float, float]:
+    """Sample k from sample k − 1 (its sin θ, cos θ and ψ̇_rec): (p_θ, p_ψ, θ̇_rec, ψ̇_rec)."""
+    gravity = 0.5 * (gravity_torque(c, cos_last) + gravity_torque(c, cos_theta))
+    centripetal = centripetal_torque(c, sin_last * cos_last, psi_dot_last)
+    p_th = p_th + ts * (tau_theta_nom - gravity - centripetal)
+    p_ps = p_ps + ts * tau_psi_nom
+    return p_th, p_ps, p_th / pitch_inertia(c), p_ps / yaw_inertia(c, cos_theta)
+
+
+@njit(cache=True)
+def reconstructor_batch(
+    c: np.ndarray,
+    ts: float,
+    started: bool,
+    state: np.ndarray,
+    v0: np.ndarray,
+    theta: np.ndarray,
+    tau_theta_nom: np.ndarray,
+    tau_psi_nom: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """N runs: ``state`` (N, 5) = (p_θ, p_ψ, sin θ, cos θ, ψ̇_rec) of the last sample, advanced in place;
+    ``v0`` (N, 2) the initial velocities; ``out`` (N, 2) = (θ̇_rec, ψ̇_rec)."""
+    for r in range(theta.shape[0]):
+        s_th = math.sin(theta[r])
+        c_th = math.cos(theta[r])
+        if started:
+            p_th, p_ps, td, pd = reconstructor_step(
+                c,
+                ts,
+                state[r, 0],
+                state[r, 1],
+                state[r, 2],
+                state[r, 3],
+                state[r, 4],
+                tau_theta_nom[r],
+                tau_psi_nom[r],
+                c_th,
+            )
+        else:
+            p_th, p_ps, td, pd = reconstructor_start(c, v0[r, 0], v0[r, 1], c_th)
+        state[r, 0], state[r, 1], state[r, 2], state[r, 3], state[r, 4] = p_th, p_ps, s_th, c_th, pd
+        out[r, 0], out[r, 1] = td, pd
 
 
 class StepSequenceError(ValueError):
@@ -74,7 +148,7 @@ class IntegralReconstructor:
 
     def reset(self) -> None:
         self._last_step: int | None = None
-        self._last_theta_rad = 0.0
+        self._sin_last = self._cos_last = 0.0
         self._p_theta = 0.0
         self._p_psi = 0.0
         self.theta_dot_rad_s = self.config.theta_dot0_rad_s
@@ -83,33 +157,31 @@ class IntegralReconstructor:
     def update(self, measurement: Measurement) -> tuple[float, float]:
         """Consume Measurement(k), return (θ̇_rec(k), ψ̇_rec(k))."""
         measurement.check_finite()
+        c = self.params.constants
+        theta = measurement.theta_rad
+        s_th, c_th = math.sin(theta), math.cos(theta)
         if self._last_step is None:
-            self._initialise(measurement)
+            self._p_theta, self._p_psi, td, pd = reconstructor_start(
+                c, self.config.theta_dot0_rad_s, self.config.psi_dot0_rad_s, c_th
+            )
         elif measurement.step == self._last_step + 1:
-            self._integrate(measurement)
+            self._p_theta, self._p_psi, td, pd = reconstructor_step(
+                c,
+                self.config.ts_s,
+                self._p_theta,
+                self._p_psi,
+                self._sin_last,
+                self._cos_last,
+                self.psi_dot_rad_s,
+                measurement.tau_theta_nominal_nm,
+                measurement.tau_psi_nominal_nm,
+                c_th,
+            )
         else:
             raise StepSequenceError(
                 f"reconstructor: got step {measurement.step} after step {self._last_step} (need consecutive steps)"
             )
         self._last_step = measurement.step
-        self._last_theta_rad = measurement.theta_rad
-        p = self.params
-        self.theta_dot_rad_s = self._p_theta / p.pitch_inertia_kgm2()
-        self.psi_dot_rad_s = self._p_psi / p.yaw_inertia_kgm2(measurement.theta_rad)
-        return self.theta_dot_rad_s, self.psi_dot_rad_s
-
-    def _initialise(self, m: Measurement) -> None:
-        p = self.params
-        self._p_theta = p.pitch_inertia_kgm2() * self.config.theta_dot0_rad_s
-        self._p_psi = p.yaw_inertia_kgm2(m.theta_rad) * self.config.psi_dot0_rad_s
-
-    def _integrate(self, m: Measurement) -> None:
-        p = self.params
-        ts = self.config.ts_s
-        theta0 = self._last_theta_rad
-        gravity_nm = HALF * (p.gravity_torque_nm(theta0) + p.gravity_torque_nm(m.theta_rad))
-        centripetal_nm = (
-            p.m_h_kg * p.l_cm_m**2 * math.sin(theta0) * math.cos(theta0) * self.psi_dot_rad_s * self.psi_dot_rad_s
-        )
-        self._p_theta += ts * (m.tau_theta_nominal_nm - gravity_nm - centripetal_nm)
-        self._p_psi += ts * m.tau_psi_nominal_nm
+        self._sin_last, self._cos_last = s_th, c_th
+        self.theta_dot_rad_s, self.psi_dot_rad_s = td, pd
+        return td, pd

@@ -1,5 +1,5 @@
 """What the rig's sensors and actuators are like: configurations and presets, shared by the plant (which
-applies them, :mod:`heli_plant.core.sensors`, :mod:`heli_plant.core.actuators`) and by the estimators that
+applies them, :mod:`heli_plant.core.sensors`, :mod:`heli_plant.core.kernels`) and by the estimators that
 need to know them (a Kalman filter's R, the checkpoint of a learned estimator).
 
 Sensor model per axis, in the parameter set of Gazebo's Gaussian sensor noise model: an encoder of

@@ -268,7 +268,7 @@ def run_batch(
                 plant.psi_dot,
                 friction_th,
                 friction_ps,
-                plant.disturbance.phi_now,
+                plant.phi_now,
                 plant.truth_torques,
             )
             est: EstimateArrays | None = None

@@ -101,7 +101,7 @@ class BatchedReconstructorEstimator:
         self._warm = np.ones(n, dtype=bool)
 
     def step(self, s: StepSignals) -> EstimateArrays:
-        td, pd = self.rec.update(s.theta, s.sin_theta, s.cos_theta, s.tau_theta_nom, s.tau_psi_nom)
+        td, pd = self.rec.update(s.theta, s.tau_theta_nom, s.tau_psi_nom)
         return _finite_check(
             EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, self._warm), self.name, s.step
         )

@@ -33,19 +33,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from heli_common.model import nominal_determinant
 from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParamSpec
 from heli_common.reconstructor import IntegralReconstructor, ReconstructorConfig, StepSequenceError
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR, SCHEMES
 from heli_common.signals import Command, Estimate, Measurement, NonFiniteSignal, Tracking
 from heli_common.timing import DEFAULT_TS_S
-from heli_controller.core.feedforward import (
-    input_sensitivity,
-    model_torques_nm,
-    solve_nominal_inputs,
-    velocity_torques_nm,
-)
 from heli_controller.core.gpi import PSI_GAINS_TABLE1, THETA_GAINS_TABLE1, GpiAxis, GpiGains
+from heli_controller.core.kernels import feedforward_gpi_step
 from heli_controller.core.reference import ReferenceConfig, ReferencePoint, evaluate_reference
 
 __all__ = [
@@ -186,10 +182,6 @@ def _replace_from_mapping(instance: Any, values: dict[str, Any], where: str) -> 
         raise ValueError(f"{where}: {exc}") from exc
 
 
-def _pushes_into_limit(u_unsat: float, low: float, high: float, du_from_integrators: float) -> bool:
-    return (u_unsat > high and du_from_integrators > 0.0) or (u_unsat < low and du_from_integrators < 0.0)
-
-
 def check_estimate(estimate: Estimate | None, measurement: Measurement) -> Estimate:
     """The estimate for Measurement(k), or :class:`EstimateFault`."""
     if estimate is None:
@@ -211,6 +203,8 @@ class Controller:
     def __init__(self, config: ControllerConfig, params: HeliParams):
         self.config = config
         self.params = params
+        if nominal_determinant(params.constants) == 0.0:
+            raise ZeroDivisionError("nominal input matrix K(0) is singular")
         self.theta_gpi = GpiAxis(config.theta_gains, config.ts_s)
         self.psi_gpi = GpiAxis(config.psi_gains, config.ts_s)
         self.reconstructor: IntegralReconstructor | None = None
@@ -232,20 +226,60 @@ class Controller:
         self.velocity_used_rad_s = (0.0, 0.0)  # (θ̇, ψ̇) that entered ê̇ at the last step, for inspection
 
     def step(self, measurement: Measurement, estimate: Estimate | None) -> tuple[Command, Tracking]:
-        """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates)."""
+        """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates):
+        :func:`~heli_controller.core.kernels.feedforward_gpi_step` with this config's gains and limits (read
+        every step) and the state of the two :class:`GpiAxis`."""
         measurement.check_finite()
         self._check_sequence(measurement)
-        ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
-        e_theta = measurement.theta_rad - ref_theta.pos_rad
-        e_psi = measurement.psi_rad - ref_psi.pos_rad
-        tau_extra, (theta_dot, psi_dot) = self._velocity_terms(measurement, estimate)
+        cfg = self.config
+        ref_theta, ref_psi = evaluate_reference(cfg.reference, measurement.t_s)
+        if self.reconstructor is not None:
+            theta_dot, psi_dot = self.reconstructor.update(measurement)
+            beta_theta = beta_psi = 0.0
+        else:
+            est = check_estimate(estimate, measurement)
+            beta_theta, beta_psi = est.beta_theta_nm, est.beta_psi_nm
+            theta_dot, psi_dot = est.theta_dot_rad_s, est.psi_dot_rad_s
         self.velocity_used_rad_s = (theta_dot, psi_dot)
-        v_theta = self.theta_gpi.output(e_theta, theta_dot - ref_theta.vel_rad_s, ref_theta.acc_rad_s2)
-        v_psi = self.psi_gpi.output(e_psi, psi_dot - ref_psi.vel_rad_s, ref_psi.acc_rad_s2)
-        tau_theta, tau_psi = model_torques_nm(self.params, measurement.theta_rad, v_theta, v_psi)
-        u_theta_unsat, u_psi_unsat = solve_nominal_inputs(self.params, tau_theta + tau_extra[0], tau_psi + tau_extra[1])
-        u_theta, u_psi = self.config.pwm_limits.apply(u_theta_unsat, u_psi_unsat)
-        self._integrate(measurement.theta_rad, e_theta, e_psi, u_theta_unsat, u_psi_unsat)
+        g_th, g_ps, lim = cfg.theta_gains, cfg.psi_gains, cfg.pwm_limits
+        th, ps = self.theta_gpi, self.psi_gpi
+        (u_theta, u_psi, v_theta, v_psi, u_theta_unsat, u_psi_unsat, e_theta, e_psi, *integrators) = (
+            feedforward_gpi_step(
+                self.params.constants,
+                cfg.ts_s,
+                g_th.k3,
+                g_th.k2,
+                g_th.k1,
+                g_th.k0,
+                g_ps.k3,
+                g_ps.k2,
+                g_ps.k1,
+                g_ps.k0,
+                lim.u_theta_min_pwm,
+                lim.u_theta_max_pwm,
+                lim.u_psi_min_pwm,
+                lim.u_psi_max_pwm,
+                cfg.anti_windup,
+                self.reconstructor is None,
+                th.integral_rad_s,
+                th.double_integral_rad_s2,
+                ps.integral_rad_s,
+                ps.double_integral_rad_s2,
+                measurement.theta_rad,
+                measurement.psi_rad,
+                ref_theta.pos_rad,
+                ref_theta.vel_rad_s,
+                ref_theta.acc_rad_s2,
+                ref_psi.pos_rad,
+                ref_psi.vel_rad_s,
+                ref_psi.acc_rad_s2,
+                theta_dot,
+                psi_dot,
+                beta_theta,
+                beta_psi,
+            )
+        )
+        th.integral_rad_s, th.double_integral_rad_s2, ps.integral_rad_s, ps.double_integral_rad_s2 = integrators
         command = Command(measurement.step, measurement.t_s, u_theta, u_psi, v_theta, v_psi, u_theta_unsat, u_psi_unsat)
         command.check_finite()
         return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
@@ -256,42 +290,6 @@ class Controller:
                 f"controller: got step {measurement.step} after step {self._last_step} (need consecutive steps)"
             )
         self._last_step = measurement.step
-
-    def _velocity_terms(
-        self, measurement: Measurement, estimate: Estimate | None
-    ) -> tuple[tuple[float, float], tuple[float, float]]:
-        """(friction + Coriolis torques of (25) [N·m], velocities for ê̇ [rad/s]) for the configured scheme."""
-        if self.reconstructor is not None:
-            return (0.0, 0.0), self.reconstructor.update(measurement)
-        est = check_estimate(estimate, measurement)
-        extra = velocity_torques_nm(
-            self.params,
-            measurement.theta_rad,
-            est.beta_theta_nm,
-            est.beta_psi_nm,
-            est.theta_dot_rad_s,
-            est.psi_dot_rad_s,
-        )
-        return extra, (est.theta_dot_rad_s, est.psi_dot_rad_s)
-
-    def _integrate(
-        self, theta_rad: float, e_theta: float, e_psi: float, u_theta_unsat: float, u_psi_unsat: float
-    ) -> None:
-        freeze_theta = freeze_psi = False
-        if self.config.anti_windup:
-            lim = self.config.pwm_limits
-            sens_theta, sens_psi = input_sensitivity(self.params, theta_rad)
-            freeze_theta = _pushes_into_limit(
-                u_theta_unsat,
-                lim.u_theta_min_pwm,
-                lim.u_theta_max_pwm,
-                sens_theta * self.theta_gpi.integral_action_change(e_theta),
-            )
-            freeze_psi = _pushes_into_limit(
-                u_psi_unsat, lim.u_psi_min_pwm, lim.u_psi_max_pwm, sens_psi * self.psi_gpi.integral_action_change(e_psi)
-            )
-        self.theta_gpi.integrate(e_theta, freeze=freeze_theta)
-        self.psi_gpi.integrate(e_psi, freeze=freeze_psi)
 
     @staticmethod
     def _tracking(

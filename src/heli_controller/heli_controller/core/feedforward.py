@@ -15,59 +15,54 @@ The right-hand side is split into
 
 * :func:`model_torques_nm` — inertia·V + gravity (no velocities, no friction): all that the comparison scheme
   of Section V (integral reconstructor, the paper's [15]) keeps, and
-* :func:`velocity_torques_nm` — friction estimates plus the Coriolis/centripetal terms in the estimated
-  velocities: added by the paper's scheme only.
+* the friction estimates plus the Coriolis/centripetal terms in the estimated velocities: added by the
+  paper's scheme only.
+
+Both parts are :func:`heli_controller.core.kernels.feedforward_torques` (``velocity_terms`` on or off), the
+one definition the controller runs.
 """
 
 from __future__ import annotations
 
 import math
 
-from heli_common.params import HeliParams, input_matrix
+from heli_common import model
+from heli_common.model import CORIOLIS_FACTOR
+from heli_common.params import HeliParams
+from heli_controller.core.kernels import feedforward_torques
 
 NOMINAL_PHI_RAD = 0.0  # the feedforward is designed for φ = 0 (Section III)
-CORIOLIS_FACTOR = 2.0  # 2 m L² θ̇ sθ cθ ψ̇ in row ψ of eq. (6)
+__all__ = ["CORIOLIS_FACTOR", "NOMINAL_PHI_RAD", "input_sensitivity", "model_torques_nm", "solve_nominal_inputs"]
 
 
 def model_torques_nm(
     params: HeliParams, theta_rad: float, v_theta_rad_s2: float, v_psi_rad_s2: float
 ) -> tuple[float, float]:
     """Velocity-free part of the right-hand side of (25): ((J_p + mL²) V_θ + m g L cθ, J_y(θ) V_ψ) [N·m]."""
-    return (
-        params.pitch_inertia_kgm2() * v_theta_rad_s2 + params.gravity_torque_nm(theta_rad),
-        params.yaw_inertia_kgm2(theta_rad) * v_psi_rad_s2,
-    )
-
-
-def velocity_torques_nm(
-    params: HeliParams,
-    theta_rad: float,
-    beta_theta_nm: float,
-    beta_psi_nm: float,
-    theta_dot_rad_s: float,
-    psi_dot_rad_s: float,
-) -> tuple[float, float]:
-    """Friction and velocity-dependent part of (25): (β̂_θ + mL² sθcθ ψ̇̂², β̂_ψ − 2 mL² θ̇̂ sθcθ ψ̇̂) [N·m]."""
-    ml2 = params.m_h_kg * params.l_cm_m**2
-    sc = math.sin(theta_rad) * math.cos(theta_rad)
-    return (
-        beta_theta_nm + ml2 * sc * psi_dot_rad_s * psi_dot_rad_s,
-        beta_psi_nm - CORIOLIS_FACTOR * ml2 * theta_dot_rad_s * sc * psi_dot_rad_s,
+    return feedforward_torques(
+        params.constants,
+        math.sin(theta_rad),
+        math.cos(theta_rad),
+        v_theta_rad_s2,
+        v_psi_rad_s2,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        False,
     )
 
 
 def solve_nominal_inputs(params: HeliParams, tau_theta_nm: float, tau_psi_nm: float) -> tuple[float, float]:
-    """U = K(0)⁻¹ τ [%PWM] (Cramer's rule on the 2×2 nominal input matrix)."""
-    a, b, c, d = input_matrix(NOMINAL_PHI_RAD, params)
-    det = a * d - b * c
-    if det == 0.0:
+    """U = K(0)⁻¹ τ [%PWM] (Cramer's rule on the 2×2 nominal input matrix, :func:`heli_common.model.solve_nominal`)."""
+    if model.nominal_determinant(params.constants) == 0.0:
         raise ZeroDivisionError("nominal input matrix K(0) is singular")
-    return (d * tau_theta_nm - b * tau_psi_nm) / det, (a * tau_psi_nm - c * tau_theta_nm) / det
+    return model.solve_nominal(params.constants, tau_theta_nm, tau_psi_nm)
 
 
 def input_sensitivity(params: HeliParams, theta_rad: float) -> tuple[float, float]:
     """(∂U_θ/∂V_θ, ∂U_ψ/∂V_ψ) of the feedforward — the sign tells the anti-windup which way an
     integrator update pushes each input."""
-    a, b, c, d = input_matrix(NOMINAL_PHI_RAD, params)
-    det = a * d - b * c
-    return d * params.pitch_inertia_kgm2() / det, a * params.yaw_inertia_kgm2(theta_rad) / det
+    c = params.constants
+    det = model.nominal_determinant(c)
+    return c[model.K_YY] * model.pitch_inertia(c) / det, c[model.K_PP] * model.yaw_inertia(c, math.cos(theta_rad)) / det

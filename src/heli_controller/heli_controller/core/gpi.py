@@ -25,6 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from heli_controller.core.kernels import gpi_increments, gpi_output
+
 
 @dataclass(frozen=True)
 class GpiGains:
@@ -52,11 +54,10 @@ class GpiGains:
 THETA_GAINS_TABLE1 = GpiGains(k3=12.0, k2=47.39, k1=48.69, k0=14.44)
 PSI_GAINS_TABLE1 = GpiGains(k3=7.69, k2=18.93, k1=15.79, k0=4.06)
 
-HALF = 0.5
-
 
 class GpiAxis:
-    """State (I1, I2) and law (26) of one axis."""
+    """State (I1, I2) and law (26) of one axis (:func:`~heli_controller.core.kernels.gpi_output`,
+    :func:`~heli_controller.core.kernels.gpi_increments`; the controller calls those kernels directly)."""
 
     def __init__(self, gains: GpiGains, ts_s: float):
         if not ts_s > 0.0:
@@ -72,18 +73,23 @@ class GpiAxis:
     def output(self, e_rad: float, e_dot_rad_s: float, ref_acc_rad_s2: float) -> float:
         """V_k of eq. (26) from the error, the (estimated) error rate and γ̈*; does not change the state."""
         g = self.gains
-        return (
-            ref_acc_rad_s2
-            - g.k3 * e_dot_rad_s
-            - g.k2 * e_rad
-            - g.k1 * self.integral_rad_s
-            - g.k0 * self.double_integral_rad_s2
+        return float(
+            gpi_output(
+                g.k3,
+                g.k2,
+                g.k1,
+                g.k0,
+                self.integral_rad_s,
+                self.double_integral_rad_s2,
+                e_rad,
+                e_dot_rad_s,
+                ref_acc_rad_s2,
+            )
         )
 
     def increments(self, e_rad: float) -> tuple[float, float]:
         """(ΔI1, ΔI2) that :meth:`integrate` would add with e_k (exact ZOH, see module docstring)."""
-        ts = self.ts_s
-        return ts * e_rad, ts * self.integral_rad_s + HALF * ts * ts * e_rad
+        return gpi_increments(self.ts_s, self.integral_rad_s, e_rad)
 
     def integral_action_change(self, e_rad: float) -> float:
         """Change of V at the next step due to the integrator update alone: −K1 ΔI1 − K0 ΔI2."""

@@ -1,4 +1,5 @@
-"""Plant core: no rclpy. Dynamics (eq. (6)), disturbance cases, RK4 integration."""
+"""Plant core: no rclpy. Eq. (6) (``heli_common.model``) integrated by RK4 (``kernels``), disturbance cases,
+sensors, the sampled plant."""
 
 from heli_plant.core.disturbance import (
     Disturbance,
@@ -7,12 +8,11 @@ from heli_plant.core.disturbance import (
     SinusoidDisturbance,
     make_disturbance,
 )
-from heli_plant.core.dynamics import heli_rhs, rk4_step
+from heli_plant.core.dynamics import heli_rhs
 from heli_plant.core.simulator import PlantConfig, PlantSimulator, Saturation
 
 __all__ = [
     "heli_rhs",
-    "rk4_step",
     "Disturbance",
     "NoDisturbance",
     "RandomStepDisturbance",

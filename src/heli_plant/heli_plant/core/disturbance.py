@@ -12,13 +12,13 @@ Every case is a pure function of time once constructed; the same seed gives the 
 
 from __future__ import annotations
 
-import bisect
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from heli_plant.core.kernels import phi_at
 
 CASE_NONE = 1
 CASE_RANDOM_STEPS = 2
@@ -34,12 +34,16 @@ _EMPTY = np.zeros(0)
 
 
 class Disturbance:
-    """φ(t) in rad. Subclasses implement :meth:`phi_rad`."""
+    """φ(t) in rad, evaluated by the plant kernel's :func:`~heli_plant.core.kernels.phi_at` (the one
+    definition every engine samples). Subclasses implement :meth:`kernel_args`."""
 
     case: int = 0
 
     def phi_rad(self, t_s: float) -> float:
-        raise NotImplementedError
+        args = self.__dict__.get("_args")
+        if args is None:
+            args = self.__dict__["_args"] = self.kernel_args()
+        return float(phi_at(*args, t_s))
 
     def phi_array(self, t_s: np.ndarray) -> np.ndarray:
         return np.array([self.phi_rad(float(t)) for t in np.asarray(t_s, dtype=float)])
@@ -57,9 +61,6 @@ class Disturbance:
 class NoDisturbance(Disturbance):
     case: int = CASE_NONE
 
-    def phi_rad(self, t_s: float) -> float:
-        return 0.0
-
     def kernel_args(self) -> tuple[int, float, float, np.ndarray, np.ndarray, np.ndarray]:
         return (CASE_NONE, 0.0, 0.0, _EMPTY, _EMPTY, _EMPTY)
 
@@ -69,9 +70,6 @@ class SinusoidDisturbance(Disturbance):
     amplitude_rad: float = SINUSOID_AMPLITUDE_RAD
     frequency_hz: float = SINUSOID_FREQUENCY_HZ
     case: int = CASE_SINUSOID
-
-    def phi_rad(self, t_s: float) -> float:
-        return self.amplitude_rad * math.sin(2.0 * math.pi * self.frequency_hz * t_s)
 
     def kernel_args(self) -> tuple[int, float, float, np.ndarray, np.ndarray, np.ndarray]:
         return (CASE_SINUSOID, self.amplitude_rad, self.frequency_hz, _EMPTY, _EMPTY, _EMPTY)
@@ -106,18 +104,9 @@ class RandomStepDisturbance(Disturbance):
             steps.append((start, end, float(amplitude)))
             t = t + length + rng.uniform(*self.gap_range_s)
         self.steps = steps
-        self._starts = [s[0] for s in steps]
 
     def _to_grid(self, t_s: float) -> float:
         return round(t_s / self.dt_s) * self.dt_s
-
-    def phi_rad(self, t_s: float) -> float:
-        i = bisect.bisect_right(self._starts, t_s + 1e-12) - 1
-        if i >= 0:
-            start, end, amplitude = self.steps[i]
-            if t_s < end - 1e-12:
-                return amplitude
-        return 0.0
 
     def kernel_args(self) -> tuple[int, float, float, np.ndarray, np.ndarray, np.ndarray]:
         columns = np.array(self.steps, dtype=float).reshape(-1, 3)

@@ -1,11 +1,19 @@
-"""The plant's hot loop compiled with numba: one control period of RK4 on eq. (6) with the command held.
+"""The sampled plant, compiled: one control period of every run, written once over a run axis.
 
-The same floating-point operations in the same order as ``n`` calls of
-:func:`heli_plant.core.dynamics.rk4_step` on :func:`~heli_plant.core.dynamics.heli_rhs` (bitwise equal,
-tested), with φ(t) evaluated inside (:meth:`~heli_plant.core.disturbance.Disturbance.kernel_args`). It is
-18× faster than the Python form here (2.7 µs against 50 µs per 10-substep period), which is what lets the
-in-process loop run far faster than real time. ``cache=True`` keeps the compiled code beside this file, so
-only the first process ever compiles (about 1.6 s).
+Per run (plain floats, one function each): the disturbance φ(t) of cases 1–3 (:func:`phi_at`), the
+saturation and slew limit of the command (:func:`limit_command`), and ``n`` RK4 steps of eq. (6)
+(:func:`heli_common.model.accel`) with the command held and the first-order rotor lag inside the RK4 state
+(:func:`integrate_period`). The batch kernel :func:`advance_batch` loops over runs and calls those per-run
+functions (numba inlines them: one fused loop, no temporaries); :class:`heli_plant.core.simulator.PlantSimulator`
+(plant node, in-process loop) calls the per-run functions for its one run, the batched engine
+(:mod:`heli_sim.batched_plant`) calls :func:`advance_batch` for N. So both engines execute the same
+instructions and agree bit for bit.
+
+Rotor lag: τ·u̇_eff = U − u_eff per axis, integrated as RK4 states 5 and 6; an axis with τ = 0 uses U
+directly and its lag state stays put. Slew limit: U_k = U_{k−1} + clip(U*_k − U_{k−1}, ±rate·Ts) on the
+saturated command, once per control period (rate 0: off).
+
+``cache=True`` keeps the compiled code beside this file, so only the first process compiles.
 """
 
 from __future__ import annotations
@@ -15,35 +23,19 @@ import math
 import numpy as np
 from numba import njit
 
-from heli_common.params import HeliParams
+from heli_common.model import accel, input_entries, torques
 
 # Disturbance kinds of the kernel (= the case numbers of heli_plant.core.disturbance).
 PHI_NONE, PHI_STEPS, PHI_SINUSOID = 1, 2, 3
-STEP_EDGE_TOLERANCE_S = 1e-12  # the same tolerance RandomStepDisturbance.phi_rad uses
-
-
-def model_constants(p: HeliParams) -> np.ndarray:
-    """The constants of eq. (6) the kernel needs, computed as :func:`heli_rhs` computes them."""
-    ml2 = p.m_h_kg * p.l_cm_m * p.l_cm_m
-    return np.array(
-        [
-            p.k_pp,
-            p.k_yp,
-            p.k_yy,
-            p.k_py,
-            p.b_theta_nms_rad,
-            p.b_psi_nms_rad,
-            ml2,
-            2.0 * ml2,
-            p.m_h_kg * p.g_m_s2 * p.l_cm_m,
-            p.j_eq_p_kgm2 + ml2,
-            p.j_eq_y_kgm2,
-        ]
-    )
+STEP_EDGE_TOLERANCE_S = 1e-12  # an RK4 stage time this close to a case-2 edge is on the later side
 
 
 @njit(cache=True)
-def _phi(kind: int, amp: float, freq: float, starts: np.ndarray, ends: np.ndarray, amps: np.ndarray, t: float) -> float:
+def phi_at(
+    kind: int, amp: float, freq: float, starts: np.ndarray, ends: np.ndarray, amps: np.ndarray, t: float
+) -> float:
+    """φ(t) [rad]: case 1 zero, case 2 ``amps[i]`` on [starts[i], ends[i]) (edges within 1e-12 s count as
+    reached), case 3 amp·sin(2π·freq·t)."""
     if kind == PHI_NONE:
         return 0.0
     if kind == PHI_SINUSOID:
@@ -55,31 +47,61 @@ def _phi(kind: int, amp: float, freq: float, starts: np.ndarray, ends: np.ndarra
 
 
 @njit(cache=True)
-def _accel(
-    c: np.ndarray, u_th: float, u_ps: float, phi: float, th: float, thd: float, psd: float
+def limit_command(
+    u_th: float,
+    u_ps: float,
+    prev_th: float,
+    prev_ps: float,
+    lo_th: float,
+    hi_th: float,
+    lo_ps: float,
+    hi_ps: float,
+    slew_step_th: float,
+    slew_step_ps: float,
 ) -> tuple[float, float]:
-    k_pp, k_yp, k_yy, k_py, b_th, b_ps, ml2, two_ml2, mgl, j_p, j_y = (
-        c[0],
-        c[1],
-        c[2],
-        c[3],
-        c[4],
-        c[5],
-        c[6],
-        c[7],
-        c[8],
-        c[9],
-        c[10],
-    )
-    s_th = math.sin(th)
-    c_th = math.cos(th)
-    s_phi = math.sin(phi)
-    c_phi = math.cos(phi)
-    tau_th = k_pp * u_th + (k_yy * s_phi + k_py * c_phi) * u_ps
-    tau_ps = k_yp * u_th + (k_yy * c_phi + k_py * s_phi) * u_ps
-    a_th = (tau_th - b_th * thd - ml2 * s_th * c_th * psd * psd - mgl * c_th) / j_p
-    a_ps = (tau_ps - b_ps * psd + two_ml2 * thd * s_th * c_th * psd) / (j_y + ml2 * c_th * c_th)
-    return a_th, a_ps
+    """The applied PWM of a period: the command clipped to [lo, hi], then moved from the previous applied
+    PWM by at most ``slew_step`` = rate·Ts per rotor (``slew_step`` 0: no slew limit)."""
+    a = min(max(u_th, lo_th), hi_th)
+    b = min(max(u_ps, lo_ps), hi_ps)
+    if slew_step_th > 0.0:
+        a = prev_th + min(max(a - prev_th, -slew_step_th), slew_step_th)
+    if slew_step_ps > 0.0:
+        b = prev_ps + min(max(b - prev_ps, -slew_step_ps), slew_step_ps)
+    return a, b
+
+
+@njit(cache=True)
+def _rhs(
+    c: np.ndarray,
+    b_th: float,
+    b_ps: float,
+    u_th: float,
+    u_ps: float,
+    tau_lag_th: float,
+    tau_lag_ps: float,
+    phi: float,
+    th: float,
+    thd: float,
+    psd: float,
+    xa: float,
+    xb: float,
+) -> tuple[float, float, float, float]:
+    """(θ̈, ψ̈, u̇_eff,θ, u̇_eff,ψ): eq. (6) driven by the effective PWM, plus the rotor lags."""
+    if tau_lag_th > 0.0:
+        ue_th = xa
+        dxa = (u_th - xa) / tau_lag_th
+    else:
+        ue_th = u_th
+        dxa = 0.0
+    if tau_lag_ps > 0.0:
+        ue_ps = xb
+        dxb = (u_ps - xb) / tau_lag_ps
+    else:
+        ue_ps = u_ps
+        dxb = 0.0
+    t_th, t_ps = torques(c, ue_th, ue_ps, phi)
+    a, b = accel(c, b_th, b_ps, t_th, t_ps, th, thd, psd)
+    return a, b, dxa, dxb
 
 
 @njit(cache=True)
@@ -89,43 +111,157 @@ def integrate_period(
     ps: float,
     thd: float,
     psd: float,
+    xa: float,
+    xb: float,
     dt: float,
     n: int,
     u_th: float,
     u_ps: float,
     c: np.ndarray,
+    b_th: float,
+    b_ps: float,
+    tau_lag_th: float,
+    tau_lag_ps: float,
     kind: int,
     amp: float,
     freq: float,
     starts: np.ndarray,
     ends: np.ndarray,
     amps: np.ndarray,
-) -> tuple[float, float, float, float]:
-    """``n`` RK4 steps of ``dt`` from ``t0`` with PWM (u_th, u_ps) held; returns (θ, ψ, θ̇, ψ̇)."""
+) -> tuple[float, float, float, float, float, float]:
+    """``n`` classic RK4 steps of ``dt`` from ``t0`` with the applied PWM (u_th, u_ps) held and φ sampled at
+    the stage times t, t + dt/2, t + dt; returns (θ, ψ, θ̇, ψ̇, u_eff,θ state, u_eff,ψ state)."""
     h = 0.5 * dt
     w = dt / 6.0
     for i in range(n):
         t = t0 + i * dt
-        phi0 = _phi(kind, amp, freq, starts, ends, amps, t)
-        phim = _phi(kind, amp, freq, starts, ends, amps, t + h)
-        phi1 = _phi(kind, amp, freq, starts, ends, amps, t + dt)
-        a1, b1 = _accel(c, u_th, u_ps, phi0, th, thd, psd)
-        th2 = th + h * thd
-        thd2 = thd + h * a1
-        psd2 = psd + h * b1
-        a2, b2 = _accel(c, u_th, u_ps, phim, th2, thd2, psd2)
-        th3 = th + h * thd2
-        thd3 = thd + h * a2
-        psd3 = psd + h * b2
-        a3, b3 = _accel(c, u_th, u_ps, phim, th3, thd3, psd3)
-        th4 = th + dt * thd3
-        thd4 = thd + dt * a3
-        psd4 = psd + dt * b3
-        a4, b4 = _accel(c, u_th, u_ps, phi1, th4, thd4, psd4)
-        th, ps, thd, psd = (
+        phi0 = phi_at(kind, amp, freq, starts, ends, amps, t)
+        phim = phi_at(kind, amp, freq, starts, ends, amps, t + h)
+        phi1 = phi_at(kind, amp, freq, starts, ends, amps, t + dt)
+        a1, b1, p1, q1 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phi0, th, thd, psd, xa, xb)
+        th2, thd2, psd2, xa2, xb2 = th + h * thd, thd + h * a1, psd + h * b1, xa + h * p1, xb + h * q1
+        a2, b2, p2, q2 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phim, th2, thd2, psd2, xa2, xb2)
+        th3, thd3, psd3, xa3, xb3 = th + h * thd2, thd + h * a2, psd + h * b2, xa + h * p2, xb + h * q2
+        a3, b3, p3, q3 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phim, th3, thd3, psd3, xa3, xb3)
+        th4, thd4, psd4, xa4, xb4 = th + dt * thd3, thd + dt * a3, psd + dt * b3, xa + dt * p3, xb + dt * q3
+        a4, b4, p4, q4 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phi1, th4, thd4, psd4, xa4, xb4)
+        th, ps, thd, psd, xa, xb = (
             th + w * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4),
             ps + w * (psd + 2.0 * psd2 + 2.0 * psd3 + psd4),
             thd + w * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
             psd + w * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+            xa + w * (p1 + 2.0 * p2 + 2.0 * p3 + p4),
+            xb + w * (q1 + 2.0 * q2 + 2.0 * q3 + q4),
         )
-    return th, ps, thd, psd
+    return th, ps, thd, psd, xa, xb
+
+
+@njit(cache=True)
+def effective_pwm(u_applied: float, lag_state: float, tau_lag: float) -> float:
+    """The PWM whose thrust enters eq. (6): the lag state where the axis lags, else the applied PWM."""
+    return lag_state if tau_lag > 0.0 else u_applied
+
+
+@njit(cache=True)
+def advance_batch(
+    t0: float,
+    dt: float,
+    n: int,
+    x: np.ndarray,
+    u_cmd: np.ndarray,
+    u_applied: np.ndarray,
+    u_effective: np.ndarray,
+    c: np.ndarray,
+    friction: np.ndarray,
+    limits: np.ndarray,
+    slew_step: np.ndarray,
+    tau_lag: np.ndarray,
+    kind: np.ndarray,
+    sine: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    amps: np.ndarray,
+    n_edges: np.ndarray,
+) -> None:
+    """One control period of N runs, in place: x (N, 6) = (θ, ψ, θ̇, ψ̇, lag states), ``u_applied`` (N, 2)
+    the last applied PWM (in: previous period's, out: this one's), ``u_effective`` (N, 2) out; per run the
+    friction (N, 2), limits (N, 4) = (lo θ, hi θ, lo ψ, hi ψ), slew steps (N, 2), lag constants (N, 2), the
+    disturbance (kind (N,), sine (N, 2) = (amplitude, frequency), case-2 steps padded to (N, M) with
+    ``n_edges`` (N,) valid entries)."""
+    for r in range(x.shape[0]):
+        a, b = limit_command(
+            u_cmd[r, 0],
+            u_cmd[r, 1],
+            u_applied[r, 0],
+            u_applied[r, 1],
+            limits[r, 0],
+            limits[r, 1],
+            limits[r, 2],
+            limits[r, 3],
+            slew_step[r, 0],
+            slew_step[r, 1],
+        )
+        m = n_edges[r]
+        th, ps, thd, psd, xa, xb = integrate_period(
+            t0,
+            x[r, 0],
+            x[r, 1],
+            x[r, 2],
+            x[r, 3],
+            x[r, 4],
+            x[r, 5],
+            dt,
+            n,
+            a,
+            b,
+            c,
+            friction[r, 0],
+            friction[r, 1],
+            tau_lag[r, 0],
+            tau_lag[r, 1],
+            kind[r],
+            sine[r, 0],
+            sine[r, 1],
+            starts[r, :m],
+            ends[r, :m],
+            amps[r, :m],
+        )
+        x[r, 0], x[r, 1], x[r, 2], x[r, 3], x[r, 4], x[r, 5] = th, ps, thd, psd, xa, xb
+        u_applied[r, 0], u_applied[r, 1] = a, b
+        u_effective[r, 0] = effective_pwm(a, xa, tau_lag[r, 0])
+        u_effective[r, 1] = effective_pwm(b, xb, tau_lag[r, 1])
+
+
+@njit(cache=True)
+def truth_batch(
+    t: float,
+    c: np.ndarray,
+    u_effective: np.ndarray,
+    kind: np.ndarray,
+    sine: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    amps: np.ndarray,
+    n_edges: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """φ(t) and the true torques K(φ(t))·u_eff of N runs into ``out`` (N, 3) = (φ, τ_θ, τ_ψ)."""
+    for r in range(out.shape[0]):
+        m = n_edges[r]
+        phi = phi_at(kind[r], sine[r, 0], sine[r, 1], starts[r, :m], ends[r, :m], amps[r, :m], t)
+        out[r, 0] = phi
+        out[r, 1], out[r, 2] = torques(c, u_effective[r, 0], u_effective[r, 1], phi)
+
+
+__all__ = [
+    "PHI_NONE",
+    "PHI_SINUSOID",
+    "PHI_STEPS",
+    "advance_batch",
+    "effective_pwm",
+    "input_entries",
+    "integrate_period",
+    "limit_command",
+    "phi_at",
+    "truth_batch",
+]

@@ -16,9 +16,8 @@ from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm, torque
 from heli_common.sensing import ActuatorConfig, SensorConfig
 from heli_common.signals import Measurement, NonFiniteSignal, PlantTruth
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_TS_S, is_whole_multiple, substeps
-from heli_plant.core.actuators import rk4_step_lagged, slew_limit
 from heli_plant.core.disturbance import Disturbance, NoDisturbance
-from heli_plant.core.kernels import integrate_period, model_constants
+from heli_plant.core.kernels import effective_pwm, integrate_period, limit_command
 from heli_plant.core.sensors import SensorModel
 
 INITIAL_THETA_RAD = 0.92  # Section IV-B
@@ -65,8 +64,17 @@ class PlantSimulator:
         self.config = config
         self.disturbance = disturbance if disturbance is not None else NoDisturbance()
         self.sensors = SensorModel(config.sensors, config.sensor_seed)
-        self._constants = model_constants(params)
+        self._constants = params.constants
         self._phi_args = self.disturbance.kernel_args()
+        a, sat = config.actuators, config.saturation
+        self._limits = (
+            sat.u_theta_min_pwm,
+            sat.u_theta_max_pwm,
+            sat.u_psi_min_pwm,
+            sat.u_psi_max_pwm,
+            a.slew_theta_pwm_s * config.ts_s,
+            a.slew_psi_pwm_s * config.ts_s,
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -75,6 +83,7 @@ class PlantSimulator:
         self.state = (c.theta0_rad, c.psi0_rad, c.theta_dot0_rad_s, c.psi_dot0_rad_s)
         self.u_applied_pwm = (0.0, 0.0)
         self.u_effective_pwm = (0.0, 0.0)  # the rotors' lagged PWM (= applied without lag)
+        self._lag_state = (0.0, 0.0)  # RK4 states 5 and 6 (stay 0 on an axis without lag)
         self.sensors.reset()
         self._measured = self.sensors.measure(self.state[0], self.state[1])
 
@@ -120,29 +129,36 @@ class PlantSimulator:
         if not (math.isfinite(u_theta_pwm) and math.isfinite(u_psi_pwm)):
             raise NonFiniteSignal(f"command for step {self.step} is not finite: ({u_theta_pwm!r}, {u_psi_pwm!r})")
         c = self.config
-        u = c.saturation.apply(u_theta_pwm, u_psi_pwm)
-        if c.actuators.slew_limited:
-            u = slew_limit(c.actuators, self.u_applied_pwm, u, c.ts_s)
-        dt = c.dt_s
-        t0 = self.t_s
-        phi = self.disturbance.phi_rad
-        if c.actuators.lagged:
-            x6 = (*self.state, *self.u_effective_pwm)
-            for i in range(c.substeps):
-                x6 = rk4_step_lagged(t0 + i * dt, x6, dt, u, self.params, phi, c.actuators)
-            x, u_eff = (
-                x6[:4],
-                (x6[4] if c.actuators.tau_theta_s > 0.0 else u[0], x6[5] if c.actuators.tau_psi_s > 0.0 else u[1]),
-            )
-        else:  # the compiled form of rk4_step(heli_rhs, ...) x substeps, bitwise equal
-            theta, psi, theta_dot, psi_dot = self.state  # by name: mypy maps only one *tuple per call
-            x = integrate_period(
-                t0, theta, psi, theta_dot, psi_dot, dt, c.substeps, u[0], u[1], self._constants, *self._phi_args
-            )
-            u_eff = u
+        u = limit_command(u_theta_pwm, u_psi_pwm, *self.u_applied_pwm, *self._limits)
+        a = c.actuators
+        theta, psi, theta_dot, psi_dot = self.state  # by name: mypy maps only one *tuple per call
+        lag_theta, lag_psi = self._lag_state
+        p = self.params
+        *x6, x_a, x_b = integrate_period(
+            self.t_s,
+            theta,
+            psi,
+            theta_dot,
+            psi_dot,
+            lag_theta,
+            lag_psi,
+            c.dt_s,
+            c.substeps,
+            u[0],
+            u[1],
+            self._constants,
+            p.b_theta_nms_rad,
+            p.b_psi_nms_rad,
+            a.tau_theta_s,
+            a.tau_psi_s,
+            *self._phi_args,
+        )
+        x = (x6[0], x6[1], x6[2], x6[3])
+        u_eff = (effective_pwm(u[0], x_a, a.tau_theta_s), effective_pwm(u[1], x_b, a.tau_psi_s))
         if not all(math.isfinite(v) for v in x):
             raise FloatingPointError(f"plant state diverged to a non-finite value at step {self.step + 1}: {x}")
         self.state = x
+        self._lag_state = (x_a, x_b)
         self.u_applied_pwm = u
         self.u_effective_pwm = u_eff
         self.step += 1
