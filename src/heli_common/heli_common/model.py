@@ -82,10 +82,16 @@ def input_entries(c: np.ndarray, phi: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def torques_from_entries(c: np.ndarray, b: float, d: float, u_theta: float, u_psi: float) -> tuple[float, float]:
+    """τ = K(φ)·U [N·m] from the entries B(φ), D(φ) of :func:`input_entries`."""
+    return c[K_PP] * u_theta + b * u_psi, c[K_YP] * u_theta + d * u_psi
+
+
+@njit(cache=True)
 def torques(c: np.ndarray, u_theta: float, u_psi: float, phi: float) -> tuple[float, float]:
     """τ = K(φ)·U [N·m]."""
     b, d = input_entries(c, phi)
-    return c[K_PP] * u_theta + b * u_psi, c[K_YP] * u_theta + d * u_psi
+    return torques_from_entries(c, b, d, u_theta, u_psi)
 
 
 @njit(cache=True)

@@ -44,6 +44,7 @@ from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccum
 from heli_sim.batched_plant import BatchedPlant, shared_params_key
 from heli_sim.config import LOOP_CONTROLLER, EstimatorChoice, RunConfig
 
+PHASES = ("plant", "controller", "estimator", "metrics")  # the phases of phase_times
 __all__ = ["BatchResult", "batch_key", "unsupported_reason", "run_batch", "run_batched", "MetricSettings"]
 
 
@@ -191,13 +192,16 @@ def run_batch(
     vectorised: bool = True,
     exact_learned: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    phase_times: dict[str, float] | None = None,
 ) -> list[BatchResult]:
     """Step runs that share one :func:`batch_key` together; one :class:`BatchResult` per run, in order.
     ``vectorised=False`` steps the estimators as N scalar objects (a check of the vectorised ones);
     ``exact_learned=True`` runs the learned forward passes row by row with the scalar path's arithmetic, so
     that they are bitwise the scalar ones (needed for 1e-9 over long runs with quantising sensors, where the
     last bits of the default batched product grow between encoder counts; about 2x the CNN's cost);
-    ``progress(step, n_steps)`` is called every 500 steps."""
+    ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the wall seconds
+    of the phases ``plant`` (measurement signals, integration), ``controller``, ``estimator`` (loop and
+    shadows) and ``metrics`` (streamed metrics and kept trajectories)."""
     if not configs:
         return []
     keys = {batch_key(c) for c in configs}
@@ -244,7 +248,10 @@ def run_batch(
     n_steps = c0.n_steps
     steps_done = 0
     with np.errstate(all="ignore"):  # a failed run's lane may go non-finite; it is masked, not reported twice
+        clock = time.perf_counter
+        spent = dict.fromkeys(PHASES, 0.0)
         for k in range(n_steps):
+            t0_step = clock()
             t = k * ts
             th_m, ps_m = plant.measured
             tau_th, tau_ps = plant.nominal_torques()
@@ -271,10 +278,12 @@ def run_batch(
                 plant.phi_now,
                 plant.truth_torques,
             )
+            t1_step = clock()
             est: EstimateArrays | None = None
             if estimator is not None:
                 est = estimator.step(signals)
                 _fail(failed, errors, failed_step, est.bad, k, est.message)
+            t2_step = clock()
             cs = controller.step(
                 t,
                 th_m,
@@ -286,10 +295,12 @@ def run_batch(
             bad_cmd = ~np.isfinite(cs.u_theta + cs.u_psi + cs.v_theta + cs.v_psi + cs.u_theta_unsat + cs.u_psi_unsat)
             if bad_cmd.any():
                 _fail(failed, errors, failed_step, bad_cmd, k, f"NonFiniteSignal: command for step {k} is not finite")
+            t3_step = clock()
             shadow_est = [s.step(signals) for s in shadows]
             for name, se in zip(shadow_names, shadow_est, strict=True):
                 if se.bad is not None:
                     _fail(failed, errors, failed_step, se.bad, k, f"shadow {name}: {se.message}")
+            t4_step = clock()
             loop_beta = (est.beta_theta, est.beta_psi) if est is not None else (None, None)
             sources_now = {LOOP_SOURCE: (cs.velocity_theta, cs.velocity_psi, *loop_beta)}
             for name, se in zip(shadow_names, shadow_est, strict=True):
@@ -308,7 +319,13 @@ def run_batch(
             if traj is not None:
                 tables = _step_tables(plant, signals, est, cs, shadow_names, shadow_est, c0.estimator)
                 traj.add(k, tables)
+            t5_step = clock()
             diverged = plant.advance(cs.u_theta, cs.u_psi)
+            t6_step = clock()
+            spent["plant"] += (t1_step - t0_step) + (t6_step - t5_step)
+            spent["estimator"] += (t2_step - t1_step) + (t4_step - t3_step)
+            spent["controller"] += t3_step - t2_step
+            spent["metrics"] += t5_step - t4_step
             if diverged.any():
                 _fail(
                     failed,
@@ -323,7 +340,12 @@ def run_batch(
                 progress(steps_done, n_steps)
             if failed.all():
                 break
+    t_finish = time.perf_counter()
     values = metrics.finish()
+    spent["metrics"] += time.perf_counter() - t_finish
+    if phase_times is not None:
+        for name, value in spent.items():
+            phase_times[name] = phase_times.get(name, 0.0) + value
     wall = time.perf_counter() - t_wall
     n_run: list[int] = [steps_done if (f := failed_step[i]) is None else f for i in range(n)]
     records = traj.records([n_run[int(i)] for i in traj.index], ts) if traj is not None else []

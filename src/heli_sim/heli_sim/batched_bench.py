@@ -74,13 +74,15 @@ def _worker_batch(args: tuple[int, int, float, str]) -> dict[str, float]:
     from heli_sim.batched import run_batch
 
     configs = bench_configs(start + count, duration_s, estimator)[start:]
+    phases: dict[str, float] = {}
     t0 = time.perf_counter()
-    results = run_batch(configs)
+    results = run_batch(configs, phase_times=phases)
     wall = time.perf_counter() - t0
     failed = sum(1 for r in results if not r.ok)
     return {
         "runs": count,
         "wall_s": wall,
+        **{f"phase_{k}_s": v for k, v in phases.items()},
         "failed": failed,
         "max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
@@ -110,6 +112,12 @@ def run_bench(runs: int, duration_s: float, estimator: str, jobs: int, batch: in
             run_inprocess(c)
         scalar_wall = (time.perf_counter() - t1) / scalar_runs
     run_steps = runs * n_steps
+    phase_names = [k for k in parts[0] if k.startswith("phase_")]
+    # Core-seconds of each phase (summed over the workers) per run-step: where the engine's time goes.
+    per_step = {
+        f"batched_us_per_run_step_{k[len('phase_') : -len('_s')]}": round(sum(p[k] for p in parts) / run_steps * 1e6, 3)
+        for k in phase_names
+    }
     out = {
         "runs": runs,
         "duration_s": duration_s,
@@ -121,6 +129,8 @@ def run_bench(runs: int, duration_s: float, estimator: str, jobs: int, batch: in
         "batched_wall_s": round(batched_wall, 2),
         "batched_run_steps_per_s": round(run_steps / batched_wall),
         "batched_worker_max_rss_mib": round(max(p["max_rss_mib"] for p in parts), 1),
+        **per_step,
+        "batched_us_per_run_step_total_core": round(sum(p["wall_s"] for p in parts) / run_steps * 1e6, 3),
         "scalar_s_per_run": round(scalar_wall, 3),
     }
     if scalar_wall > 0:

@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from heli_common.model import accel, input_entries, torques
+from heli_common.model import accel, input_entries, torques, torques_from_entries
 
 # Disturbance kinds of the kernel (= the case numbers of heli_plant.core.disturbance).
 PHI_NONE, PHI_STEPS, PHI_SINUSOID = 1, 2, 3
@@ -79,14 +79,16 @@ def _rhs(
     u_ps: float,
     tau_lag_th: float,
     tau_lag_ps: float,
-    phi: float,
+    b_phi: float,
+    d_phi: float,
     th: float,
     thd: float,
     psd: float,
     xa: float,
     xb: float,
 ) -> tuple[float, float, float, float]:
-    """(θ̈, ψ̈, u̇_eff,θ, u̇_eff,ψ): eq. (6) driven by the effective PWM, plus the rotor lags."""
+    """(θ̈, ψ̈, u̇_eff,θ, u̇_eff,ψ): eq. (6) driven by the effective PWM through K(φ) (its entries B(φ), D(φ)),
+    plus the rotor lags."""
     if tau_lag_th > 0.0:
         ue_th = xa
         dxa = (u_th - xa) / tau_lag_th
@@ -99,7 +101,7 @@ def _rhs(
     else:
         ue_ps = u_ps
         dxb = 0.0
-    t_th, t_ps = torques(c, ue_th, ue_ps, phi)
+    t_th, t_ps = torques_from_entries(c, b_phi, d_phi, ue_th, ue_ps)
     a, b = accel(c, b_th, b_ps, t_th, t_ps, th, thd, psd)
     return a, b, dxa, dxb
 
@@ -133,18 +135,34 @@ def integrate_period(
     the stage times t, t + dt/2, t + dt; returns (θ, ψ, θ̇, ψ̇, u_eff,θ state, u_eff,ψ state)."""
     h = 0.5 * dt
     w = dt / 6.0
+    # K(φ)'s entries are recomputed only when φ changes between stage times (φ is piecewise constant in
+    # cases 1 and 2): the same numbers as input_entries at every stage, without the repeated sin/cos.
+    phi_last = 0.0
+    bl, dl = input_entries(c, phi_last)
     for i in range(n):
         t = t0 + i * dt
         phi0 = phi_at(kind, amp, freq, starts, ends, amps, t)
         phim = phi_at(kind, amp, freq, starts, ends, amps, t + h)
         phi1 = phi_at(kind, amp, freq, starts, ends, amps, t + dt)
-        a1, b1, p1, q1 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phi0, th, thd, psd, xa, xb)
+        if phi0 != phi_last:
+            bl, dl = input_entries(c, phi0)
+            phi_last = phi0
+        b0, d0 = bl, dl
+        if phim != phi_last:
+            bl, dl = input_entries(c, phim)
+            phi_last = phim
+        bm, dm = bl, dl
+        if phi1 != phi_last:
+            bl, dl = input_entries(c, phi1)
+            phi_last = phi1
+        b1_, d1_ = bl, dl
+        a1, b1, p1, q1 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, b0, d0, th, thd, psd, xa, xb)
         th2, thd2, psd2, xa2, xb2 = th + h * thd, thd + h * a1, psd + h * b1, xa + h * p1, xb + h * q1
-        a2, b2, p2, q2 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phim, th2, thd2, psd2, xa2, xb2)
+        a2, b2, p2, q2 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, bm, dm, th2, thd2, psd2, xa2, xb2)
         th3, thd3, psd3, xa3, xb3 = th + h * thd2, thd + h * a2, psd + h * b2, xa + h * p2, xb + h * q2
-        a3, b3, p3, q3 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phim, th3, thd3, psd3, xa3, xb3)
+        a3, b3, p3, q3 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, bm, dm, th3, thd3, psd3, xa3, xb3)
         th4, thd4, psd4, xa4, xb4 = th + dt * thd3, thd + dt * a3, psd + dt * b3, xa + dt * p3, xb + dt * q3
-        a4, b4, p4, q4 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, phi1, th4, thd4, psd4, xa4, xb4)
+        a4, b4, p4, q4 = _rhs(c, b_th, b_ps, u_th, u_ps, tau_lag_th, tau_lag_ps, b1_, d1_, th4, thd4, psd4, xa4, xb4)
         th, ps, thd, psd, xa, xb = (
             th + w * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4),
             ps + w * (psd + 2.0 * psd2 + 2.0 * psd3 + psd4),
