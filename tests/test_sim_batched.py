@@ -97,7 +97,7 @@ def test_exact_paths_are_bitwise_equal():
     arithmetic operation for operation: no difference at all."""
     scenarios = [
         _scenario(m, v, 3.0)
-        for m in ("truth", "reconstructor", "backward_difference", "levant", "integral_reconstructor")
+        for m in ("truth", "reconstructor", "backward_difference", "levant", "kalman", "integral_reconstructor")
         for v in VARIANTS
     ]
     results = run_batched([s.config for s in scenarios], trajectories=True)

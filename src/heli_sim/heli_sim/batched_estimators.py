@@ -15,7 +15,6 @@ raises there; the batch marks that run failed).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
+from heli_estimator.core.kernels import backward_difference_batch, kalman_batch, levant_batch
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
@@ -108,117 +108,63 @@ class BatchedReconstructorEstimator:
 
 
 class BatchedBackwardDifference:
+    """:class:`heli_estimator.core.difference.BackwardDifference` for N runs
+    (:func:`~heli_estimator.core.kernels.backward_difference_batch`)."""
+
     name = "backward_difference"
 
     def __init__(self, n: int, ts_s: float, params: HeliParams) -> None:
         self.ts_s = ts_s
         self.b_bar = (params.b_theta_nms_rad, params.b_psi_nms_rad)
         self.n = n
-        self._last: tuple[np.ndarray, np.ndarray] | None = None
-
-    def step(self, s: StepSignals) -> EstimateArrays:
-        last, self._last = self._last, (s.theta, s.psi)
-        if last is None:
-            td = pd = np.zeros(self.n)
-            warm = np.zeros(self.n, dtype=bool)
-        else:
-            td = (s.theta - last[0]) / self.ts_s
-            pd = (s.psi - last[1]) / self.ts_s
-            warm = np.ones(self.n, dtype=bool)
-        return _finite_check(EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, warm), self.name, s.step)
-
-
-class _LevantAxis:
-    def __init__(self, lipschitz: float, ts_s: float, substeps: int) -> None:
-        from heli_estimator.core.levant import GAIN_0, GAIN_1
-
-        self.substeps = substeps
-        self.h = ts_s / substeps
-        self.c0 = -GAIN_0 * math.sqrt(lipschitz)  # -λ₀·L^½ (the scalar's left-to-right products)
-        self.c1 = -GAIN_1 * lipschitz
-        self.z0: np.ndarray | None = None
-
-    def update(self, f: np.ndarray) -> np.ndarray:
-        if self.z0 is None:
-            self.z0, self.z1, self._last_f = f.copy(), np.zeros(f.shape), f
-            return self.z1
-        h, n_sub = self.h, self.substeps
-        z0, z1, f0 = self.z0, self.z1, self._last_f
-        df = f - f0
-        for i in range(1, n_sub + 1):
-            e = z0 - (f0 + df * i / n_sub)
-            sign = np.sign(e)
-            z0 = z0 + h * (self.c0 * np.sqrt(np.abs(e)) * sign + z1)
-            z1 = z1 + h * (self.c1 * sign)
-        self.z0, self.z1, self._last_f = z0, z1, f
-        return z1
-
-
-class BatchedLevant:
-    name = "levant"
-
-    def __init__(self, n: int, ts_s: float, params: HeliParams, options: dict[str, Any]) -> None:
-        from heli_estimator.core.levant import DEFAULT_L_PSI_RAD_S2, DEFAULT_L_THETA_RAD_S2, DEFAULT_SUBSTEPS
-
-        substeps = int(options.get("substeps", DEFAULT_SUBSTEPS))
-        self.theta = _LevantAxis(float(options.get("lipschitz_theta_rad_s2", DEFAULT_L_THETA_RAD_S2)), ts_s, substeps)
-        self.psi = _LevantAxis(float(options.get("lipschitz_psi_rad_s2", DEFAULT_L_PSI_RAD_S2)), ts_s, substeps)
-        self.b_bar = (params.b_theta_nms_rad, params.b_psi_nms_rad)
-        self.n = n
+        self._last = np.zeros((n, 2))
+        self._out = np.zeros((n, 2))
         self._started = False
 
     def step(self, s: StepSignals) -> EstimateArrays:
         warm = np.full(self.n, self._started)
+        backward_difference_batch(not self._started, self._last, s.theta, s.psi, self.ts_s, self._out)
         self._started = True
-        td = self.theta.update(s.theta)
-        pd = self.psi.update(s.psi)
+        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
         return _finite_check(EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, warm), self.name, s.step)
 
 
-class _KalmanAxis:
-    """:class:`heli_estimator.core.kalman.AxisKalman` on arrays: state x = (x0, x1), covariance P (2×2)."""
+class BatchedLevant:
+    """:class:`heli_estimator.core.levant.LevantDifferentiator` for N runs
+    (:func:`~heli_estimator.core.kernels.levant_batch`)."""
 
-    def __init__(self, ts_s: float, accel_stddev: float, r: np.ndarray) -> None:
-        from heli_estimator.core.kalman import process_noise
+    name = "levant"
 
-        self.ts_s = ts_s
-        q = process_noise(accel_stddev, ts_s)
-        self.q00, self.q01, self.q10, self.q11 = (float(q[0, 0]), float(q[0, 1]), float(q[1, 0]), float(q[1, 1]))
-        self.r = r
+    def __init__(self, n: int, ts_s: float, params: HeliParams, options: dict[str, Any]) -> None:
+        from heli_estimator.core.levant import DEFAULT_L_PSI_RAD_S2, DEFAULT_L_THETA_RAD_S2, DEFAULT_SUBSTEPS, gains
 
-    def start(self, z: np.ndarray) -> None:
-        from heli_estimator.core.kalman import INITIAL_VELOCITY_STDDEV_RAD_S
+        self.substeps = int(options.get("substeps", DEFAULT_SUBSTEPS))
+        self.h = ts_s / self.substeps
+        self.gains = np.array(
+            [
+                *gains(float(options.get("lipschitz_theta_rad_s2", DEFAULT_L_THETA_RAD_S2))),
+                *gains(float(options.get("lipschitz_psi_rad_s2", DEFAULT_L_PSI_RAD_S2))),
+            ]
+        )
+        self.b_bar = (params.b_theta_nms_rad, params.b_psi_nms_rad)
+        self.n = n
+        self._state = np.zeros((n, 6))
+        self._out = np.zeros((n, 2))
+        self._started = False
 
-        self.x0, self.x1 = z.copy(), np.zeros(z.shape)
-        self.p00, self.p01, self.p10 = self.r.copy(), np.zeros(z.shape), np.zeros(z.shape)
-        self.p11 = np.full(z.shape, INITIAL_VELOCITY_STDDEV_RAD_S**2)
-
-    def step(self, z: np.ndarray, damping: np.ndarray, accel: np.ndarray) -> None:
-        t = self.ts_s
-        small = damping * t < 1e-9
-        safe_b = np.where(small, 1.0, damping)
-        e = np.exp(-safe_b * t)
-        g1_big = (1.0 - e) / safe_b
-        g = np.where(small, t, g1_big)
-        e = np.where(small, 1.0, e)
-        gamma0 = np.where(small, 0.5 * t * t, (t - g1_big) / safe_b)
-        gamma1 = g
-        x0 = self.x0 + g * self.x1 + gamma0 * accel
-        x1 = e * self.x1 + gamma1 * accel
-        a00, a01 = self.p00 + g * self.p10, self.p01 + g * self.p11
-        a10, a11 = e * self.p10, e * self.p11
-        p00 = a00 + a01 * g + self.q00
-        p01 = a01 * e + self.q01
-        p10 = a10 + a11 * g + self.q10
-        p11 = a11 * e + self.q11
-        s = p00 + self.r
-        k0, k1 = p00 / s, p10 / s
-        innovation = z - x0
-        self.x0, self.x1 = x0 + k0 * innovation, x1 + k1 * innovation
-        self.p00, self.p01, self.p10, self.p11 = p00 - k0 * p00, p01 - k0 * p01, p10 - k1 * p00, p11 - k1 * p01
+    def step(self, s: StepSignals) -> EstimateArrays:
+        warm = np.full(self.n, self._started)
+        levant_batch(not self._started, self._state, s.theta, s.psi, self.h, self.substeps, self.gains, self._out)
+        self._started = True
+        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
+        return _finite_check(EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, warm), self.name, s.step)
 
 
 class BatchedKalman:
+    """:class:`heli_estimator.core.kalman.KalmanEstimator` for N runs
+    (:func:`~heli_estimator.core.kernels.kalman_batch`: the scalar filter's per-run
+    :func:`~heli_estimator.core.kernels.kalman_run`, restart path included)."""
+
     name = "kalman"
 
     def __init__(
@@ -227,42 +173,41 @@ class BatchedKalman:
         from heli_estimator.core import kalman as k
 
         floor = float(options.get("min_measurement_stddev_rad", k.DEFAULT_MIN_MEASUREMENT_STDDEV_RAD))
-        r_th = np.array([k.measurement_variance(c.theta, floor) for c in sensors])
-        r_ps = np.array([k.measurement_variance(c.psi, floor) for c in sensors])
-        self.theta = _KalmanAxis(
-            ts_s, float(options.get("accel_stddev_theta_rad_s2", k.DEFAULT_ACCEL_STDDEV_THETA_RAD_S2)), r_th
+        self.r = np.array(
+            [[k.measurement_variance(c.theta, floor), k.measurement_variance(c.psi, floor)] for c in sensors]
         )
-        self.psi = _KalmanAxis(
-            ts_s, float(options.get("accel_stddev_psi_rad_s2", k.DEFAULT_ACCEL_STDDEV_PSI_RAD_S2)), r_ps
-        )
+        sigma_th = float(options.get("accel_stddev_theta_rad_s2", k.DEFAULT_ACCEL_STDDEV_THETA_RAD_S2))
+        sigma_ps = float(options.get("accel_stddev_psi_rad_s2", k.DEFAULT_ACCEL_STDDEV_PSI_RAD_S2))
+        self.q = np.array([k.process_noise(sigma_th, ts_s).ravel(), k.process_noise(sigma_ps, ts_s).ravel()])
+        self.velocity_var = k.INITIAL_VELOCITY_STDDEV_RAD_S**2
+        self.ts_s = ts_s
         self.params = params
         self.n = n
+        self._state = np.zeros((n, 12))
+        self._out = np.zeros((n, 2))
         self._started = False
-        p = params
-        self._ml2 = p.m_h_kg * p.l_cm_m**2
-        self._two_ml2 = 2.0 * self._ml2
-        self._mgl = p.m_h_kg * p.g_m_s2 * p.l_cm_m
-        self._j_p = p.pitch_inertia_kgm2()
-        self._damp_theta = p.b_theta_nms_rad / self._j_p
 
     def step(self, s: StepSignals) -> EstimateArrays:
         p = self.params
-        if not self._started:
-            self.theta.start(s.theta)
-            self.psi.start(s.psi)
-            warm = np.zeros(self.n, dtype=bool)
-            self._started = True
-        else:
-            theta, theta_dot, psi_dot = self.theta.x0, self.theta.x1, self.psi.x1
-            sin, cos = np.sin(theta), np.cos(theta)
-            s_c = sin * cos
-            j_y = p.j_eq_y_kgm2 + p.m_h_kg * (cos * p.l_cm_m) ** 2
-            a_theta = (s.tau_theta_nom - self._ml2 * s_c * psi_dot**2 - self._mgl * cos) / self._j_p
-            a_psi = (s.tau_psi_nom + self._two_ml2 * theta_dot * s_c * psi_dot) / j_y
-            self.theta.step(s.theta, np.full(self.n, self._damp_theta), a_theta)
-            self.psi.step(s.psi, p.b_psi_nms_rad / j_y, a_psi)
-            warm = np.ones(self.n, dtype=bool)
-        td, pd = self.theta.x1, self.psi.x1
+        warm = np.full(self.n, self._started)
+        kalman_batch(
+            p.constants,
+            p.b_theta_nms_rad,
+            p.b_psi_nms_rad,
+            self.ts_s,
+            self.q,
+            self.r,
+            self.velocity_var,
+            not self._started,
+            self._state,
+            s.theta,
+            s.psi,
+            s.tau_theta_nom,
+            s.tau_psi_nom,
+            self._out,
+        )
+        self._started = True
+        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
         return _finite_check(
             EstimateArrays(p.b_theta_nms_rad * td, p.b_psi_nms_rad * pd, td, pd, warm), self.name, s.step
         )

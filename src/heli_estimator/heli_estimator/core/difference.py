@@ -13,6 +13,7 @@ from typing import Any
 from heli_common.params import HeliParams
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
+from heli_estimator.core.kernels import backward_difference
 
 NAME = "backward_difference"
 
@@ -40,8 +41,8 @@ class BackwardDifference:
         warmed = last is not None and measurement.step == last.step + 1
         if warmed:
             assert last is not None
-            theta_dot = (measurement.theta_rad - last.theta_rad) / self.ts_s
-            psi_dot = (measurement.psi_rad - last.psi_rad) / self.ts_s
+            theta_dot = backward_difference(measurement.theta_rad, last.theta_rad, self.ts_s)
+            psi_dot = backward_difference(measurement.psi_rad, last.psi_rad, self.ts_s)
         else:
             theta_dot = psi_dot = 0.0
         return velocity_estimate(measurement, theta_dot, psi_dot, self.params, NAME, warmed)

@@ -14,12 +14,14 @@ lines of numpy) rather than through pykalman or python-control: those libraries 
 construction, and here Φ and the input change every step with θ; the update is the textbook one and is
 tested against its own predicted covariance. A measurement delay of the sensor model is not modelled.
 
+The recursion is :func:`heli_estimator.core.kernels.kalman_run` (per run; the batched engine loops it over N
+runs): a start on the first sample and after a step gap, then predict + update.
+
 θ̇̂ = x̂[1], β̂ = B̄·θ̇̂. ``warmed_up`` from the second sample.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -28,6 +30,7 @@ from heli_common.params import HeliParams
 from heli_common.sensing import AxisSensor, SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
+from heli_estimator.core.kernels import kalman_run, kalman_start, kalman_step, zoh_entries
 
 NAME = "kalman"
 # σ_a is the square root of a spectral density [rad/s²/√Hz], not an acceleration amplitude: Q = σ_a²·[[Ts³/3,
@@ -40,13 +43,10 @@ INITIAL_VELOCITY_STDDEV_RAD_S = 1.0
 
 
 def zoh_matrices(damping_per_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Φ and Γ of ẋ = [[0, 1], [0, −b]] x + [0, 1]ᵀ a, a held over Ts (b → 0: the double integrator)."""
-    b, t = damping_per_s, ts_s
-    if b * t < 1e-9:
-        return np.array([[1.0, t], [0.0, 1.0]]), np.array([0.5 * t * t, t])
-    e = math.exp(-b * t)
-    g1 = (1.0 - e) / b
-    return np.array([[1.0, g1], [0.0, e]]), np.array([(t - g1) / b, g1])
+    """Φ and Γ of ẋ = [[0, 1], [0, −b]] x + [0, 1]ᵀ a, a held over Ts (b → 0: the double integrator), from
+    :func:`~heli_estimator.core.kernels.zoh_entries`."""
+    g, e, gam0, gam1 = zoh_entries(damping_per_s, ts_s)
+    return np.array([[1.0, g], [0.0, e]]), np.array([gam0, gam1])
 
 
 def process_noise(accel_stddev: float, ts_s: float) -> np.ndarray:
@@ -56,7 +56,8 @@ def process_noise(accel_stddev: float, ts_s: float) -> np.ndarray:
 
 
 class AxisKalman:
-    """One axis: :meth:`step` predicts with the period's input and updates with the sample."""
+    """One axis: :meth:`step` predicts with the period's input and updates with the sample
+    (:func:`~heli_estimator.core.kernels.kalman_step`)."""
 
     def __init__(self, ts_s: float, accel_stddev: float, measurement_var: float) -> None:
         if not (ts_s > 0.0 and accel_stddev > 0.0 and measurement_var > 0.0):
@@ -66,20 +67,33 @@ class AxisKalman:
         self.x: np.ndarray | None = None
         self.p = np.zeros((2, 2))
 
-    def start(self, z: float, velocity: float = 0.0) -> None:
-        self.x = np.array([z, velocity])
-        self.p = np.diag([self.r, INITIAL_VELOCITY_STDDEV_RAD_S**2])
+    def _set(self, s: tuple[float, float, float, float, float, float]) -> None:
+        self.x = np.array(s[:2])
+        self.p = np.array(s[2:]).reshape(2, 2)
+
+    def start(self, z: float) -> None:
+        self._set(kalman_start(z, self.r, INITIAL_VELOCITY_STDDEV_RAD_S**2))
 
     def step(self, z: float, damping_per_s: float, accel_input: float) -> np.ndarray:
         """Predict over one period with the held acceleration input, then update with sample z."""
         assert self.x is not None
-        phi, gamma = zoh_matrices(damping_per_s, self.ts_s)
-        x = phi @ self.x + gamma * accel_input
-        p = phi @ self.p @ phi.T + self.q
-        s = p[0, 0] + self.r
-        k = p[:, 0] / s
-        self.x = x + k * (z - x[0])
-        self.p = p - np.outer(k, p[0, :])
+        q = self.q
+        self._set(
+            kalman_step(
+                *self.x,
+                *self.p.ravel(),
+                z,
+                damping_per_s,
+                accel_input,
+                self.ts_s,
+                q[0, 0],
+                q[0, 1],
+                q[1, 0],
+                q[1, 1],
+                self.r,
+            )
+        )
+        assert self.x is not None
         return self.x
 
 
@@ -107,34 +121,36 @@ class KalmanEstimator:
         self.psi = AxisKalman(ts_s, accel_stddev_psi, measurement_variance(sensors.psi, min_measurement_stddev))
         self.reset()
 
+        self._q = np.array([self.theta.q.ravel(), self.psi.q.ravel()])
+        self._state = np.zeros(12)
+
     def reset(self) -> None:
-        self.theta.x = self.psi.x = None
         self._last_step: int | None = None
 
     def update(self, measurement: Measurement, truth: PlantTruth | None = None) -> Estimate:
         del truth
         measurement.check_finite()
         m = measurement
-        if self._last_step is None or m.step != self._last_step + 1 or self.theta.x is None or self.psi.x is None:
-            self.theta.start(m.theta_rad)
-            self.psi.start(m.psi_rad)
-            warmed = False
-        else:
-            p = self.params
-            theta, theta_dot = float(self.theta.x[0]), float(self.theta.x[1])
-            psi_dot = float(self.psi.x[1])
-            ml2 = p.m_h_kg * p.l_cm_m**2
-            s_c = math.sin(theta) * math.cos(theta)
-            j_p, j_y = p.pitch_inertia_kgm2(), p.yaw_inertia_kgm2(theta)
-            a_theta = (m.tau_theta_nominal_nm - ml2 * s_c * psi_dot**2 - p.gravity_torque_nm(theta)) / j_p
-            a_psi = (m.tau_psi_nominal_nm + 2.0 * ml2 * theta_dot * s_c * psi_dot) / j_y
-            self.theta.step(m.theta_rad, p.b_theta_nms_rad / j_p, a_theta)
-            self.psi.step(m.psi_rad, p.b_psi_nms_rad / j_y, a_psi)
-            warmed = True
+        restart = self._last_step is None or m.step != self._last_step + 1
+        p = self.params
+        kalman_run(
+            p.constants,
+            p.b_theta_nms_rad,
+            p.b_psi_nms_rad,
+            self.ts_s,
+            self._q,
+            self.theta.r,
+            self.psi.r,
+            INITIAL_VELOCITY_STDDEV_RAD_S**2,
+            restart,
+            self._state,
+            m.theta_rad,
+            m.psi_rad,
+            m.tau_theta_nominal_nm,
+            m.tau_psi_nominal_nm,
+        )
         self._last_step = m.step
-        assert self.theta.x is not None and self.psi.x is not None
-        theta_dot, psi_dot = float(self.theta.x[1]), float(self.psi.x[1])
-        return velocity_estimate(m, theta_dot, psi_dot, self.params, NAME, warmed)
+        return velocity_estimate(m, float(self._state[1]), float(self._state[7]), self.params, NAME, not restart)
 
 
 def make_kalman(

@@ -19,6 +19,7 @@ from typing import Any
 from heli_common.params import HeliParams
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
+from heli_estimator.core.kernels import levant_step
 
 NAME = "levant"
 GAIN_0 = 1.5  # λ₀ of the first-order differentiator
@@ -26,6 +27,11 @@ GAIN_1 = 1.1  # λ₁
 DEFAULT_L_THETA_RAD_S2 = 20.0  # bound on |θ̈| in our closed loop's transients
 DEFAULT_L_PSI_RAD_S2 = 5.0
 DEFAULT_SUBSTEPS = 10
+
+
+def gains(lipschitz: float) -> tuple[float, float]:
+    """(c0, c1) = (−λ₀ L^½, −λ₁ L) of :func:`~heli_estimator.core.kernels.levant_step`."""
+    return -GAIN_0 * math.sqrt(lipschitz), -GAIN_1 * lipschitz
 
 
 class AxisDifferentiator:
@@ -46,17 +52,12 @@ class AxisDifferentiator:
         if self.z0 is None:
             self.z0, self._last_f = f, f
             return self.z1
-        h = self.ts_s / self.substeps
-        sqrt_l = math.sqrt(self.lipschitz)
-        z0, z1, f0 = self.z0, self.z1, self._last_f
-        for i in range(1, self.substeps + 1):
-            target = f0 + (f - f0) * i / self.substeps  # first-order hold of the samples
-            e = z0 - target
-            s = math.copysign(1.0, e) if e != 0.0 else 0.0
-            z0 += h * (-GAIN_0 * sqrt_l * math.sqrt(abs(e)) * s + z1)
-            z1 += h * (-GAIN_1 * self.lipschitz * s)
-        self.z0, self.z1, self._last_f = z0, z1, f
-        return z1
+        c0, c1 = gains(self.lipschitz)
+        self.z0, self.z1 = levant_step(
+            self.z0, self.z1, self._last_f, f, self.ts_s / self.substeps, self.substeps, c0, c1
+        )
+        self._last_f = f
+        return self.z1
 
 
 class LevantDifferentiator:
