@@ -3,10 +3,13 @@ fallback that steps N scalar estimators for anything else (third-party entry poi
 
 * ``truth``: plant truth, as :class:`~heli_estimator.core.truth.TruthEstimator`;
 * ``reconstructor``: :class:`~heli_sim.batched_control.BatchedReconstructor`, β̂ = B̄·velocity;
-* ``cnn``, ``mlp``, ``dnn``: the eq. (10) histories as (N, r₁ + r₂ + 2) regressor arrays shifted once per
-  step, and ONE batched forward pass per axis and step over all N runs — the compiled float64 network of
-  :class:`~heli_estimator.core.forward_numpy.NumpyForward` (same matrices), applied to the whole batch;
-* ``backward_difference``, ``levant``, ``kalman``: their per-axis recursions on arrays.
+* ``cnn``, ``mlp``, ``dnn``: the eq. (10) rows (N, r₁ + r₂ + 2) pushed by the scalar history's
+  :func:`~heli_estimator.core.narx.narx_push` (batch loop), and one batch forward pass per axis and step
+  (:func:`~heli_estimator.core.forward_numpy.make_batch_predictor`, honouring the ``backend`` option): the
+  compiled network's batch form (:meth:`~heli_estimator.core.forward_numpy.NumpyForward.__call__`, one BLAS
+  product per layer), or with ``exact_learned`` the scalar row kernel over the rows (bitwise);
+* ``backward_difference``, ``levant``, ``kalman``: the scalar estimators' per-run kernels in batch loops
+  (:mod:`heli_estimator.core.kernels`).
 
 A batched estimator's :meth:`step` takes the signals of sample k for every run and returns
 (β̂θ, β̂ψ, θ̇̂, ψ̇̂, warmed_up) arrays plus the mask of runs whose estimate is not finite (the scalar estimator
@@ -26,7 +29,9 @@ from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
+from heli_estimator.core.forward_numpy import BACKEND_NUMPY
 from heli_estimator.core.kernels import backward_difference_batch, kalman_batch, levant_batch
+from heli_estimator.core.narx import narx_push_batch
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
@@ -214,95 +219,11 @@ class BatchedKalman:
 
 
 # ------------------------------------------------------------------------------------------------ learned
-def _pool_pairs(h: np.ndarray, channels: int, length: int, size: int) -> np.ndarray:
-    """Max-pool of channel-major flat maps (N, C·L): the pairs of a size-2 pool over an even L are adjacent
-    columns (the same maxima as NumpyForward's reshape + max, faster)."""
-    if size == 2 and length % 2 == 0:
-        return np.maximum(h[:, 0::2], h[:, 1::2])
-    n = h.shape[0]
-    keep = (length // size) * size
-    h = h.reshape(n, channels, length)[:, :, :keep]
-    return h.reshape(n, channels, keep // size, size).max(axis=3).reshape(n, -1)
-
-
-class BatchForward:
-    """A :class:`~heli_estimator.core.forward_numpy.NumpyForward` applied to a whole batch (N, d) → (N,).
-
-    Default: one BLAS matrix product per layer for the N rows (the same compiled float64 matrices; the
-    max-pool on adjacent column pairs), equal to the scalar ``predict_one`` to ~1e-13 N·m. ``exact=True``: the
-    scalar path's own arithmetic row by row — its compiled single-row kernel (numba) called in one compiled
-    loop for the nets that use it, one matrix-vector product per row (as (1, d) @ W is) for the others — so
-    β̂ is bitwise the scalar one."""
-
-    def __init__(self, forward: Any) -> None:
-        self.forward = forward
-        ops = getattr(forward, "_ops", None)
-        self._ops = (
-            ops
-            if isinstance(ops, list) and all(kind in ("affine", "relu", "tanh", "pool") for kind, _ in ops)
-            else None
-        )
-        self._kernel_args = (forward.program, forward.weights) if getattr(forward, "compiled", False) else None
-
-    def __call__(self, x: np.ndarray, exact: bool = False) -> np.ndarray:
-        if exact:
-            return self._exact(x)
-        if self._ops is None:  # an unknown compiled form: the forward pass's own batched call
-            return np.asarray(self.forward(x))
-        h = x
-        for kind, arg in self._ops:
-            if kind == "affine":
-                h = h @ arg.weight_t + arg.bias
-            elif kind == "relu":
-                h = np.maximum(h, 0.0)
-            elif kind == "tanh":
-                h = np.tanh(h)
-            else:
-                h = _pool_pairs(h, arg.channels, arg.length, arg.size)
-        return h[:, 0]
-
-    def _exact(self, x: np.ndarray) -> np.ndarray:
-        if self._kernel_args is not None:
-            return _rows_kernel()(*self._kernel_args, np.ascontiguousarray(x))
-        if self._ops is None:
-            return np.array([self.forward.predict_one(row) for row in x])
-        h = x
-        for kind, arg in self._ops:
-            if kind == "affine":  # N matrix-vector products, each the (1, d) @ W of the scalar path
-                h = np.matmul(h[:, None, :], arg.weight_t)[:, 0, :] + arg.bias
-            elif kind == "relu":
-                h = np.maximum(h, 0.0)
-            elif kind == "tanh":
-                h = np.tanh(h)
-            else:
-                h = _pool_pairs(h, arg.channels, arg.length, arg.size)
-        return h[:, 0]
-
-
-_ROWS_KERNEL: Any = None
-
-
-def _rows_kernel() -> Any:
-    """The scalar single-row forward kernel of heli_estimator, called once per row inside one compiled loop."""
-    global _ROWS_KERNEL
-    if _ROWS_KERNEL is None:
-        from numba import njit
-
-        from heli_estimator.core.forward_numpy import forward_row
-
-        @njit(cache=False)
-        def rows(program, weights, x):  # noqa: ANN001, ANN202
-            out = np.empty(x.shape[0])
-            for i in range(x.shape[0]):
-                out[i] = forward_row(program, weights, x[i])
-            return out
-
-        _ROWS_KERNEL = rows
-    return _ROWS_KERNEL
-
-
 class _LearnedAxis:
-    def __init__(self, n: int, order: Any, forward: BatchForward) -> None:
+    """One axis of N runs: the eq. (10) rows (N, d) (:func:`heli_estimator.core.narx.narx_push_batch`, the
+    scalar history's push) and the batch forward pass of the axis' network."""
+
+    def __init__(self, n: int, order: Any, forward: Callable[[np.ndarray], np.ndarray]) -> None:
         self.n1 = order.r1 + 1
         self.x = np.zeros((n, order.n_inputs))
         self.warmup_steps = order.warmup_steps
@@ -310,15 +231,7 @@ class _LearnedAxis:
         self.count = 0
 
     def push(self, tau: np.ndarray, angle: np.ndarray) -> None:
-        x, n1 = self.x, self.n1
-        if self.count == 0:
-            x[:, :n1] = tau[:, None]
-            x[:, n1:] = angle[:, None]
-        else:
-            x[:, 1:n1] = x[:, : n1 - 1]
-            x[:, 0] = tau
-            x[:, n1 + 1 :] = x[:, n1:-1]
-            x[:, n1] = angle
+        narx_push_batch(self.x, self.n1, self.count == 0, tau, angle)
         self.count += 1
 
     @property
@@ -328,12 +241,13 @@ class _LearnedAxis:
 
 @dataclass(frozen=True)
 class LearnedIdentity:
-    """What makes two learned estimators the same in a batch: kind, checkpoints, warm-up policy."""
+    """What makes two learned estimators the same in a batch: kind, checkpoints, warm-up policy, backend."""
 
     kind: str
     checkpoint_theta: str
     checkpoint_psi: str
     warmup: str
+    backend: str = BACKEND_NUMPY
 
 
 _SCALAR_CACHE: dict[tuple[Any, ...], Any] = {}
@@ -354,21 +268,25 @@ def learned_identity(
     choice: EstimatorChoice, ts_s: float, params: HeliParams, sensors: SensorConfig
 ) -> LearnedIdentity:
     est = _scalar_learned(choice, ts_s, params, sensors)
-    return LearnedIdentity(choice.name, str(est.theta.checkpoint_path), str(est.psi.checkpoint_path), str(est.warmup))
+    backend = str(choice.options.get("backend", BACKEND_NUMPY))
+    return LearnedIdentity(
+        choice.name, str(est.theta.checkpoint_path), str(est.psi.checkpoint_path), str(est.warmup), backend
+    )
 
 
-_FORWARD_CACHE: dict[tuple[str, str, str], BatchForward] = {}
+_FORWARD_CACHE: dict[tuple[str, str, str, str, bool], Callable[[np.ndarray], np.ndarray]] = {}
 
 
-def _batch_forward(kind: str, axis: str, path: str) -> BatchForward:
-    key = (kind, axis, path)
+def _batch_forward(kind: str, axis: str, path: str, backend: str, exact: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """The axis' batch forward pass for ``backend`` (:func:`heli_estimator.core.forward_numpy.make_batch_predictor`);
+    ``exact``: the scalar path's arithmetic row by row (bitwise the scalar β̂)."""
+    key = (kind, axis, path, backend, exact)
     if key not in _FORWARD_CACHE:
         from heli_estimator.core.checkpoint import load_checkpoint
-        from heli_estimator.core.forward_numpy import NumpyForward
+        from heli_estimator.core.forward_numpy import make_batch_predictor
 
-        _FORWARD_CACHE[key] = BatchForward(
-            NumpyForward(load_checkpoint(Path(path), expect_axis=axis, expect_kind=kind).net)
-        )
+        net = load_checkpoint(Path(path), expect_axis=axis, expect_kind=kind).net
+        _FORWARD_CACHE[key] = make_batch_predictor(net, backend, exact)
     return _FORWARD_CACHE[key]
 
 
@@ -401,14 +319,19 @@ class BatchedLearned:
         self.zero_warmup = ident.warmup == WARMUP_ZERO
         self.exact = exact
         self.b_bar = (params.b_theta_nms_rad, params.b_psi_nms_rad)
-        self.theta = _LearnedAxis(n, scalar.theta.order, _batch_forward(choice.name, "theta", ident.checkpoint_theta))
-        self.psi = _LearnedAxis(n, scalar.psi.order, _batch_forward(choice.name, "psi", ident.checkpoint_psi))
+        backend = ident.backend
+        self.theta = _LearnedAxis(
+            n, scalar.theta.order, _batch_forward(choice.name, "theta", ident.checkpoint_theta, backend, exact)
+        )
+        self.psi = _LearnedAxis(
+            n, scalar.psi.order, _batch_forward(choice.name, "psi", ident.checkpoint_psi, backend, exact)
+        )
         self._zeros = np.zeros(n)
 
     def _beta(self, axis: _LearnedAxis) -> np.ndarray:
         if not axis.warmed_up and self.zero_warmup:
             return self._zeros
-        return axis.forward(axis.x, self.exact)
+        return axis.forward(axis.x)
 
     def step(self, s: StepSignals) -> EstimateArrays:
         self.theta.push(s.tau_theta_nom, s.theta)

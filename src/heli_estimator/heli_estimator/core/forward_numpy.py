@@ -20,6 +20,7 @@ gives a TorchScript (``torch.jit.trace``) module; :func:`benchmark_backends` tim
 from __future__ import annotations
 
 import copy
+import math
 import time
 import warnings
 from collections.abc import Callable
@@ -153,6 +154,8 @@ class NumpyForward:
                 h = np.maximum(h, 0.0)
             elif kind == "tanh":
                 h = np.tanh(h)
+            elif arg.size == 2 and arg.length % 2 == 0:  # pool: the pairs are adjacent columns (same maxima)
+                h = np.maximum(h[:, 0::2], h[:, 1::2])
             else:  # pool
                 n = h.shape[0]
                 keep = (arg.length // arg.size) * arg.size
@@ -236,62 +239,102 @@ def _row_program(net: NarxNet, modules: list[nn.Module]) -> tuple[np.ndarray, np
 
 
 @njit(cache=True)
-def forward_row(program: np.ndarray, weights: np.ndarray, x: np.ndarray) -> float:
+def buffer_size(program: np.ndarray, n_inputs: int) -> int:
+    """The largest layer width of ``program`` (the scratch buffers :func:`forward_row_into` needs)."""
+    size = n_inputs
+    for i in range(program.shape[0]):
+        code = program[i, 0]
+        if code == OP_DENSE:
+            size = max(size, program[i, 2])
+        elif code == OP_CONV:
+            size = max(size, program[i, 3] * (program[i, 2] + 2 * program[i, 5] - program[i, 4] + 1))
+    return size
+
+
+@njit(cache=True)
+def forward_row_into(
+    program: np.ndarray, weights: np.ndarray, x: np.ndarray, a: np.ndarray, b: np.ndarray, acc: np.ndarray
+) -> float:
     """The compiled single-row forward pass of :class:`NumpyForward` (``program``/``weights`` from
-    :func:`_row_program`): dense layers and direct stride-1 convolutions with zero padding, each output the
-    bias plus its terms in input order (bitwise the textbook sum), the inner loops running over contiguous
-    outputs so that they vectorise without reassociation; ReLU, tanh, non-overlapping max-pool."""
-    h = x.copy()
+    :func:`_row_program`) in the scratch buffers ``a``, ``b``, ``acc`` (each :func:`buffer_size` long):
+    dense layers and direct stride-1 convolutions with zero padding, each output the bias plus its terms in
+    input order (bitwise the textbook sum), the inner loops running over contiguous outputs so that they
+    vectorise without reassociation; ReLU, tanh, non-overlapping max-pool."""
+    cur, nxt = a, b
+    n = x.shape[0]
+    for j in range(n):
+        cur[j] = x[j]
     for i in range(program.shape[0]):
         code = program[i, 0]
         if code == OP_DENSE:
             n_in, n_out, w0, b0 = program[i, 1], program[i, 2], program[i, 3], program[i, 4]
-            out = weights[b0 : b0 + n_out].copy()
+            for j in range(n_out):
+                nxt[j] = weights[b0 + j]
             for r in range(n_in):
-                hr = h[r]
+                hr = cur[r]
                 base = w0 + r * n_out
                 for j in range(n_out):
-                    out[j] += weights[base + j] * hr
-            h = out
+                    nxt[j] += weights[base + j] * hr
+            n = n_out
+            cur, nxt = nxt, cur
         elif code == OP_CONV:
             c_in, l_in, c_out, k, pad = program[i, 1], program[i, 2], program[i, 3], program[i, 4], program[i, 5]
             w0, b0 = program[i, 6], program[i, 7]
             l_out = l_in + 2 * pad - k + 1
-            acc = np.empty(l_out * c_out)  # position-major: the inner loop runs over output channels
-            for j in range(l_out):
+            for j in range(l_out):  # position-major: the inner loop runs over output channels
                 for o in range(c_out):
                     acc[j * c_out + o] = weights[b0 + o]
                 for c in range(c_in):
-                    for a in range(k):
-                        src = j + a - pad
+                    for q in range(k):
+                        src = j + q - pad
                         if 0 <= src < l_in:
-                            hv = h[c * l_in + src]
-                            base = w0 + (c * k + a) * c_out
+                            hv = cur[c * l_in + src]
+                            base = w0 + (c * k + q) * c_out
                             for o in range(c_out):
                                 acc[j * c_out + o] += weights[base + o] * hv
-            out = np.empty(c_out * l_out)  # channel-major, torch's flatten order
-            for j in range(l_out):
+            for j in range(l_out):  # channel-major, torch's flatten order
                 for o in range(c_out):
-                    out[o * l_out + j] = acc[j * c_out + o]
-            h = out
+                    nxt[o * l_out + j] = acc[j * c_out + o]
+            n = c_out * l_out
+            cur, nxt = nxt, cur
         elif code == OP_RELU:
-            h = np.maximum(h, 0.0)
+            for j in range(n):
+                if cur[j] < 0.0:  # NaN stays NaN, as np.maximum(h, 0) keeps it
+                    cur[j] = 0.0
         elif code == OP_TANH:
-            h = np.tanh(h)
+            for j in range(n):
+                cur[j] = math.tanh(cur[j])
         else:  # OP_POOL
             channels, length, size = program[i, 1], program[i, 2], program[i, 3]
             m = length // size
-            out = np.empty(channels * m)
             for c in range(channels):
                 for q in range(m):
-                    best = h[c * length + q * size]
-                    for s in range(1, size):
-                        v = h[c * length + q * size + s]
+                    best = cur[c * length + q * size]
+                    for t in range(1, size):
+                        v = cur[c * length + q * size + t]
                         if v > best:
                             best = v
-                    out[c * m + q] = best
-            h = out
-    return h[0]
+                    nxt[c * m + q] = best
+            n = channels * m
+            cur, nxt = nxt, cur
+    return cur[0]
+
+
+@njit(cache=True)
+def forward_row(program: np.ndarray, weights: np.ndarray, x: np.ndarray) -> float:
+    """:func:`forward_row_into` of one row (its own scratch buffers)."""
+    size = buffer_size(program, x.shape[0])
+    return forward_row_into(program, weights, x, np.empty(size), np.empty(size), np.empty(size))
+
+
+@njit(cache=True)
+def forward_batch(program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """:func:`forward_row_into` of every row of ``x`` (N, d) into ``out`` (N,): the batched engine's forward
+    pass, bitwise the single-row one (one set of scratch buffers for the whole batch)."""
+    size = buffer_size(program, x.shape[1])
+    a, b, acc = np.empty(size), np.empty(size), np.empty(size)
+    for r in range(x.shape[0]):
+        out[r] = forward_row_into(program, weights, x[r], a, b, acc)
 
 
 def float64_copy(net: NarxNet) -> NarxNet:
@@ -324,6 +367,42 @@ def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
                 return float(module(torch.from_numpy(np.asarray(row, dtype=np.float64)).unsqueeze(0))[0])
 
         return predict
+    raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
+
+
+def make_batch_predictor(net: NarxNet, backend: str, exact: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+    """The batched engine's forward pass for ``backend``: raw eq. (10) rows (N, d) → β̂ (N,). ``numpy``: the BLAS
+    pass :meth:`NumpyForward.__call__` on the whole batch (one (N, d) product per layer: its sums round
+    differently from the single-row kernel's, in the last bits, ≤ 3e-15 N·m); with ``exact`` the scalar path
+    itself row by row — :func:`forward_batch` (the row kernel) for the nets that use it, (1, d) BLAS products
+    for the others — so β̂ is bitwise :meth:`NumpyForward.predict_one`. ``torch`` / ``torchscript``: the float64
+    module on the batch (``exact``: row by row, as the scalar predictor)."""
+    if backend == BACKEND_NUMPY:
+        fwd = NumpyForward(net)
+        if not exact:
+            return fwd
+        if not fwd.compiled:
+            return lambda x: np.array([fwd(row)[0] for row in x])
+        program, weights = fwd.program, fwd.weights
+
+        def rows(x: np.ndarray) -> np.ndarray:
+            out = np.empty(x.shape[0])
+            forward_batch(program, weights, np.ascontiguousarray(x, dtype=np.float64), out)
+            return out
+
+        return rows
+    if backend in (BACKEND_TORCH, BACKEND_TORCHSCRIPT):
+        if exact:
+            one = make_predictor(net, backend)
+            return lambda x: np.array([one(row) for row in x])
+        net64 = float64_copy(net)
+        module = net64 if backend == BACKEND_TORCH else trace_torchscript(net64)
+
+        def batch(x: np.ndarray) -> np.ndarray:
+            with torch.inference_mode():
+                return module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float64))).numpy().reshape(-1)
+
+        return batch
     raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
 
 

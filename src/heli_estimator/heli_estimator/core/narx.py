@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 if TYPE_CHECKING:  # dataset.py imports this module (contiguous_segments); the type only, for the hints
     from heli_estimator.core.dataset import NarxDataset
@@ -151,6 +152,32 @@ def axis_dataset(
     return np.concatenate(xs), np.concatenate(ys)
 
 
+@njit(cache=True)
+def narx_push(row: np.ndarray, n1: int, first: bool, tau: float, angle: float) -> None:
+    """Push one sample into an eq. (10) row kept newest first (r₁ + 1 torques, then r₂ + 1 angles): each half
+    shifts by one and takes the new sample in front; the ``first`` sample fills its half (warm-up padding)."""
+    d = row.shape[0]
+    if first:
+        for j in range(n1):
+            row[j] = tau
+        for j in range(n1, d):
+            row[j] = angle
+        return
+    for j in range(n1 - 1, 0, -1):
+        row[j] = row[j - 1]
+    row[0] = tau
+    for j in range(d - 1, n1, -1):
+        row[j] = row[j - 1]
+    row[n1] = angle
+
+
+@njit(cache=True)
+def narx_push_batch(rows: np.ndarray, n1: int, first: bool, tau: np.ndarray, angle: np.ndarray) -> None:
+    """:func:`narx_push` for N runs: ``rows`` (N, d), one sample (τ, γ) per run."""
+    for r in range(rows.shape[0]):
+        narx_push(rows[r], n1, first, tau[r], angle[r])
+
+
 class NarxHistory:
     """The last r₁ + 1 torques and r₂ + 1 angles of one axis, kept as the eq. (10) row itself (newest first):
     a :meth:`push` shifts each half by one sample (two block moves) and writes the new sample in front, so
@@ -165,8 +192,6 @@ class NarxHistory:
         self.warmup_steps = order.warmup_steps  # an attribute: read on every step
         self._n1 = order.r1 + 1
         self._row = np.zeros(order.n_inputs)
-        self._tau = self._row[: self._n1]
-        self._angle = self._row[self._n1 :]
         self.reset()
 
     def reset(self) -> None:
@@ -178,15 +203,7 @@ class NarxHistory:
         return self.count > self.warmup_steps
 
     def push(self, tau_nm: float, angle_rad: float) -> None:
-        tau, angle = self._tau, self._angle
-        if self.count == 0:
-            tau.fill(tau_nm)
-            angle.fill(angle_rad)
-        else:
-            tau[1:] = tau[:-1]  # overlapping block move (numpy copies through a buffer when they overlap)
-            angle[1:] = angle[:-1]
-            tau[0] = tau_nm
-            angle[0] = angle_rad
+        narx_push(self._row, self._n1, self.count == 0, tau_nm, angle_rad)
         self.count += 1
 
     def regressor(self, out: np.ndarray | None = None) -> np.ndarray:
