@@ -66,22 +66,36 @@ def test_graph_equals_inprocess_closed_loop(tmp_path, name, duration_s):
 
 
 def test_graph_equals_inprocess_with_sensor_and_actuator_models(tmp_path):
-    """Encoders with noise, bias and delay, lagged and slew-limited rotors: the graph still equals the
-    in-process loop to 1e-9, and the bag keeps the true angles beside the measured ones."""
+    """Encoders with noise, bias and delay, lagged and slew-limited rotors, case-2 steps (edges at 5–8 s and
+    later): the graph equals the in-process loop, and the batched engine equals both (every classical
+    estimator in shadow; 1e-9, in practice bitwise), and the bag keeps the true angles beside the measured
+    ones."""
+    from heli_sim.batched import run_batch
+
+    shadows = ("reconstructor", "kalman", "levant", "backward_difference")
     s = scenario(
         "case2_integral_reconstructor",
         duration_s=20.0,
         sensors={"preset": "noisy"},
         actuators={"preset": "realistic"},
-        shadow_estimators=[{"name": "reconstructor"}],
+        shadow_estimators=[{"name": name} for name in shadows],
     )
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     bag, ref = read_bag(result.bag_path), run_inprocess(s.config)
     records = {k: v for k, v in RECORDS.items() if getattr(ref, k) is not None}
     assert_equal_to_inprocess(bag, ref, records)
-    shadow = bag[topics.shadow_estimate_topic("reconstructor")]
-    assert max_abs_diff(shadow["theta_dot_rad_s"], ref.shadows["reconstructor"]["theta_dot_rad_s"]) <= 1e-9
+    batched = run_batch([s.config], trajectories=True)[0].record
+    assert batched is not None
+    for key in records:
+        for name, column in getattr(ref, key).items():
+            if np.asarray(column).dtype.kind == "f":
+                assert max_abs_diff(getattr(batched, key)[name], column) == 0.0, (key, name)
+    for name in shadows:
+        shadow = bag[topics.shadow_estimate_topic(name)]
+        for field in ("theta_dot_rad_s", "psi_dot_rad_s", "beta_theta_nm", "beta_psi_nm"):
+            assert max_abs_diff(shadow[field], ref.shadows[name][field]) <= 1e-9, (name, field)
+            assert max_abs_diff(batched.shadows[name][field], ref.shadows[name][field]) == 0.0, (name, field)
     measured, true = bag[topics.MEASUREMENT]["theta_rad"], bag[topics.PLANT_TRUTH]["theta_rad"]
     assert 0.0 < float(np.max(np.abs(measured[1:] - true[1:]))) < 0.05
 

@@ -105,6 +105,41 @@ def test_exact_paths_are_bitwise_equal():
         assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.name
 
 
+def test_20_s_runs_across_case_2_edges_with_lag_slew_and_noisy_delayed_encoders_are_bitwise():
+    """Runs of 20 s crossing case-2 step edges (the first at 5–8 s, shortened gaps), rotor lag, slew limit,
+    noisy delayed encoders, every estimator (the learned ones through the scalar row kernel,
+    ``exact_learned``): the batched engine is the scalar loop bit for bit, shadows included."""
+    hard = {
+        "sensors": {"preset": "noisy"},
+        "actuators": {"preset": "realistic"},
+        "plant.disturbance_gap_min_s": 1.0,
+        "plant.disturbance_gap_max_s": 2.0,
+    }
+    scenarios = [
+        _scenario(m, {**hard, "plant.disturbance_case": 2, "seed": 30 + i}, 20.0)
+        for i, m in enumerate((*ESTIMATORS, "integral_reconstructor"))
+    ]
+    scenarios.append(
+        _scenario(
+            "kalman",
+            {**hard, "plant.disturbance_case": 2, "seed": 41},
+            20.0,
+            shadow_estimators=[
+                "levant",
+                "backward_difference",
+                {"name": "cnn", "options": {"allow_sensor_mismatch": True}},
+            ],
+        )
+    )
+    for s in scenarios:
+        steps = s.config.plant.simulator().disturbance.steps
+        assert any(0.0 < t < 20.0 for start, end, _ in steps for t in (start, end)), s.name
+    results = run_batched([s.config for s in scenarios], trajectories=True, exact_learned=True)
+    for s, r in zip(scenarios, results, strict=True):
+        assert r.ok, (s.name, r.error)
+        assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.config.estimator
+
+
 @pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", TOL)])
 def test_a_run_does_not_depend_on_its_batch(method, tol):
     """Bitwise for the exact paths; the learned forward pass of 5 rows rounds differently from that of 1 row
