@@ -5,9 +5,10 @@ fallback that steps N scalar estimators for anything else (third-party entry poi
 * ``reconstructor``: :class:`~heli_sim.batched_control.BatchedReconstructor`, β̂ = B̄·velocity;
 * ``cnn``, ``mlp``, ``dnn``: the eq. (10) rows (N, r₁ + r₂ + 2) pushed by the scalar history's
   :func:`~heli_estimator.core.narx.narx_push` (batch loop), and one batch forward pass per axis and step
-  (:func:`~heli_estimator.core.forward_numpy.make_batch_predictor`, honouring the ``backend`` option): the
-  compiled network's batch form (:meth:`~heli_estimator.core.forward_numpy.NumpyForward.__call__`, one BLAS
-  product per layer), or with ``exact_learned`` the scalar row kernel over the rows (bitwise);
+  (:func:`~heli_estimator.core.forward_numpy.make_batch_predictor`, honouring the ``backend`` option): for
+  the CNNs and MLPs the scalar row kernel's program with the runs innermost
+  (:func:`~heli_estimator.core.forward_numpy.forward_columns`, bitwise the scalar β̂), for the DNNs one BLAS
+  product per layer (last-bit differences; ``exact_learned``: row by row, bitwise);
 * ``backward_difference``, ``levant``, ``kalman``: the scalar estimators' per-run kernels in batch loops
   (:mod:`heli_estimator.core.kernels`).
 

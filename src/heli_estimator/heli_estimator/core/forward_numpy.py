@@ -370,27 +370,124 @@ def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
     raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
 
 
+COLUMN_BLOCK = 32  # runs per block of forward_columns: the feature maps of a block stay in cache
+
+
+@njit(cache=True)
+def _forward_block(
+    program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray, cur: np.ndarray, nxt: np.ndarray
+) -> None:
+    """The single-row program of :func:`forward_row_into` applied to N rows at once (one block), the feature maps kept
+    as (features, N) so that every multiply-add runs over the N runs in the innermost loop (vectorised across
+    runs). Each run's every output is the bias plus the same terms in the same order as in
+    :func:`forward_row_into` (only the loop over runs is added), so ``out`` (N,) is bitwise the single-row
+    β̂ of each row of ``x`` (N, d)."""
+    n_runs = x.shape[0]
+    size = buffer_size(program, x.shape[1])
+    cur = np.empty((size, n_runs))
+    nxt = np.empty((size, n_runs))
+    for j in range(x.shape[1]):
+        for r in range(n_runs):
+            cur[j, r] = x[r, j]
+    n = x.shape[1]
+    for i in range(program.shape[0]):
+        code = program[i, 0]
+        if code == OP_DENSE:
+            n_in, n_out, w0, b0 = program[i, 1], program[i, 2], program[i, 3], program[i, 4]
+            for j in range(n_out):
+                bias = weights[b0 + j]
+                for r in range(n_runs):
+                    nxt[j, r] = bias
+            for q in range(n_in):
+                base = w0 + q * n_out
+                for j in range(n_out):
+                    w = weights[base + j]
+                    for r in range(n_runs):
+                        nxt[j, r] += w * cur[q, r]
+            n = n_out
+            cur, nxt = nxt, cur
+        elif code == OP_CONV:
+            c_in, l_in, c_out, k, pad = program[i, 1], program[i, 2], program[i, 3], program[i, 4], program[i, 5]
+            w0, b0 = program[i, 6], program[i, 7]
+            l_out = l_in + 2 * pad - k + 1
+            for j in range(l_out):
+                for o in range(c_out):
+                    bias = weights[b0 + o]
+                    row = o * l_out + j
+                    for r in range(n_runs):
+                        nxt[row, r] = bias
+                for c in range(c_in):
+                    for q in range(k):
+                        src = j + q - pad
+                        if 0 <= src < l_in:
+                            base = w0 + (c * k + q) * c_out
+                            for o in range(c_out):
+                                w = weights[base + o]
+                                row = o * l_out + j
+                                for r in range(n_runs):
+                                    nxt[row, r] += w * cur[c * l_in + src, r]
+            n = c_out * l_out
+            cur, nxt = nxt, cur
+        elif code == OP_RELU:
+            for j in range(n):
+                for r in range(n_runs):
+                    if cur[j, r] < 0.0:
+                        cur[j, r] = 0.0
+        elif code == OP_TANH:
+            for j in range(n):
+                for r in range(n_runs):
+                    cur[j, r] = math.tanh(cur[j, r])
+        else:  # OP_POOL
+            channels, length, size_p = program[i, 1], program[i, 2], program[i, 3]
+            m = length // size_p
+            for c in range(channels):
+                for q in range(m):
+                    first = c * length + q * size_p
+                    for r in range(n_runs):
+                        best = cur[first, r]
+                        for t in range(1, size_p):
+                            v = cur[first + t, r]
+                            if v > best:
+                                best = v
+                        nxt[c * m + q, r] = best
+            n = channels * m
+            cur, nxt = nxt, cur
+    for r in range(n_runs):
+        out[r] = cur[0, r]
+
+
+@njit(cache=True)
+def forward_columns(program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """:func:`_forward_block` over blocks of :data:`COLUMN_BLOCK` runs: β̂ (N,) of the rows of ``x`` (N, d),
+    bitwise the single-row kernel's, the multiply-adds vectorised across the runs of a block."""
+    size = buffer_size(program, x.shape[1])
+    cur = np.empty((size, COLUMN_BLOCK))
+    nxt = np.empty((size, COLUMN_BLOCK))
+    for r0 in range(0, x.shape[0], COLUMN_BLOCK):
+        r1 = min(r0 + COLUMN_BLOCK, x.shape[0])
+        _forward_block(program, weights, x[r0:r1], out[r0:r1], cur, nxt)
+
+
 def make_batch_predictor(net: NarxNet, backend: str, exact: bool = False) -> Callable[[np.ndarray], np.ndarray]:
-    """The batched engine's forward pass for ``backend``: raw eq. (10) rows (N, d) → β̂ (N,). ``numpy``: the BLAS
-    pass :meth:`NumpyForward.__call__` on the whole batch (one (N, d) product per layer: its sums round
-    differently from the single-row kernel's, in the last bits, ≤ 3e-15 N·m); with ``exact`` the scalar path
-    itself row by row — :func:`forward_batch` (the row kernel) for the nets that use it, (1, d) BLAS products
-    for the others — so β̂ is bitwise :meth:`NumpyForward.predict_one`. ``torch`` / ``torchscript``: the float64
+    """The batched engine's forward pass for ``backend``: raw eq. (10) rows (N, d) → β̂ (N,). ``numpy``: for the
+    nets the scalar path runs through the row kernel (the CNNs, the MLPs), the same program over the rows with
+    the runs innermost (:func:`forward_columns`: bitwise :meth:`NumpyForward.predict_one`, and vectorised
+    across runs); for the big dense ones (the DNNs) the BLAS pass :meth:`NumpyForward.__call__` on the whole
+    batch (the matrices of the scalar's (1, d) BLAS call; a (N, d) product rounds its sums differently, in the
+    last bits, ≤ 3e-15 N·m) — or with ``exact`` row by row, bitwise. ``torch`` / ``torchscript``: the float64
     module on the batch (``exact``: row by row, as the scalar predictor)."""
     if backend == BACKEND_NUMPY:
         fwd = NumpyForward(net)
-        if not exact:
-            return fwd
         if not fwd.compiled:
-            return lambda x: np.array([fwd(row)[0] for row in x])
+            return (lambda x: np.array([fwd(row)[0] for row in x])) if exact else fwd
         program, weights = fwd.program, fwd.weights
 
-        def rows(x: np.ndarray) -> np.ndarray:
+        def columns(x: np.ndarray) -> np.ndarray:
             out = np.empty(x.shape[0])
-            forward_batch(program, weights, np.ascontiguousarray(x, dtype=np.float64), out)
+            forward_columns(program, weights, np.ascontiguousarray(x, dtype=np.float64), out)
             return out
 
-        return rows
+        return columns
     if backend in (BACKEND_TORCH, BACKEND_TORCHSCRIPT):
         if exact:
             one = make_predictor(net, backend)
