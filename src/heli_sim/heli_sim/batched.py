@@ -7,22 +7,21 @@ Each run is a :class:`~heli_sim.config.RunConfig`; its seeds are its own (the ca
 ``disturbance_seed``, the sensor draws from its ``sensor_seed``, both set from the scenario's ``seed``), so run
 i of a batch is the same run whatever else is in the batch. Runs that can share a batch — same Ts, dt,
 length, scheme, estimator (and checkpoints), shadows, with or without rotor lag — are stepped together
-(:func:`batch_key`); :func:`run_batched` splits any list into such batches. Per step the work is a fixed
-number of numpy operations on (N,) arrays (RK4 of eq. (6) in :mod:`heli_sim.batched_plant`, the controller in
-:mod:`heli_sim.batched_control`, one batched network forward pass per axis in
-:mod:`heli_sim.batched_estimators`), so the cost per run falls with N.
+(:func:`batch_key`); :func:`run_batched` splits any list into such batches. Per step the work is one compiled
+batch kernel per part (the plant in :mod:`heli_sim.batched_plant`, the controller in
+:mod:`heli_sim.batched_control`, the estimators and one network forward pass per axis in
+:mod:`heli_sim.batched_estimators`), so the Python cost per run falls with N.
 
 What a run returns (:class:`BatchResult`): its metrics (streamed, :mod:`heli_sim.batched_metrics`), the
 error of a run that failed (a non-finite estimate or command, a diverging plant — the exception the scalar
 run raises), and its full :class:`~heli_common.record.RunRecord` only where asked (``trajectories``).
 
-Equality with the scalar loop: the plant, sensors, actuators, disturbances and controller repeat the scalar
-arithmetic operation for operation, so they agree bit for bit but for ``x ** 2`` (CPython's ``**`` calls the C
-library's ``pow``, which differs from numpy's ``x * x`` in the last bit for about 1 value in 1000) in the yaw
-inertia J_y + m (L cos θ)² and the Kalman filter, numpy's SIMD ``exp`` in the Kalman filter, and the
-learned estimators' forward pass: one (N, d) × (d, m) product (BLAS dgemm) instead of N (1, d) × (d, m)
-products (dgemv), whose sums are ordered differently (≤ 3e-15 N·m on β̂). Those last-bit differences stay
-below 1e-12 over a 120 s run (tests/test_sim_batched.py).
+Equality with the scalar loop: the engines share their arithmetic — every equation and algorithm is one
+compiled per-run function, called by the scalar objects for one run and by batch kernels looping over the runs
+(docs/decisions.md#one-model-many-engines) — so the plant, sensors, actuators, disturbances, controller, the
+classical estimators and the CNN/MLP forward passes agree bit for bit. The DNNs' forward pass is one (N, d) ×
+(d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently (≤ 3e-15 N·m on β̂;
+``exact_learned`` runs them row by row, bitwise).
 """
 
 from __future__ import annotations
@@ -199,7 +198,7 @@ def run_batch(
     ``exact_learned=True`` runs the learned forward passes row by row with the scalar path's arithmetic, so
     that they are bitwise the scalar ones (needed for 1e-9 over long runs with quantising sensors, where the
     last bits of the default batched product grow between encoder counts; about 2x the CNN's cost);
-    ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the wall seconds
+    ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the CPU seconds
     of the phases ``plant`` (measurement signals, integration), ``controller``, ``estimator`` (loop and
     shadows) and ``metrics`` (streamed metrics and kept trajectories)."""
     if not configs:
@@ -248,7 +247,7 @@ def run_batch(
     n_steps = c0.n_steps
     steps_done = 0
     with np.errstate(all="ignore"):  # a failed run's lane may go non-finite; it is masked, not reported twice
-        clock = time.perf_counter
+        clock = time.process_time  # CPU seconds of this process: what a phase costs, whatever the load
         spent = dict.fromkeys(PHASES, 0.0)
         for k in range(n_steps):
             t0_step = clock()

@@ -69,19 +69,78 @@ def bench_configs(runs: int, duration_s: float, estimator: str) -> list[Any]:
     return out
 
 
+def _floor_costs() -> tuple[float, float]:
+    """(ns per sin or cos of a double, ns per multiply-add in a vectorised loop) on this machine, measured
+    with compiled loops (best of 5)."""
+    import numpy as np
+    from numba import njit
+
+    @njit(cache=False)
+    def trig(x: np.ndarray) -> float:  # 2 transcendentals per element, as eq. (6) takes them
+        acc = 0.0
+        for v in x:
+            acc += np.sin(v) + np.cos(v)
+        return acc
+
+    @njit(cache=False)
+    def mac(a: np.ndarray, b: np.ndarray, out: np.ndarray, w: float) -> None:
+        for _ in range(100):
+            for i in range(a.shape[0]):
+                out[i] += w * a[i] + b[i] * w
+
+    x = np.linspace(-1.0, 1.0, 200_000)
+    a, b, out = np.ones(4096), np.ones(4096), np.zeros(4096)
+    trig(x[:10])
+    mac(a, b, out, 0.5)
+    t_trig = t_mac = float("inf")
+    for _ in range(5):
+        t0 = time.process_time()
+        trig(x)
+        t_trig = min(t_trig, (time.process_time() - t0) / (2 * x.size) * 1e9)
+        t0 = time.process_time()
+        mac(a, b, out, 0.5)
+        t_mac = min(t_mac, (time.process_time() - t0) / (2 * 100 * a.size) * 1e9)
+    return t_trig, t_mac
+
+
+def arithmetic_floor(estimator: str, substeps: int = 10) -> dict[str, float]:
+    """The arithmetic of one control period of one run: ``substeps`` RK4 steps × 4 right-hand sides × 4
+    sines/cosines (θ and φ), and the networks' multiply-adds (their nonzero weights), priced at this machine's
+    measured cost of a sine and of a vectorised multiply-add: the floor a run-step cannot go below."""
+    from heli_common.params import HeliParams
+    from heli_estimator.core.registry import make_estimator
+
+    macs = 0
+    if estimator in ("cnn", "mlp", "dnn"):
+        est: Any = make_estimator(estimator, ts_s=0.01, params=HeliParams(), options={})
+        for axis in (est.theta, est.psi):
+            forward = getattr(axis.predict, "__self__", None)
+            macs += int(getattr(forward, "nonzeros", 0))
+    trig_ns, mac_ns = _floor_costs()
+    n_trig = substeps * 4 * 4
+    return {
+        "floor_sin_cos_ns": round(trig_ns, 2),
+        "floor_mac_ns": round(mac_ns, 3),
+        "floor_trig_per_run_step": n_trig,
+        "floor_network_macs_per_run_step": macs,
+        "floor_us_per_run_step": round((n_trig * trig_ns + macs * mac_ns) / 1000.0, 3),
+    }
+
+
 def _worker_batch(args: tuple[int, int, float, str]) -> dict[str, float]:
     start, count, duration_s, estimator = args
     from heli_sim.batched import run_batch
 
     configs = bench_configs(start + count, duration_s, estimator)[start:]
     phases: dict[str, float] = {}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     results = run_batch(configs, phase_times=phases)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     failed = sum(1 for r in results if not r.ok)
     return {
         "runs": count,
         "wall_s": wall,
+        "cpu_s": cpu,
         **{f"phase_{k}_s": v for k, v in phases.items()},
         "failed": failed,
         "max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -113,7 +172,8 @@ def run_bench(runs: int, duration_s: float, estimator: str, jobs: int, batch: in
         scalar_wall = (time.perf_counter() - t1) / scalar_runs
     run_steps = runs * n_steps
     phase_names = [k for k in parts[0] if k.startswith("phase_")]
-    # Core-seconds of each phase (summed over the workers) per run-step: where the engine's time goes.
+    # CPU seconds of each phase (summed over the workers) per run-step: where the engine's time goes (CPU
+    # time, so that a shared, loaded machine does not inflate it).
     per_step = {
         f"batched_us_per_run_step_{k[len('phase_') : -len('_s')]}": round(sum(p[k] for p in parts) / run_steps * 1e6, 3)
         for k in phase_names
@@ -130,9 +190,13 @@ def run_bench(runs: int, duration_s: float, estimator: str, jobs: int, batch: in
         "batched_run_steps_per_s": round(run_steps / batched_wall),
         "batched_worker_max_rss_mib": round(max(p["max_rss_mib"] for p in parts), 1),
         **per_step,
-        "batched_us_per_run_step_total_core": round(sum(p["wall_s"] for p in parts) / run_steps * 1e6, 3),
+        "batched_us_per_run_step_total_cpu": round(sum(p["cpu_s"] for p in parts) / run_steps * 1e6, 3),
         "scalar_s_per_run": round(scalar_wall, 3),
     }
+    floor = arithmetic_floor(estimator)
+    out.update(floor)
+    phases_total = sum(v for k, v in per_step.items())
+    out["batched_phases_over_floor"] = round(phases_total / floor["floor_us_per_run_step"], 1)
     if scalar_wall > 0:
         out["scalar_run_steps_per_s"] = round(n_steps / scalar_wall)
         out["scalar_estimated_wall_s_for_runs_on_jobs"] = round(scalar_wall * runs / jobs, 1)

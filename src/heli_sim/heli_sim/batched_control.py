@@ -12,7 +12,8 @@ scheme (the batch is split by scheme, :mod:`heli_sim.batched`).
 A new controller plugs in the same way: a per-run ``@njit`` law and its batch loop in
 ``heli_controller.core.kernels`` (or a module beside it), the scalar controller calling the per-run law, and a
 class here with ``step(t_s, theta, psi, tau_theta_nom, tau_psi_nom, estimate) -> ControlStep`` calling the
-batch loop, chosen by scheme in :func:`make_batched_controller`.
+batch loop, chosen by scheme where :func:`heli_sim.batched.run_batch` builds the controller
+(docs/decisions.md#one-model-many-engines).
 """
 
 from __future__ import annotations
@@ -180,4 +181,5 @@ class BatchedController:
         )
         cols = [out[:, j].copy() for j in range(8)]
         refs = tuple(ref[:, j].copy() for j in range(6))
-        return ControlStep(*cols[:6], refs, cols[6], cols[7], vel_th, vel_ps)
+        u_th, u_ps, v_th, v_ps, uu_th, uu_ps, e_th, e_ps = cols
+        return ControlStep(u_th, u_ps, v_th, v_ps, uu_th, uu_ps, refs, e_th, e_ps, vel_th, vel_ps)

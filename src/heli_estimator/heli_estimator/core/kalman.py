@@ -77,11 +77,15 @@ class AxisKalman:
     def step(self, z: float, damping_per_s: float, accel_input: float) -> np.ndarray:
         """Predict over one period with the held acceleration input, then update with sample z."""
         assert self.x is not None
-        q = self.q
+        q, x, p = self.q, self.x, self.p
         self._set(
             kalman_step(
-                *self.x,
-                *self.p.ravel(),
+                x[0],
+                x[1],
+                p[0, 0],
+                p[0, 1],
+                p[1, 0],
+                p[1, 1],
                 z,
                 damping_per_s,
                 accel_input,

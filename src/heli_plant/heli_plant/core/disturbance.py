@@ -43,7 +43,8 @@ class Disturbance:
         args = self.__dict__.get("_args")
         if args is None:
             args = self.__dict__["_args"] = self.kernel_args()
-        return float(phi_at(*args, t_s))
+        kind, amp, freq, starts, ends, amps = args
+        return float(phi_at(kind, amp, freq, starts, ends, amps, t_s))
 
     def phi_array(self, t_s: np.ndarray) -> np.ndarray:
         return np.array([self.phi_rad(float(t)) for t in np.asarray(t_s, dtype=float)])
