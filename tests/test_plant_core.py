@@ -205,3 +205,26 @@ def test_command_is_held_over_the_control_period(ts_s):
 def test_ts_must_be_a_multiple_of_dt():
     with pytest.raises(ValueError, match="whole multiple"):
         PlantConfig(ts_s=0.0105, dt_s=0.001)
+
+
+def test_a_case_2_period_without_an_edge_has_one_phi_at_every_stage_time():
+    """The kernel samples φ once in a period that :func:`steps_constant_over` finds free of edges: there every
+    RK4 stage time must give the same φ as its start, including periods that end or begin just at an edge."""
+    from heli_plant.core.kernels import phi_at, steps_constant_over
+
+    dist = make_disturbance(2, seed=7, duration_s=120.0, dt_s=0.001)
+    args = dist.kernel_args()
+    starts, ends = args[3], args[4]
+    edges = np.concatenate([starts, ends])
+    t0s = np.concatenate([np.arange(0.0, 120.0, 0.01), *(np.round(edges / 0.01) * 0.01 + d for d in (-0.01, 0.0))])
+    checked = 0
+    for t0 in t0s:
+        if not steps_constant_over(starts, ends, t0, t0 + 10 * 0.001):
+            assert np.any(np.abs(edges - t0) < 0.0101), t0
+            continue
+        first = phi_at(*args, t0)
+        for i in range(10):
+            t = t0 + i * 0.001
+            assert phi_at(*args, t) == phi_at(*args, t + 0.0005) == phi_at(*args, t + 0.001) == first, t0
+        checked += 1
+    assert checked > 10_000

@@ -28,6 +28,7 @@ from heli_common.model import accel, input_entries, torques, torques_from_entrie
 # Disturbance kinds of the kernel (= the case numbers of heli_plant.core.disturbance).
 PHI_NONE, PHI_STEPS, PHI_SINUSOID = 1, 2, 3
 STEP_EDGE_TOLERANCE_S = 1e-12  # an RK4 stage time this close to a case-2 edge is on the later side
+STEP_CONSTANT_MARGIN_S = 1e-9  # a case-2 edge this close to a period makes its φ time-varying
 
 
 @njit(cache=True)
@@ -44,6 +45,17 @@ def phi_at(
     if i >= 0 and t < ends[i] - STEP_EDGE_TOLERANCE_S:
         return amps[i]
     return 0.0
+
+
+@njit(cache=True)
+def steps_constant_over(starts: np.ndarray, ends: np.ndarray, t_first: float, t_last: float) -> bool:
+    """True when no case-2 edge lies in [t_first − 1e-9, t_last + 1e-9]: φ sampled anywhere in the interval is
+    :func:`phi_at` of its first time (the edge tolerance of phi_at is far inside that margin)."""
+    i = np.searchsorted(starts, t_first + STEP_EDGE_TOLERANCE_S, side="right") - 1
+    lo, hi = t_first - STEP_CONSTANT_MARGIN_S, t_last + STEP_CONSTANT_MARGIN_S
+    if i >= 0 and lo <= ends[i] <= hi:
+        return False
+    return not (i + 1 < starts.shape[0] and starts[i + 1] <= hi)
 
 
 @njit(cache=True)
@@ -137,13 +149,19 @@ def integrate_period(
     w = dt / 6.0
     # K(φ)'s entries are recomputed only when φ changes between stage times (φ is piecewise constant in
     # cases 1 and 2): the same numbers as input_entries at every stage, without the repeated sin/cos.
+    # φ of a case-2 period without an edge is its value at t0 at every stage time (one search, not 3n).
+    constant = kind == PHI_NONE or (kind == PHI_STEPS and steps_constant_over(starts, ends, t0, t0 + n * dt))
+    phi_const = phi_at(kind, amp, freq, starts, ends, amps, t0)
     phi_last = 0.0
     bl, dl = input_entries(c, phi_last)
     for i in range(n):
         t = t0 + i * dt
-        phi0 = phi_at(kind, amp, freq, starts, ends, amps, t)
-        phim = phi_at(kind, amp, freq, starts, ends, amps, t + h)
-        phi1 = phi_at(kind, amp, freq, starts, ends, amps, t + dt)
+        if constant:
+            phi0 = phim = phi1 = phi_const
+        else:
+            phi0 = phi_at(kind, amp, freq, starts, ends, amps, t)
+            phim = phi_at(kind, amp, freq, starts, ends, amps, t + h)
+            phi1 = phi_at(kind, amp, freq, starts, ends, amps, t + dt)
         if phi0 != phi_last:
             bl, dl = input_entries(c, phi0)
             phi_last = phi0
