@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from heli_bringup.scenario import load_scenario
 from heli_common.params import HeliParams
 from heli_sim.batched import run_batch
+from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 
 ROOT = Path(__file__).resolve().parents[1]
