@@ -140,10 +140,10 @@ def test_20_s_runs_across_case_2_edges_with_lag_slew_and_noisy_delayed_encoders_
         assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.config.estimator
 
 
-@pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", TOL)])
+@pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", 0.0), ("dnn", TOL)])
 def test_a_run_does_not_depend_on_its_batch(method, tol):
-    """Bitwise for the exact paths; the learned forward pass of 5 rows rounds differently from that of 1 row
-    (BLAS blocking), within the contract."""
+    """Bitwise for every kernel looped over runs, the CNN's included; the DNN's BLAS product of 5 rows rounds
+    differently from that of 1 row (BLAS blocking), within the contract."""
     scenarios = [_scenario(method, {"plant.disturbance_case": 2, "seed": s}) for s in range(5)]
     together = run_batch([s.config for s in scenarios], trajectories=True)
     alone = run_batch([scenarios[3].config], trajectories=True)[0]
