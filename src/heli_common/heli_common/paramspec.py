@@ -11,8 +11,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-import yaml
-
 
 class ParameterValidationError(ValueError):
     """A parameter or scenario field is out of range or inconsistent; the message names it."""
@@ -54,17 +52,6 @@ def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> 
     return value
 
 
-def fault_kill_spec() -> ParamSpec:
-    """Fault injection for tests: the node SIGKILLs itself when it reaches this step (-1: never)."""
-    return ParamSpec(
-        "fault_kill_at_step",
-        -1,
-        "fault injection for tests: SIGKILL this process on reaching this step, before publishing it (-1: never)",
-        -1,
-        10_000_000,
-    )
-
-
 def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamSpec]:
     return [
         ParamSpec(
@@ -76,19 +63,6 @@ def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamS
         )
         for label in labels
     ]
-
-
-def parse_yaml_mapping(text: str, name: str) -> dict[str, Any]:
-    """A string parameter holding a YAML mapping (e.g. ``options_yaml``); empty means {}."""
-    try:
-        value = yaml.safe_load(text) if text else {}
-    except yaml.YAMLError as exc:
-        raise ParameterValidationError(f"parameter '{name}' is not valid YAML: {exc}") from exc
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ParameterValidationError(f"parameter '{name}' must be a YAML mapping")
-    return value
 
 
 def spec_defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:

@@ -28,16 +28,15 @@ import numpy as np
 
 from heli_common.params import HeliParams
 from heli_common.sensing import SensorConfig
-from heli_common.signals import Estimate, Measurement, PlantTruth
+from heli_common.signals import Measurement, PlantTruth
 from heli_estimator.core.base import Estimator
 from heli_estimator.core.forward_numpy import BACKEND_NUMPY
 from heli_estimator.core.kernels import backward_difference_batch, kalman_batch, levant_batch
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_estimator.core.narx import narx_push_batch
 from heli_estimator.core.registry import make_estimator
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
-
-LEARNED = ("cnn", "mlp", "dnn")
 
 
 @dataclass
@@ -220,6 +219,93 @@ class BatchedKalman:
 
 
 # ------------------------------------------------------------------------------------------------ learned
+def _pool_pairs(h: np.ndarray, channels: int, length: int, size: int) -> np.ndarray:
+    """Max-pool of channel-major flat maps (N, C·L): the pairs of a size-2 pool over an even L are adjacent
+    columns (the same maxima as NumpyForward's reshape + max, faster)."""
+    if size == 2 and length % 2 == 0:
+        return np.maximum(h[:, 0::2], h[:, 1::2])
+    n = h.shape[0]
+    keep = (length // size) * size
+    h = h.reshape(n, channels, length)[:, :, :keep]
+    return h.reshape(n, channels, keep // size, size).max(axis=3).reshape(n, -1)
+
+
+class BatchForward:
+    """A :class:`~heli_estimator.core.forward_numpy.NumpyForward` applied to a whole batch (N, d) → (N,).
+
+    Default: one BLAS matrix product per layer for the N rows (the same compiled float64 matrices; the
+    max-pool on adjacent column pairs), equal to the scalar ``predict_one`` to ~1e-13 N·m. ``exact=True``: the
+    scalar path's own arithmetic row by row — its compiled single-row kernel (numba) called in one compiled
+    loop for the nets that use it, one matrix-vector product per row (as (1, d) @ W is) for the others — so
+    β̂ is bitwise the scalar one."""
+
+    def __init__(self, forward: Any) -> None:
+        self.forward = forward
+        ops = getattr(forward, "_ops", None)
+        self._ops = (
+            ops
+            if isinstance(ops, list) and all(kind in ("affine", "relu", "tanh", "pool") for kind, _ in ops)
+            else None
+        )
+        self._kernel_args = (forward.program, forward.weights) if getattr(forward, "compiled", False) else None
+
+    def __call__(self, x: np.ndarray, exact: bool = False) -> np.ndarray:
+        if exact:
+            return self._exact(x)
+        if self._ops is None:  # an unknown compiled form: the forward pass's own batched call
+            return np.asarray(self.forward(x))
+        h = x
+        for kind, arg in self._ops:
+            if kind == "affine":
+                h = h @ arg.weight_t + arg.bias
+            elif kind == "relu":
+                h = np.maximum(h, 0.0)
+            elif kind == "tanh":
+                h = np.tanh(h)
+            else:
+                h = _pool_pairs(h, arg.channels, arg.length, arg.size)
+        return h[:, 0]
+
+    def _exact(self, x: np.ndarray) -> np.ndarray:
+        if self._kernel_args is not None:
+            return _rows_kernel()(*self._kernel_args, np.ascontiguousarray(x))
+        if self._ops is None:
+            return np.array([self.forward.predict_one(row) for row in x])
+        h = x
+        for kind, arg in self._ops:
+            if kind == "affine":  # N matrix-vector products, each the (1, d) @ W of the scalar path
+                h = np.matmul(h[:, None, :], arg.weight_t)[:, 0, :] + arg.bias
+            elif kind == "relu":
+                h = np.maximum(h, 0.0)
+            elif kind == "tanh":
+                h = np.tanh(h)
+            else:
+                h = _pool_pairs(h, arg.channels, arg.length, arg.size)
+        return h[:, 0]
+
+
+_ROWS_KERNEL: Any = None
+
+
+def _rows_kernel() -> Any:
+    """The scalar single-row forward kernel of heli_estimator, called once per row inside one compiled loop."""
+    global _ROWS_KERNEL
+    if _ROWS_KERNEL is None:
+        from numba import njit
+
+        from heli_estimator.core.forward_numpy import forward_row
+
+        @njit(cache=False)
+        def rows(program, weights, x):  # noqa: ANN001
+            out = np.empty(x.shape[0])
+            for i in range(x.shape[0]):
+                out[i] = forward_row(program, weights, x[i])
+            return out
+
+        _ROWS_KERNEL = rows
+    return _ROWS_KERNEL
+
+
 class _LearnedAxis:
     """One axis of N runs: the eq. (10) rows (N, d) (:func:`heli_estimator.core.narx.narx_push_batch`, the
     scalar history's push) and the batch forward pass of the axis' network."""
@@ -422,7 +508,7 @@ def make_batched_estimator(
             return BatchedTruth(n)
         if choice.name == "reconstructor":
             return BatchedReconstructorEstimator(n, ts_s, params, options)
-        if choice.name in LEARNED:
+        if choice.name in LEARNED_KINDS:
             return BatchedLearned(n, choices, ts_s, params, sensors, exact_learned)
         if choice.name == "backward_difference":
             return BatchedBackwardDifference(n, ts_s, params)
@@ -435,18 +521,4 @@ def make_batched_estimator(
             make_estimator(c.name, ts_s=ts_s, params=params, options=c.options, sensors=s)
             for c, s in zip(choices, sensors, strict=True)
         ]
-    )
-
-
-def estimate_record(arrays: EstimateArrays, i: int, step: int, t_s: float, name: str) -> Estimate:
-    """Run i's Estimate(k) from the arrays (for trajectories and checks)."""
-    return Estimate(
-        step,
-        t_s,
-        float(arrays.beta_theta[i]),
-        float(arrays.beta_psi[i]),
-        float(arrays.theta_dot[i]),
-        float(arrays.psi_dot[i]),
-        name,
-        bool(arrays.warmed_up[i]),
     )

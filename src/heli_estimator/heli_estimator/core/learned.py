@@ -60,10 +60,11 @@ from heli_common.params import HeliParams
 from heli_common.sensing import PRESET_CUSTOM, SENSOR_PRESET_EXACT, SensorConfig
 from heli_common.signals import Estimate, Measurement, NonFiniteSignal, PlantTruth
 from heli_common.timing import DEFAULT_TS_S, same_ts
+from heli_estimator.core.kinds import KINDS
 from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA, NarxHistory, NarxOrder
 from heli_estimator.core.paths import default_model_dir
 
-LEARNED_KINDS = ("cnn", "mlp", "dnn")
+LEARNED_KINDS = KINDS  # each network kind is an estimator of the same name
 WARMUP_ZERO = "zero"
 WARMUP_NETWORK = "network"
 WARMUP_POLICIES = (WARMUP_ZERO, WARMUP_NETWORK)
@@ -150,6 +151,10 @@ class AxisModel:
 
     def __post_init__(self) -> None:
         self.history = NarxHistory(self.order)
+        # One forward pass now, discarded: the compiled kernel's load (1-3 s under load) happens when the
+        # estimator is built, before its node reports ready, not inside the run's first estimate (where it
+        # also delayed any stop by as much).
+        self.predict(np.zeros(self.order.n_inputs))
 
 
 class LearnedEstimator:
