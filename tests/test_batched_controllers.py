@@ -42,7 +42,7 @@ def _config(
             "plant.disturbance_first_after_s": 1.0,
             **extra,
         },
-        {"controller": {"name": controller}},
+        replace={"controller": {"name": controller}},
     ).config
 
 
@@ -80,7 +80,7 @@ def test_a_batch_of_one_baseline_shares_its_options():
     other = load_scenario(
         CASE2_CNN,
         {"duration_s": 6.0, "estimator": "kalman"},
-        {"controller": {"name": "pid", "options": {"omega_theta_rad_s": 3.0}}},
+        replace={"controller": {"name": "pid", "options": {"omega_theta_rad_s": 3.0}}},
     ).config
     assert batch_key(other) != batch_key(a)
     with pytest.raises(ValueError, match="one batch key"):

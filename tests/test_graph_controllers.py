@@ -31,7 +31,7 @@ EXAMPLE = ROOT / "examples" / "external_controller"
 
 @pytest.mark.parametrize(("controller", "layout"), [("lqr", "separate"), ("pid", "composed")])
 def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_path, controller, layout):
-    s = load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, {"controller": {"name": controller}})
+    s = load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, replace={"controller": {"name": controller}})
     result = run_scenario(s, tmp_path / "run", echo=False)
     assert result.exit_code == 0, result.summary()
     nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
@@ -112,7 +112,7 @@ def test_a_controller_returning_nan_stops_the_run_named_and_the_bag_is_readable(
     s = load_scenario(
         CASE2_CNN,
         {"duration_s": 2.0, "layout": "composed", "reference": {"kind": "csv", "path": str(csv)}},
-        {"controller": {"name": "pid"}},
+        replace={"controller": {"name": "pid"}},
     )
     result = run_scenario(s, tmp_path / "run", echo=False)
     assert result.exit_code == 1

@@ -64,7 +64,7 @@ def validation_configs(controller: str, options: dict[str, Any], duration_s: flo
                     "duration_s": duration_s,
                     "estimator": VALIDATION_ESTIMATOR,
                 },
-                {"controller": {"name": controller, "options": options}},
+                replace={"controller": {"name": controller, "options": options}},
             )
             out.append(s.config)
     return out

@@ -3,13 +3,18 @@
 * rosbag2 layout (``metadata.yaml`` version 9 + ``.mcap``), CDR serialization, message definitions embedded
   (heli_msgs registered from their ``.msg`` files), written by :mod:`heli_bringup.bag_writer`: the same bag
   the rosbags writer wrote, but crash-safe. Chunks of ``chunk_size_bytes`` go to the kernel as soon as they
-  are full and at least every ``flush_period_s`` of wall time, and a provisional ``metadata.yaml`` exists from
-  the start, so a SIGKILL loses at most the open chunk and ``python -m heli_bringup.bag_recover BAG``
+  are full, every ``max_pending_steps`` steps (messages / topics) and at least every ``flush_period_s`` of wall
+  time, and a provisional ``metadata.yaml`` exists from the start, so a SIGKILL loses at most the open chunk
+  and what the readers hold undispatched, and ``python -m heli_bringup.bag_recover BAG``
   (:func:`heli_bringup.bag_recover.recover_bag`) rebuilds a complete bag from the rest.
 * Subscriptions are raw (the CDR bytes go to the bag unchanged), reliable and keep-all: nothing is dropped.
   Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
 * With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages.
   On Ctrl-C/SIGINT (the bringup's stop) or a fault it closes the bag, so what was written stays readable.
+* A full disk (ENOSPC): the bag is finished in place with everything that reached the disk (space reserved
+  at start, ``reserve_bytes``, is released for its end; :mod:`heli_bringup.bag_writer`) and the recorder
+  stops the run with exit code :data:`~heli_common.ros.EXIT_DISK_FULL` and one line naming the directory and
+  the free space.
 """
 
 from __future__ import annotations
@@ -20,10 +25,20 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 
-from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagConnection, BagWriter
+from heli_bringup.bag_writer import (
+    DEFAULT_CHUNK_SIZE,
+    DEFAULT_FLUSH_PERIOD_S,
+    DEFAULT_RESERVE_BYTES,
+    BagConnection,
+    BagWriter,
+    DiskFullError,
+    is_disk_full,
+)
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
+    EXIT_DISK_FULL,
     EXIT_OK,
+    EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
     FinishableNode,
     ParameterValidationError,
@@ -39,6 +54,9 @@ DRAIN_QUIET_S = 0.25
 DRAIN_MAX_S = 20.0
 DRAIN_SLICE_S = 0.05
 CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
+# The open chunk's count bound, in steps (x the number of topics = messages): a SIGKILL loses at most this
+# many steps of the open chunk whatever the message sizes; 25 steps = 0.25 s simulated at Ts = 10 ms.
+DEFAULT_MAX_PENDING_STEPS = 25
 
 RECORDER_PARAMS = [
     ParamSpec("bag_path", "", "rosbag2 directory to create (must not exist)"),
@@ -61,6 +79,20 @@ RECORDER_PARAMS = [
         "wall time [s] after which the open chunk goes to disk even if it is not full",
         0.01,
         60.0,
+    ),
+    ParamSpec(
+        "max_pending_steps",
+        DEFAULT_MAX_PENDING_STEPS,
+        "the open chunk goes to disk once it holds this many steps (messages / topics; 0: no count bound)",
+        0,
+        1_000_000,
+    ),
+    ParamSpec(
+        "reserve_bytes",
+        DEFAULT_RESERVE_BYTES,
+        "space [bytes] reserved at start for the bag's end, released when it closes or the disk is full",
+        0,
+        1 << 30,
     ),
 ]
 
@@ -86,10 +118,20 @@ class Recorder(FinishableNode):
         if bag.exists():
             raise ParameterValidationError(f"parameter 'bag_path': {bag} exists already; bags are never overwritten")
         typestore = heli_typestore()
-        self.writer = BagWriter(bag, chunk_size=self.p["chunk_size_bytes"], flush_period_s=self.p["flush_period_s"])
-        self.writer.open()
-        if self.p["scenario_yaml"]:
-            self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+        self.writer = BagWriter(
+            bag,
+            chunk_size=self.p["chunk_size_bytes"],
+            flush_period_s=self.p["flush_period_s"],
+            max_pending_messages=self.p["max_pending_steps"] * len(topics),
+            reserve_bytes=self.p["reserve_bytes"],
+        )
+        try:
+            self.writer.open()
+            if self.p["scenario_yaml"]:
+                self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+        except OSError as exc:
+            code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
+            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
         self._closed = False
         self.counts: dict[str, int] = {}
         self._subs = []
@@ -105,6 +147,10 @@ class Recorder(FinishableNode):
         except (KeyError, ValueError, ImportError, AttributeError) as exc:
             self.close_bag()
             raise RunFault(f"recorder: cannot record {topic!r} as {msgtype!r}: {exc}") from exc
+        except OSError as exc:  # the provisional metadata.yaml after each connection
+            self.writer.abort()
+            code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
+            raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
         self.expected = self.p["expected_messages"]
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.progress_timer = self.create_timer(PROGRESS_PERIOD_S, self._on_progress, clock=self._wall)
@@ -112,15 +158,20 @@ class Recorder(FinishableNode):
         self.flush_timer = self.create_timer(self.p["flush_period_s"], self._on_flush, clock=self._wall)
         self.get_logger().info(f"recording {len(topics)} topics to {bag}")
 
-    def _make_callback(self, topic: str, conn: BagConnection):  # noqa: ANN202 - an rclpy callback
+    def _make_callback(self, topic: str, conn: BagConnection):  # an rclpy callback
         writer = self.writer
         counts = self.counts
 
         def on_message(raw: bytes) -> None:
             if self._closed:
-                self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
+                if self.writer.disk_full is None:
+                    self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
                 return
-            writer.write(conn, time.time_ns(), raw)
+            try:
+                writer.write(conn, time.time_ns(), raw)
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
+                return
             counts[topic] += 1
             if self.expected and counts[topic] == self.expected and all(c >= self.expected for c in counts.values()):
                 self.close_bag()
@@ -147,7 +198,17 @@ class Recorder(FinishableNode):
             # is written now, at most one flush period late, instead of waiting for the drain at the stop.
             self.take_pending()
         if not self._closed:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
+
+    def _on_disk_full(self, exc: DiskFullError) -> None:
+        """ENOSPC: the writer finished the bag in place; stop recording and stop the run (one line)."""
+        self._closed = True
+        for topic, kept in exc.messages_by_topic.items():
+            self.counts[topic] = kept
+        self.finish(EXIT_DISK_FULL, str(exc))
 
     def _on_progress(self) -> None:
         self.get_logger().info("recorded: " + ", ".join(f"{t}={c}" for t, c in self.counts.items()))
@@ -155,7 +216,10 @@ class Recorder(FinishableNode):
     def close_bag(self) -> None:
         if not self._closed:
             self._closed = True
-            self.writer.close()
+            try:
+                self.writer.close()
+            except DiskFullError as exc:
+                self._on_disk_full(exc)
 
     def destroy_node(self) -> None:
         self.close_bag()

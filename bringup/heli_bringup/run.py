@@ -1,9 +1,16 @@
-"""``run_scenario`` / ``python -m heli_bringup.run``: run one scenario file through the ROS graph.
+"""``heli-sil run`` / ``python -m heli_bringup.run``: run one scenario file through the ROS graph.
 
-    python -m heli_bringup.run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --out runs/x
+    heli-sil run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --set plant.disturbance_case=3
+
+``--set KEY=VALUE`` (repeatable) overrides one field of the file, dotted, the value read as YAML; it is
+validated like the file's fields (a mistake: one line, exit 3). ``--print-scenario`` prints the resolved
+scenario and exits.
 
 Exit code 0 when the run completed and the bag holds exactly N messages per per-step topic; non-zero
-otherwise, with the cause printed.
+otherwise, with the cause printed: 1 a run failure, 3 a bad scenario or run directory, 130 Ctrl-C, and
+4 (``EXIT_DISK_FULL``) a full disk — before the start (the free space of ``--out``'s filesystem is below the
+estimated size of the bag; ``--no-space-check`` skips the check) or during the run (the bag holds what
+reached the disk and is readable as it stands). Each failure is one line on stderr.
 """
 
 from __future__ import annotations
@@ -13,15 +20,20 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from heli_bringup.supervisor import EXIT_SETUP_FAILED, default_run_dir, run_scenario
+import yaml
+
+from heli_bringup.graph import scenario_plan
+from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
+from heli_common.command_line import add_set_option, prog
+from heli_common.command_line import parse_args as parse_command_line
 from heli_common.execution import LAYOUTS, MODES
-from heli_sim.scenario import ScenarioError, load_scenario
+from heli_sim.scenario import ScenarioError, load_scenario, parse_set
 
 DEFAULT_RUNS_DIR = Path("runs")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="run_scenario", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.run"), description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", type=Path, help="scenario YAML file")
     ap.add_argument("--estimator", help="estimator by name (overrides the scenario's 'estimator')")
     ap.add_argument(
@@ -44,7 +56,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
-    return ap.parse_args(argv)
+    ap.add_argument(
+        "--no-space-check",
+        action="store_true",
+        help="start even if the free space of the run directory's filesystem is below the bag's estimated size",
+    )
+    add_set_option(ap)
+    ap.add_argument(
+        "--print-scenario",
+        action="store_true",
+        help="print the resolved scenario (the file with every option applied, as the bag records it) and exit",
+    )
+    return parse_command_line(ap, argv)
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -72,16 +95,32 @@ def replace_from_args(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario, overrides_from_args(args), replace_from_args(args))
+        scenario = load_scenario(
+            args.scenario,
+            overrides_from_args(args) | parse_set(args.set),
+            "the command-line options",
+            replace=replace_from_args(args),
+        )
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_SETUP_FAILED
+    if args.print_scenario:
+        print(yaml.safe_dump(scenario.mapping(), sort_keys=False), end="", flush=True)
+        return 0
     run_dir = args.out or default_run_dir(DEFAULT_RUNS_DIR, scenario)
     if run_dir.exists():
         print(f"error: run directory {run_dir} exists already", file=sys.stderr)
         return EXIT_SETUP_FAILED
+    if not args.no_space_check:
+        problem = space_problem(scenario_plan(scenario, run_dir / "bag"), run_dir)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return EXIT_DISK_FULL
     result = run_scenario(scenario, run_dir, domain_id=args.domain_id)
-    print(result.summary(), flush=True)
+    if result.exit_code == EXIT_DISK_FULL:
+        print(f"error: {result.failure}", file=sys.stderr, flush=True)
+    else:
+        print(result.summary(), flush=True)
     return result.exit_code
 
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.params import HeliParams, PwmLimits
-from heli_common.paramspec import ParamSpec, fault_kill_spec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -34,6 +34,7 @@ from heli_common.ros import (
     exit_process,
     kill_self_at,
     measurement_from_msg,
+    node_faults,
     run_node,
 )
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
@@ -63,7 +64,6 @@ COMMON_PARAMS = [
         0,
         64,
     ),
-    fault_kill_spec(),
 ] + min_subscriber_specs(("command", "tracking"))
 
 
@@ -102,6 +102,7 @@ class ControllerNode(FinishableNode):
         except (ValueError, ControllerPluginError) as exc:
             raise ParameterValidationError(f"parameter 'scheme': {exc}") from exc
         self.p = {"scheme": scheme} | declare_parameters(self, COMMON_PARAMS + list(self.entry.options))
+        self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.core, self.reference = build_controller(self.entry, self.p)
         self.source = scheme
         from heli_msgs.msg import Command as CommandMsg
@@ -153,7 +154,7 @@ class ControllerNode(FinishableNode):
                     f"buffered measurements (oldest step {min(self._measurements)})",
                 )
             return
-        kill_self_at(step, self.p["fault_kill_at_step"])
+        kill_self_at(step, self.faults.kill_at_step)
         m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
         est_msg = self._estimates.pop(step, None)
         est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])

@@ -7,22 +7,21 @@ Each run is a :class:`~heli_sim.config.RunConfig`; its seeds are its own (the ca
 ``disturbance_seed``, the sensor draws from its ``sensor_seed``, both set from the scenario's ``seed``), so run
 i of a batch is the same run whatever else is in the batch. Runs that can share a batch — same Ts, dt,
 length, scheme, estimator (and checkpoints), shadows, with or without rotor lag — are stepped together
-(:func:`batch_key`); :func:`run_batched` splits any list into such batches. Per step the work is a fixed
-number of numpy operations on (N,) arrays (RK4 of eq. (6) in :mod:`heli_sim.batched_plant`, the controller in
-:mod:`heli_sim.batched_control`, one batched network forward pass per axis in
-:mod:`heli_sim.batched_estimators`), so the cost per run falls with N.
+(:func:`batch_key`); :func:`run_batched` splits any list into such batches. Per step the work is one compiled
+batch kernel per part (the plant in :mod:`heli_sim.batched_plant`, the controller in
+:mod:`heli_sim.batched_control`, the estimators and one network forward pass per axis in
+:mod:`heli_sim.batched_estimators`), so the Python cost per run falls with N.
 
 What a run returns (:class:`BatchResult`): its metrics (streamed, :mod:`heli_sim.batched_metrics`), the
 error of a run that failed (a non-finite estimate or command, a diverging plant — the exception the scalar
 run raises), and its full :class:`~heli_common.record.RunRecord` only where asked (``trajectories``).
 
-Equality with the scalar loop: the plant, sensors, actuators, disturbances and controller repeat the scalar
-arithmetic operation for operation, so they agree bit for bit but for ``x ** 2`` (CPython's ``**`` calls the C
-library's ``pow``, which differs from numpy's ``x * x`` in the last bit for about 1 value in 1000) in the yaw
-inertia J_y + m (L cos θ)² and the Kalman filter, numpy's SIMD ``exp`` in the Kalman filter, and the
-learned estimators' forward pass: one (N, d) × (d, m) product (BLAS dgemm) instead of N (1, d) × (d, m)
-products (dgemv), whose sums are ordered differently (≤ 3e-15 N·m on β̂). Those last-bit differences stay
-below 1e-12 over a 120 s run (tests/test_sim_batched.py).
+Equality with the scalar loop: the engines share their arithmetic — every equation and algorithm is one
+compiled per-run function, called by the scalar objects for one run and by batch kernels looping over the runs
+(docs/decisions.md#one-model-many-engines) — so the plant, sensors, actuators, disturbances, controller, the
+classical estimators and the CNN/MLP forward passes agree bit for bit. The DNNs' forward pass is one (N, d) ×
+(d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently (≤ 3e-15 N·m on β̂;
+``exact_learned`` runs them row by row, bitwise).
 """
 
 from __future__ import annotations
@@ -38,13 +37,15 @@ import numpy as np
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
+from heli_estimator.core.learned import LEARNED_KINDS
 from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
 from heli_sim.batched_control import BatchedController
-from heli_sim.batched_estimators import LEARNED, EstimateArrays, StepSignals, learned_identity, make_batched_estimator
+from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
 from heli_sim.batched_plant import BatchedPlant, shared_params_key
 from heli_sim.config import LOOP_CONTROLLER, EstimatorChoice, RunConfig
 
+PHASES = ("plant", "controller", "estimator", "metrics")  # the phases of phase_times
 __all__ = ["BatchResult", "batch_key", "unsupported_reason", "run_batch", "run_batched", "MetricSettings"]
 
 
@@ -94,7 +95,7 @@ def _options_key(choice: EstimatorChoice) -> tuple[Any, ...]:
 def _estimator_key(choice: EstimatorChoice | None, config: RunConfig) -> tuple[Any, ...] | None:
     if choice is None:
         return None
-    if choice.name in LEARNED:  # the checkpoints depend on the run's sensors and Ts
+    if choice.name in LEARNED_KINDS:  # the checkpoints depend on the run's sensors and Ts
         return ("learned", learned_identity(choice, config.ts_s, HeliParams(), config.plant.config.sensors))
     return _options_key(choice)
 
@@ -212,13 +213,16 @@ def run_batch(
     vectorised: bool = True,
     exact_learned: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    phase_times: dict[str, float] | None = None,
 ) -> list[BatchResult]:
     """Step runs that share one :func:`batch_key` together; one :class:`BatchResult` per run, in order.
     ``vectorised=False`` steps the estimators as N scalar objects (a check of the vectorised ones);
     ``exact_learned=True`` runs the learned forward passes row by row with the scalar path's arithmetic, so
     that they are bitwise the scalar ones (needed for 1e-9 over long runs with quantising sensors, where the
     last bits of the default batched product grow between encoder counts; about 2x the CNN's cost);
-    ``progress(step, n_steps)`` is called every 500 steps."""
+    ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the CPU seconds
+    of the phases ``plant`` (measurement signals, integration), ``controller``, ``estimator`` (loop and
+    shadows) and ``metrics`` (streamed metrics and kept trajectories)."""
     if not configs:
         return []
     keys = {batch_key(c) for c in configs}
@@ -276,7 +280,10 @@ def run_batch(
     n_steps = c0.n_steps
     steps_done = 0
     with np.errstate(all="ignore"):  # a failed run's lane may go non-finite; it is masked, not reported twice
+        clock = time.process_time  # CPU seconds of this process: what a phase costs, whatever the load
+        spent = dict.fromkeys(PHASES, 0.0)
         for k in range(n_steps):
+            t0_step = clock()
             t = k * ts
             th_m, ps_m = plant.measured
             tau_th, tau_ps = plant.nominal_torques()
@@ -300,13 +307,15 @@ def run_batch(
                 plant.psi_dot,
                 friction_th,
                 friction_ps,
-                plant.disturbance.phi_now,
+                plant.phi_now,
                 plant.truth_torques,
             )
+            t1_step = clock()
             est: EstimateArrays | None = None
             if estimator is not None:
                 est = estimator.step(signals)
                 _fail(failed, errors, failed_step, est.bad, k, est.message)
+            t2_step = clock()
             cs = controller.step(
                 t,
                 th_m,
@@ -318,10 +327,12 @@ def run_batch(
             bad_cmd = ~np.isfinite(cs.u_theta + cs.u_psi + cs.v_theta + cs.v_psi + cs.u_theta_unsat + cs.u_psi_unsat)
             if bad_cmd.any():
                 _fail(failed, errors, failed_step, bad_cmd, k, f"NonFiniteSignal: command for step {k} is not finite")
+            t3_step = clock()
             shadow_est = [s.step(signals) for s in shadows]
             for name, se in zip(shadow_names, shadow_est, strict=True):
                 if se.bad is not None:
                     _fail(failed, errors, failed_step, se.bad, k, f"shadow {name}: {se.message}")
+            t4_step = clock()
             loop_beta = (est.beta_theta, est.beta_psi) if est is not None else (None, None)
             sources_now = {LOOP_SOURCE: (cs.velocity_theta, cs.velocity_psi, *loop_beta)}
             for name, se in zip(shadow_names, shadow_est, strict=True):
@@ -340,7 +351,13 @@ def run_batch(
             if traj is not None:
                 tables = _step_tables(plant, signals, est, cs, shadow_names, shadow_est, c0.estimator)
                 traj.add(k, tables)
+            t5_step = clock()
             diverged = plant.advance(cs.u_theta, cs.u_psi)
+            t6_step = clock()
+            spent["plant"] += (t1_step - t0_step) + (t6_step - t5_step)
+            spent["estimator"] += (t2_step - t1_step) + (t4_step - t3_step)
+            spent["controller"] += t3_step - t2_step
+            spent["metrics"] += t5_step - t4_step
             if diverged.any():
                 _fail(
                     failed,
@@ -355,7 +372,12 @@ def run_batch(
                 progress(steps_done, n_steps)
             if failed.all():
                 break
+    t_finish = time.perf_counter()
     values = metrics.finish()
+    spent["metrics"] += time.perf_counter() - t_finish
+    if phase_times is not None:
+        for name, value in spent.items():
+            phase_times[name] = phase_times.get(name, 0.0) + value
     wall = time.perf_counter() - t_wall
     n_run: list[int] = [steps_done if (f := failed_step[i]) is None else f for i in range(n)]
     records = traj.records([n_run[int(i)] for i in traj.index], ts) if traj is not None else []

@@ -31,7 +31,6 @@ from typing import Any
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 DOMAIN_SLOT_DIR = Path("/tmp/heli-sil-sweep-slots")
-DOMAIN_LOCK_DIR = Path("/tmp/heli-sil-domains")  # heli_bringup.domains.DOMAIN_LOCK_DIR
 DOMAIN_SLOTS = 10
 DOMAINS_PER_SLOT = 10  # slot i: ROS_DOMAIN_ID 1 + 10 i … 10 + 10 i
 STOP_GRACE_S = 20.0
@@ -126,7 +125,7 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
             settings=settings,
             exact_learned=bool(payload.get("exact_learned", False)),
         )
-    except Exception as exc:  # noqa: BLE001 (a task reports every failure as rows, never crashes the sweep)
+    except Exception as exc:  # a task reports every failure as rows, never crashes the sweep
         message = _error_text(exc)
         wall = time.perf_counter() - t0
         return [
@@ -172,7 +171,7 @@ def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
         scenario = _parse(point["scenario"])
         record = run_inprocess(scenario.config, scenario.mapping())
         metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return [
             {
                 "run_id": point["run_id"],
@@ -207,7 +206,7 @@ class DomainSlot:
     def __init__(self) -> None:
         DOMAIN_SLOT_DIR.mkdir(parents=True, exist_ok=True)
         for slot in range(DOMAIN_SLOTS):
-            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # noqa: SIM115 (held for the thread's life)
+            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # held for the thread's life
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -229,18 +228,11 @@ class DomainSlot:
         return list(range(first, first + DOMAINS_PER_SLOT))
 
     def free_domains(self) -> list[int]:
-        """This slot's ids not leased by a running bringup right now (checked against its lock files)."""
-        DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-        free = []
-        for domain in self.domains():
-            with open(DOMAIN_LOCK_DIR / f"{domain}.lock", "w") as fh:
-                try:
-                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    continue
-                fcntl.flock(fh, fcntl.LOCK_UN)
-            free.append(domain)
-        return free
+        """This slot's ids not leased by a running bringup right now (checked against its lock files, shared
+        by every user of the host: heli_bringup.domains)."""
+        from heli_bringup.domains import domain_is_free
+
+        return [domain for domain in self.domains() if domain_is_free(domain)]
 
 
 def graph_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -363,7 +355,7 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     else:
         try:
             result = base | _graph_metrics(point, out_dir, payload)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             result = base | {"status": "failed", "error": f"reading the bag: {_error_text(exc)}", "exit_code": code}
     if not keep_bag and out_dir.exists():
         shutil.rmtree(out_dir / "bag", ignore_errors=True)

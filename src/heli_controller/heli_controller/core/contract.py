@@ -135,7 +135,7 @@ def control_step(
         command = controller.step(measurement, estimate if controller.reads_estimate else None, point)
     except ValueError:
         raise
-    except Exception as exc:  # noqa: BLE001 -- the boundary to a third-party controller: name it, stop the run
+    except Exception as exc:
         raise ControllerFault(
             f"controller {name!r} raised {type(exc).__name__} at step {measurement.step}: {exc}"
         ) from exc
