@@ -63,7 +63,8 @@ class BatchedBaseline:
         del tau_theta_nom, tau_psi_nom
         assert estimate is not None
         _beta_th, _beta_ps, vel_th, vel_ps = estimate
-        ref = self.reference.at(t_s)
+        table = self.reference.at(t_s)  # (N, 6): θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈*
+        ref = tuple(table[:, j].copy() for j in range(6))
         th_pos, th_vel, _th_acc, ps_pos, ps_vel, _ps_acc = ref
         e_th = theta - th_pos
         e_ps = psi - ps_pos

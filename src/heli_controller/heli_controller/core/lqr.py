@@ -1,10 +1,8 @@
 """Baseline ``lqr``: discrete LQR with integral action on the nominal model linearised about the reference
 operating point, gain-scheduled on θ*, fed by an estimator.
 
-Model and linearisation: the nominal model of eq. (6) (φ = 0, nominal friction B̄), written as the inverse
-of the feedforward's torques (:func:`~heli_controller.core.feedforward.model_torques_nm`,
-:func:`~heli_controller.core.feedforward.velocity_torques_nm`, so eq. (6) is not written again):
-γ̈ = J⁻¹ (K(0) U − gravity − friction − Coriolis). State x = (θ, ψ, θ̇, ψ̇), linearised by central differences
+Model and linearisation: the nominal model of eq. (6) (φ = 0, nominal friction B̄), the one definition the
+engines run (:func:`heli_common.model.accel`), driven by the nominal torques K(0)·U. State x = (θ, ψ, θ̇, ψ̇), linearised by central differences
 about the operating point (θ₀, ψ, 0, 0) with its equilibrium input U₀(θ₀) = K(0)⁻¹ (m g L cos θ₀, 0);
 discretised for a zero-order hold at Ts (``control.c2d``); augmented with the integrals
 I_{k+1} = I_k + Ts e_k of both angle errors. Gains K(θ₀) = ``control.dlqr`` of (Q, R) with
@@ -28,12 +26,13 @@ from typing import Any
 
 import numpy as np
 
+from heli_common import model
 from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm
 from heli_common.paramspec import ParamSpec
 from heli_common.signals import Command, Estimate, Measurement
 from heli_controller.core.contract import ControllerSetup, saturate
 from heli_controller.core.controller import check_estimate
-from heli_controller.core.feedforward import model_torques_nm, solve_nominal_inputs, velocity_torques_nm
+from heli_controller.core.feedforward import solve_nominal_inputs
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "lqr"
@@ -56,19 +55,21 @@ LQR_OPTIONS = (
 
 
 def nominal_acceleration(params: HeliParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """(θ̈, ψ̈) of the nominal model (φ = 0, B̄) at state x = (θ, ψ, θ̇, ψ̇) and input u, from the
-    feedforward's torques (inertia·γ̈ = K(0)U − gravity − friction − Coriolis)."""
-    theta, _psi, theta_dot, psi_dot = x
-    tau_theta, tau_psi = nominal_torques_nm(u[0], u[1], params)
-    gravity, _ = model_torques_nm(params, theta, 0.0, 0.0)
-    vel_theta, vel_psi = velocity_torques_nm(
-        params, theta, params.b_theta_nms_rad * theta_dot, params.b_psi_nms_rad * psi_dot, theta_dot, psi_dot
-    )
+    """(θ̈, ψ̈) of the nominal model (φ = 0, B̄) at state x = (θ, ψ, θ̇, ψ̇) and input u: eq. (6) as the
+    engines run it (:func:`heli_common.model.accel`) with the nominal torques K(0)·U."""
+    theta, _psi, theta_dot, psi_dot = (float(v) for v in x)
+    tau_theta, tau_psi = nominal_torques_nm(float(u[0]), float(u[1]), params)
     return np.array(
-        [
-            (tau_theta - gravity - vel_theta) / params.pitch_inertia_kgm2(),
-            (tau_psi - vel_psi) / params.yaw_inertia_kgm2(theta),
-        ]
+        model.accel(
+            params.constants,
+            params.b_theta_nms_rad,
+            params.b_psi_nms_rad,
+            tau_theta,
+            tau_psi,
+            theta,
+            theta_dot,
+            psi_dot,
+        )
     )
 
 
