@@ -2,7 +2,8 @@
 operating point, gain-scheduled on θ*, fed by an estimator.
 
 Model and linearisation: the nominal model of eq. (6) (φ = 0, nominal friction B̄), the one definition the
-engines run (:func:`heli_common.model.accel`), driven by the nominal torques K(0)·U. State x = (θ, ψ, θ̇, ψ̇), linearised by central differences
+engines run (:func:`heli_common.model.accel`), driven by the nominal torques K(0)·U. State x = (θ, ψ, θ̇, ψ̇),
+linearised by central differences
 about the operating point (θ₀, ψ, 0, 0) with its equilibrium input U₀(θ₀) = K(0)⁻¹ (m g L cos θ₀, 0);
 discretised for a zero-order hold at Ts (``control.c2d``); augmented with the integrals
 I_{k+1} = I_k + Ts e_k of both angle errors. Gains K(θ₀) = ``control.dlqr`` of (Q, R) with
