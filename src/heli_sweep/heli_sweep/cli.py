@@ -10,13 +10,18 @@
 naming the file and the field, exit 3), writes the directory (runner module docstring), skips every run that
 already has a row (re-run the same command after Ctrl-C or a crash to resume; ``--retry-failed`` re-runs the
 failed ones), shows a progress bar (runs done, failed, ETA) and ends with the report. Exit code 0 when the
-sweep finished (failed runs are rows, not a failure of the sweep), 130 when interrupted, 3 for a bad file.
+sweep finished (failed runs are rows, not a failure of the sweep), 130 when interrupted, 3 for a bad file,
+75 when the infrastructure failed (the Dask scheduler or the connection to it lost, every worker gone, a
+worker killed more than allowed-failures times, the local pool's worker processes killed by the OS) and 74
+when the sweep directory's filesystem is full: then one line says what was lost, how many runs are pending
+(they have no row) and the command that resumes.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -96,6 +101,17 @@ def run_main(argv: Sequence[str] | None = None) -> int:
     except (SweepError, ScenarioError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if outcome.stopped is not None:
+        again = shlex.join(["heli-sil", "sweep", "run", *(sys.argv[1:] if argv is None else argv)])
+        if args.out is None:
+            again += f" --out {shlex.quote(str(out))}"
+        print(
+            f"sweep stopped: {outcome.stopped.what}; {outcome.pending} of {outcome.planned} run(s) pending "
+            f"(no row; {outcome.ran} finished now); resume with: {again}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return outcome.exit_code
     state = "interrupted" if outcome.interrupted else "done"
     print(
         f"sweep {state}: {outcome.ran} run(s) now ({outcome.failed} failed), {outcome.skipped} already finished, "

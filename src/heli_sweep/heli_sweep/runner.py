@@ -18,13 +18,18 @@ Tasks are planned the same way for both (:func:`plan_tasks`), so the same sweep 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
+import logging
 import os
 import shutil
 import sys
 import time
+from asyncio import CancelledError
+from concurrent.futures import CancelledError as FutureCancelledError
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -45,16 +50,26 @@ from heli_sweep.spec import (
     load_sweep,
     resolved_document,
 )
-from heli_sweep.table import STATUS_FAILED, STATUS_OK, ResultsTable, now_utc
+from heli_sweep.table import STATUS_FAILED, STATUS_OK, ResultsTable, now_utc, write_atomically
 
 SWEEP_FILE = "sweep.yaml"
 PLAN_FILE = "plan.jsonl"
 TRAJECTORY_DIR = "trajectories"
 GRAPH_RUNS_DIR = "runs"
 DEFAULT_BATCH = 250
+# The smallest batch a group of runs is split into to give every worker work: below ~32 runs the batched
+# engine's per-step Python overhead dominates (README "Sweeps", batch size and workers).
+MIN_BATCH = 32
 DASK_RETRIES = 2  # a task whose worker died is rescheduled; this many more on an exception
 DASK_ALLOWED_FAILURES = 3  # distributed.scheduler.allowed-failures: worker deaths a task survives
+LOCAL_ALLOWED_FAILURES = DASK_ALLOWED_FAILURES  # local pool: worker processes lost before the sweep stops
+WORKERS_GONE_S = 60.0  # Dask: no worker at all for this long is an infrastructure failure
+DASK_POLL_S = 2.0  # Dask: how often the runner looks at the cluster while it waits for a task
+DASK_CLOSE_S = 10.0  # Dask: bounded wait for the client to close after a failure
 EXIT_INTERRUPTED = 130
+EXIT_INFRASTRUCTURE = 75  # sysexits EX_TEMPFAIL: the cluster or the pool failed, re-run to resume
+EXIT_NO_SPACE = 74  # sysexits EX_IOERR: the sweep directory's filesystem is full, free space and re-run
+NO_SPACE_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 AXIS_PREFIX = "axis."
 METHOD_IR = SCHEME_INTEGRAL_RECONSTRUCTOR
 
@@ -75,6 +90,33 @@ class SweepOptions:
     max_runs: int | None = None  # run at most this many pending runs now (the rest stay pending)
 
 
+class InfrastructureError(RuntimeError):
+    """The machinery of a sweep failed, not a run: the Dask scheduler or the client's connection lost, every
+    worker gone, a task's worker killed more than ``allowed-failures`` times, the local pool's worker
+    processes killed (e.g. by the OS, out of memory) more than :data:`LOCAL_ALLOWED_FAILURES` times, or the
+    sweep directory's filesystem full. The runs it interrupted stay pending (no row); the sweep stops with
+    ``exit_code``."""
+
+    def __init__(self, what: str, exit_code: int = EXIT_INFRASTRUCTURE) -> None:
+        super().__init__(what)
+        self.what = what
+        self.exit_code = exit_code
+
+
+def no_space(exc: BaseException) -> bool:
+    """An error that means a full filesystem (ENOSPC, or a quota)."""
+    return isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS
+
+
+def no_space_error(out: Path, exc: OSError) -> InfrastructureError:
+    where = exc.filename or out
+    try:
+        free = f"{shutil.disk_usage(out).free / 2**20:.1f} MiB free"
+    except OSError:
+        free = "free space unknown"
+    return InfrastructureError(f"no space left on the device of {where} ({free})", EXIT_NO_SPACE)
+
+
 @dataclass
 class SweepOutcome:
     directory: Path
@@ -85,9 +127,13 @@ class SweepOutcome:
     interrupted: bool = False
     wall_s: float = 0.0
     report: Path | None = None
+    stopped: InfrastructureError | None = None  # the infrastructure failure that stopped the sweep
+    pending: int = 0  # runs without a row when the sweep ended
 
     @property
     def exit_code(self) -> int:
+        if self.stopped is not None:
+            return self.stopped.exit_code
         return EXIT_INTERRUPTED if self.interrupted else 0
 
 
@@ -180,10 +226,22 @@ def default_timeout_s(point: Point) -> float:
     return max(180.0, 3.0 * point.parsed.duration_s + 120.0)
 
 
-def plan_tasks(spec: SweepSpec, points: Sequence[Point], backend: str, opts: SweepOptions) -> list[Task]:
-    """The tasks of the pending runs: batches of at most ``batch_size`` runs sharing a batch key (as many as
-    needed for every worker to have work), single in-process runs for what the batched engine does not
-    support, single graph runs."""
+def batch_count(n_runs: int, batch_size: int, workers: int) -> int:
+    """How many batches a group of ``n_runs`` runs sharing a batch key is split into: enough that none holds
+    more than ``batch_size`` runs, and up to one per worker while each still holds :data:`MIN_BATCH` runs."""
+    if n_runs <= 0:
+        return 0
+    by_size = -(-n_runs // max(1, batch_size))
+    spread = min(max(1, workers), max(1, n_runs // min(MIN_BATCH, max(1, batch_size))))
+    return max(by_size, spread)
+
+
+def plan_tasks(
+    spec: SweepSpec, points: Sequence[Point], backend: str, opts: SweepOptions, workers: int | None = None
+) -> list[Task]:
+    """The tasks of the pending runs: batches of at most ``batch_size`` runs sharing a batch key
+    (:func:`batch_count`: one per worker while each holds :data:`MIN_BATCH` runs; ``workers`` defaults to
+    ``jobs``), single in-process runs for what the batched engine does not support, single graph runs."""
     traj = spec.keep_trajectories.pick(points)
     bags = spec.keep_bags.pick(points)
     metrics = dataclasses.asdict(spec.metrics)
@@ -237,7 +295,7 @@ def plan_tasks(spec: SweepSpec, points: Sequence[Point], backend: str, opts: Swe
             continue
         groups.setdefault(key, []).append(p)
     for group in groups.values():
-        n_batches = max(-(-len(group) // max(1, opts.batch_size)), min(opts.jobs, len(group)))
+        n_batches = batch_count(len(group), opts.batch_size, workers if workers is not None else opts.jobs)
         size = -(-len(group) // n_batches)
         for start in range(0, len(group), size):
             chunk = group[start : start + size]
@@ -257,8 +315,13 @@ def plan_tasks(spec: SweepSpec, points: Sequence[Point], backend: str, opts: Swe
 
 
 # ------------------------------------------------------------------------------------------------ executors
+TaskOutcome = tuple[Task, "list[dict[str, Any]] | BaseException"]
+
+
 class LocalExecutor:
-    """Processes (spawned, one BLAS thread each) for in-process work, threads for graph runs."""
+    """Processes (spawned, one BLAS thread each) for in-process work, threads for graph runs. A worker process
+    that dies (killed by the OS, e.g. out of memory) breaks the pool: every task it held is submitted again to
+    a new pool, up to :data:`LOCAL_ALLOWED_FAILURES` times, then the sweep stops (:class:`InfrastructureError`)."""
 
     def __init__(self, jobs: int) -> None:
         for name in tasks.THREAD_VARIABLES:
@@ -266,6 +329,12 @@ class LocalExecutor:
         self.jobs = jobs
         self._procs: ProcessPoolExecutor | None = None
         self._threads: ThreadPoolExecutor | None = None
+        self._generation = 0  # of the process pool, so that one broken pool counts once
+        self.pool_losses = 0
+
+    @property
+    def workers(self) -> int:
+        return self.jobs
 
     def submit(self, task: Task) -> Future:
         if task.kind == "graph":
@@ -274,13 +343,46 @@ class LocalExecutor:
             return self._threads.submit(tasks.run_task, task.payload)
         if self._procs is None:
             self._procs = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"))
+            self._generation += 1
         return self._procs.submit(tasks.run_task, task.payload)
 
-    def completed(self, futures: Sequence[Future]) -> Iterator[Future]:
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            yield from done
+    def _lost_worker_codes(self) -> list[int]:
+        procs = getattr(self._procs, "_processes", None) or {}
+        return [p.exitcode for p in procs.values() if p.exitcode not in (None, 0)]
+
+    def run(self, task_list: Sequence[Task]) -> Iterator[TaskOutcome]:
+        """Each task with its results (or the exception it raised), as they finish."""
+        queue: dict[Future, tuple[Task, int]] = {}
+        for t in task_list:
+            queue[self.submit(t)] = (t, self._generation)
+        while queue:
+            done, _ = wait(list(queue), return_when=FIRST_COMPLETED)
+            again: list[Task] = []
+            for fut in done:
+                task, generation = queue.pop(fut)
+                exc = fut.exception()
+                if isinstance(exc, BrokenProcessPool):
+                    if generation == self._generation:  # the current pool broke: count it once
+                        self._pool_broken()
+                    again.append(task)
+                    continue
+                yield task, exc if exc is not None else fut.result()
+            for t in again:
+                queue[self.submit(t)] = (t, self._generation)
+
+    def _pool_broken(self) -> None:
+        codes = self._lost_worker_codes()
+        self.pool_losses += 1
+        how = ", ".join(_exit_text(c) for c in codes) or "it ended abruptly"
+        if self.pool_losses > LOCAL_ALLOWED_FAILURES:
+            raise InfrastructureError(
+                f"a worker process of the local pool was lost {self.pool_losses} times ({how}; killed by the OS, "
+                f"e.g. out of memory?)"
+            )
+        print(f"sweep: a worker process of the local pool was lost ({how}); its tasks run again", file=sys.stderr)
+        assert self._procs is not None
+        self._procs.shutdown(wait=False, cancel_futures=True)
+        self._procs = None
 
     def shutdown(self, cancel: bool = False) -> None:
         if cancel:
@@ -294,11 +396,23 @@ class LocalExecutor:
             pool.shutdown(wait=not cancel, cancel_futures=cancel)
 
 
+def _exit_text(code: int) -> str:
+    import signal
+
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
 class DaskExecutor:
     """Dask distributed: a LocalCluster (``scheduler='local'``, ``jobs`` single-threaded worker processes)
     or the cluster at ``scheduler`` (``tcp://host:8786``). A task whose worker dies is rescheduled by the
     scheduler (up to :data:`DASK_ALLOWED_FAILURES` deaths), and retried :data:`DASK_RETRIES` times on an
-    exception."""
+    exception. What the cluster loses beyond that — the scheduler or the connection to it, every worker for
+    :data:`WORKERS_GONE_S`, a task's worker too often — is an :class:`InfrastructureError`."""
 
     def __init__(self, scheduler: str, jobs: int) -> None:
         import dask
@@ -307,24 +421,96 @@ class DaskExecutor:
         for name in tasks.THREAD_VARIABLES:
             os.environ.setdefault(name, "1")
         dask.config.set({"distributed.scheduler.allowed-failures": DASK_ALLOWED_FAILURES})
+        # the client logs its reconnection attempts with tracebacks; a lost scheduler is reported by the runner
+        logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
+        self.address = scheduler
         self.cluster = None
-        if scheduler == "local":
-            self.cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
-            self.client = Client(self.cluster)
-        else:
-            self.client = Client(scheduler)
+        try:
+            if scheduler == "local":
+                self.cluster = LocalCluster(
+                    n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
+                )
+                self.client = Client(self.cluster)
+            else:
+                self.client = Client(scheduler)
+        except (OSError, TimeoutError) as exc:
+            raise InfrastructureError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from exc
+
+    @property
+    def workers(self) -> int:
+        """Worker threads of the cluster now (at least 1)."""
+        try:
+            return max(1, sum(self.client.nthreads().values()))
+        except (OSError, TimeoutError):
+            return 1
 
     def submit(self, task: Task) -> Any:
         return self.client.submit(tasks.run_task, task.payload, key=task.key, pure=False, retries=DASK_RETRIES)
 
-    def completed(self, futures: Sequence[Any]) -> Iterator[Any]:
-        from dask.distributed import as_completed
+    def _lost(self, exc: BaseException) -> InfrastructureError | None:
+        """The infrastructure failure an exception of a task's future means (None: the task's own error)."""
+        from distributed.comm.core import CommClosedError
+        from distributed.scheduler import KilledWorker
 
-        yield from as_completed(futures)
+        if isinstance(exc, (CancelledError, FutureCancelledError)):
+            groups = getattr(exc, "error_groups", None) or [exc]
+            reasons = sorted({str(getattr(g, "reason", "") or "cancelled") for g in groups})
+            return InfrastructureError(
+                f"the connection to the Dask scheduler {self.address} was lost ({', '.join(reasons)})"
+            )
+        if isinstance(exc, KilledWorker):
+            return InfrastructureError(
+                f"a task's worker died more than {DASK_ALLOWED_FAILURES} times (allowed-failures): {exc.args[0]}"
+            )
+        if isinstance(exc, CommClosedError) or (isinstance(exc, (OSError, TimeoutError)) and not no_space(exc)):
+            return InfrastructureError(f"the connection to the Dask scheduler {self.address} failed: {exc}")
+        return None
+
+    def _check_workers(self, since: float | None) -> float | None:
+        """When the cluster has had no worker since (monotonic time), or None while it has workers."""
+        info = self.client.scheduler_info() if self.client.status == "running" else {"workers": {1: None}}
+        if info.get("workers"):
+            return None
+        now = time.monotonic()
+        if since is not None and now - since > WORKERS_GONE_S:
+            raise InfrastructureError(f"every worker of the Dask cluster {self.address} is gone")
+        return since if since is not None else now
+
+    def run(self, task_list: Sequence[Task]) -> Iterator[TaskOutcome]:
+        """Each task with its results (or the exception it raised), as they finish."""
+        from dask.distributed import wait as dask_wait
+
+        futures = {self.submit(t): t for t in task_list}
+        pending = set(futures)
+        gone_since: float | None = None
+        while pending:
+            try:
+                done, pending = dask_wait(list(pending), timeout=DASK_POLL_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                gone_since = self._check_workers(gone_since)
+                continue
+            except (Exception, CancelledError) as exc:  # classified: the cluster lost, or not ours to handle
+                lost = self._lost(exc)
+                if lost is None:
+                    raise
+                raise lost from None
+            for fut in done:
+                task = futures[fut]
+                try:
+                    results = fut.result()
+                except (Exception, CancelledError) as exc:  # classified: the cluster's failure or the task's
+                    lost = self._lost(exc)
+                    if lost is not None:
+                        raise lost from None
+                    yield task, exc
+                    continue
+                yield task, results
 
     def shutdown(self, cancel: bool = False) -> None:
         try:
-            self.client.close()
+            self.client.close(timeout=DASK_CLOSE_S)
+        except (OSError, TimeoutError):
+            pass  # a lost scheduler: nothing left to close
         finally:
             if self.cluster is not None:
                 self.cluster.close()
@@ -355,28 +541,34 @@ def write_plan(out: Path, spec: SweepSpec, points: Sequence[Point], backend: str
     out.mkdir(parents=True, exist_ok=True)
     doc = resolved_document(spec, len(points))
     doc["_resolved"]["backend"] = backend
-    tmp = out / (SWEEP_FILE + ".tmp")
-    tmp.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
-    os.replace(tmp, out / SWEEP_FILE)
-    tmp = out / (PLAN_FILE + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        for p in points:
-            fh.write(
-                json.dumps(
-                    {
-                        "run_id": p.run_id,
-                        "pair_id": p.pair_id,
-                        "point": p.index,
-                        "labels": p.labels,
-                        "repeat": p.repeat,
-                        "seed": p.seed,
-                        "scenario": p.scenario,
-                    },
-                    default=str,
-                )
-                + "\n"
-            )
-    os.replace(tmp, out / PLAN_FILE)
+    _write_text_atomically(out / SWEEP_FILE, yaml.safe_dump(doc, sort_keys=False))
+    lines = [
+        json.dumps(
+            {
+                "run_id": p.run_id,
+                "pair_id": p.pair_id,
+                "point": p.index,
+                "labels": p.labels,
+                "repeat": p.repeat,
+                "seed": p.seed,
+                "scenario": p.scenario,
+            },
+            default=str,
+        )
+        + "\n"
+        for p in points
+    ]
+    _write_text_atomically(out / PLAN_FILE, "".join(lines))
+
+
+def _write_text_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_plan(out: Path) -> list[dict[str, Any]]:
@@ -388,22 +580,19 @@ def read_plan(out: Path) -> list[dict[str, Any]]:
 
 def _write_trajectory(out: Path, run_id: str, columns: Mapping[str, Any]) -> str:
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     directory = out / TRAJECTORY_DIR
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"{run_id}.parquet"
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(
+    write_atomically(
         pa.table(
             {
                 k: list(v) if getattr(v, "dtype", None) is not None and v.dtype.kind in "OU" else v
                 for k, v in columns.items()
             }
         ),
-        tmp,
+        path,
     )
-    os.replace(tmp, path)
     return str(path)
 
 
@@ -431,7 +620,9 @@ class _Progress:
 def run_sweep(
     sweep: str | Path | SweepSpec, opts: SweepOptions, on_rows: Callable[[list[dict[str, Any]]], None] | None = None
 ) -> SweepOutcome:
-    """Run a sweep file (or a parsed spec) into ``opts.out``; re-running skips every finished run."""
+    """Run a sweep file (or a parsed spec) into ``opts.out``; re-running skips every finished run. A failure
+    of the infrastructure (:class:`InfrastructureError`: the cluster, the pool, a full disk) stops the sweep:
+    the runs it interrupted keep no row, the outcome says what was lost and how many runs are pending."""
     t0 = time.perf_counter()
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
     backend = opts.backend or spec.backend or DEFAULT_BACKEND
@@ -440,65 +631,106 @@ def run_sweep(
     points = expand(spec)
     out = Path(opts.out)
     _check_directory(out, backend)
-    write_plan(out, spec, points, backend)
-    table = ResultsTable(out)
-    finished = table.finished(retry_failed=opts.retry_failed)
-    pending = [p for p in points if p.run_id not in finished]
-    skipped = len(points) - len(pending)
-    if opts.max_runs is not None:
-        pending = pending[: opts.max_runs]
     by_id = {p.run_id: p for p in points}
-    task_list = plan_tasks(spec, pending, backend, opts)
-    progress = _Progress(len(pending), opts.progress)
-    ran = failed = 0
-    interrupted = False
-    executor = make_executor(opts) if task_list else None
+    table = ResultsTable(out)
+    outcome = SweepOutcome(out, len(points), 0, 0, 0)
     try:
-        if executor is not None:
-            futures = {executor.submit(t): t for t in task_list}
-            for fut in executor.completed(list(futures)):
-                task = futures[fut]
-                try:
-                    results = fut.result()
-                except Exception as exc:  # noqa: BLE001 (a lost worker, a crashed task: error rows)
-                    results = [
-                        {
-                            "run_id": p.run_id,
-                            "status": STATUS_FAILED,
-                            "error": f"task failed: {type(exc).__name__}: {exc}",
-                        }
-                        for p in task.points
-                    ]
-                rows = []
-                for result in results:
-                    point = by_id[result["run_id"]]
-                    if result.get("trajectory"):
-                        result = dict(result) | {"artifact": _write_trajectory(out, point.run_id, result["trajectory"])}
-                    rows.append(make_row(spec, point, result, task.backend))
-                table.append(rows)
-                if on_rows is not None:
-                    on_rows(rows)
-                n_failed = sum(1 for r in rows if r["status"] != STATUS_OK)
-                ran += len(rows)
-                failed += n_failed
-                progress.update(len(rows), n_failed)
+        write_plan(out, spec, points, backend)
+        finished = table.finished(retry_failed=opts.retry_failed)
+        pending = [p for p in points if p.run_id not in finished]
+        outcome.skipped = len(points) - len(pending)
+        if opts.max_runs is not None:
+            pending = pending[: opts.max_runs]
+        if pending:
+            _run_pending(spec, pending, backend, opts, table, outcome, on_rows)
+    except OSError as exc:
+        if not no_space(exc):
+            raise
+        outcome.stopped = no_space_error(out, exc)
+    except InfrastructureError as exc:
+        outcome.stopped = exc
+    outcome.wall_s = time.perf_counter() - t0
+    if outcome.interrupted or outcome.stopped is not None:
+        outcome.pending = _pending_count(table, points, opts.retry_failed)
+        return outcome
+    try:
+        table.compact()
+        rows = [r for r in table.rows() if r["run_id"] in by_id]
+        table.export_csv(rows)
+        if opts.report and rows:
+            from heli_sweep.report import write_report
+
+            outcome.report = write_report(out)
+    except OSError as exc:  # the rows are safe in their parts; the merge and the report wait for space
+        if not no_space(exc):
+            raise
+        outcome.stopped = no_space_error(out, exc)
+        outcome.pending = _pending_count(table, points, opts.retry_failed)
+    outcome.wall_s = time.perf_counter() - t0
+    return outcome
+
+
+def _pending_count(table: ResultsTable, points: Sequence[Point], retry_failed: bool) -> int:
+    try:
+        finished = table.finished(retry_failed=retry_failed)
+    except OSError:
+        return len(points)
+    return sum(1 for p in points if p.run_id not in finished)
+
+
+def _run_pending(
+    spec: SweepSpec,
+    pending: Sequence[Point],
+    backend: str,
+    opts: SweepOptions,
+    table: ResultsTable,
+    outcome: SweepOutcome,
+    on_rows: Callable[[list[dict[str, Any]]], None] | None,
+) -> None:
+    """Run the pending points and stream their rows into the table (a task's rows are written before the
+    next task's); an infrastructure failure propagates after the executor is shut down."""
+    out = Path(opts.out)
+    by_id = {p.run_id: p for p in pending}
+    executor = make_executor(opts)
+    progress = _Progress(len(pending), opts.progress)
+    cancel = True
+    try:
+        task_list = plan_tasks(spec, pending, backend, opts, workers=executor.workers)
+        for task, results in executor.run(task_list):
+            if isinstance(results, BaseException):
+                if no_space(results):
+                    raise results
+                results = [
+                    {
+                        "run_id": p.run_id,
+                        "status": STATUS_FAILED,
+                        "error": f"task failed: {type(results).__name__}: {results}",
+                    }
+                    for p in task.points
+                ]
+            if any(r.get(tasks.NO_SPACE_KEY) for r in results):
+                raise InfrastructureError(
+                    next(str(r["error"]) for r in results if r.get(tasks.NO_SPACE_KEY)), EXIT_NO_SPACE
+                )
+            rows = []
+            for result in results:
+                point = by_id[result["run_id"]]
+                if result.get("trajectory"):
+                    result = dict(result) | {"artifact": _write_trajectory(out, point.run_id, result["trajectory"])}
+                rows.append(make_row(spec, point, result, task.backend))
+            table.append(rows)
+            if on_rows is not None:
+                on_rows(rows)
+            n_failed = sum(1 for r in rows if r["status"] != STATUS_OK)
+            outcome.ran += len(rows)
+            outcome.failed += n_failed
+            progress.update(len(rows), n_failed)
+        cancel = False
     except KeyboardInterrupt:
-        interrupted = True
+        outcome.interrupted = True
     finally:
         progress.close()
-        if executor is not None:
-            executor.shutdown(cancel=interrupted)
-    outcome = SweepOutcome(out, len(points), skipped, ran, failed, interrupted, time.perf_counter() - t0)
-    if interrupted:
-        return outcome
-    table.compact()
-    rows = [r for r in table.rows() if r["run_id"] in by_id]
-    table.export_csv(rows)
-    if opts.report and rows:
-        from heli_sweep.report import write_report
-
-        outcome.report = write_report(out)
-    return outcome
+        executor.shutdown(cancel=cancel)
 
 
 def clean_graph_runs(out: Path) -> None:

@@ -68,6 +68,18 @@ def to_arrow(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
     return pa.table(columns)
 
 
+def write_atomically(table: pa.Table, path: Path) -> None:
+    """A Parquet file written beside its place and renamed into it: a reader sees the whole file or none; a
+    failed write (a full disk) leaves nothing behind."""
+    tmp = path.with_suffix(".parquet.tmp")
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 class ResultsTable:
     """The results of one sweep directory."""
 
@@ -83,9 +95,7 @@ class ResultsTable:
         self.parts_dir.mkdir(parents=True, exist_ok=True)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%f")
         path = self.parts_dir / f"part-{stamp}-{os.getpid()}-{next(_sequence)}.parquet"
-        tmp = path.with_suffix(".parquet.tmp")
-        pq.write_table(to_arrow([dict(r) for r in rows]), tmp)
-        os.replace(tmp, path)
+        write_atomically(to_arrow([dict(r) for r in rows]), path)
         return path
 
     def part_files(self) -> list[Path]:
@@ -121,9 +131,7 @@ class ResultsTable:
         if not parts and self.path.is_file():
             return len(rows)
         if rows:
-            tmp = self.path.with_suffix(".parquet.tmp")
-            pq.write_table(to_arrow(rows), tmp)
-            os.replace(tmp, self.path)
+            write_atomically(to_arrow(rows), self.path)
         for part in parts:
             part.unlink(missing_ok=True)
         return len(rows)

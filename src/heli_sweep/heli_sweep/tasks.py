@@ -40,6 +40,10 @@ NO_FREE_DOMAIN = "no free ROS_DOMAIN_ID"
 SCENARIO_INPUT = "scenario-input.yaml"
 RUN_SUBDIR = "run"
 LOG_FILE = "bringup.log"
+# A result with this key set: the run stopped because its filesystem is full — not the run's failure, the
+# sweep stops (runner.InfrastructureError) and the run stays pending.
+NO_SPACE_KEY = "no_space"
+NO_SPACE_TEXTS = ("No space left on device", "[Errno 28]", "Disk quota exceeded")
 
 
 def limit_threads() -> None:
@@ -354,6 +358,14 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
             f"stopped (process group SIGINT, then SIGKILL)",
             "exit_code": code,
         }
+    elif code != 0 and _out_of_space(log_path, run_dir):
+        result = base | {
+            "status": "failed",
+            NO_SPACE_KEY: True,
+            "error": f"no space left on the device of {run_dir} (graph run exited with code {code}; "
+            f"{_free_text(run_dir)})",
+            "exit_code": code,
+        }
     elif code != 0:
         result = base | {
             "status": "failed",
@@ -368,6 +380,25 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     if not keep_bag and out_dir.exists():
         shutil.rmtree(out_dir / "bag", ignore_errors=True)
     return [result]
+
+
+def _out_of_space(log_path: Path, run_dir: Path) -> bool:
+    """A graph run that failed because its filesystem is full: the bringup says so (ENOSPC in its last log
+    lines), or its log could not even be written."""
+    tail = _tail(log_path, 60)
+    if any(text in tail for text in NO_SPACE_TEXTS):
+        return True
+    try:
+        return not tail and shutil.disk_usage(run_dir).free == 0
+    except OSError:
+        return False
+
+
+def _free_text(path: Path) -> str:
+    try:
+        return f"{shutil.disk_usage(path).free / 2**20:.1f} MiB free"
+    except OSError:
+        return "free space unknown"
 
 
 def _graph_metrics(point: Mapping[str, Any], out_dir: Path, payload: Mapping[str, Any]) -> dict[str, Any]:
