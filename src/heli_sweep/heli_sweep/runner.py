@@ -26,9 +26,9 @@ import shutil
 import sys
 import time
 from asyncio import CancelledError
-from concurrent.futures import CancelledError as FutureCancelledError
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import CancelledError as FutureCancelledError
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
