@@ -355,9 +355,14 @@ def _markdown(
 
 
 def write_report(directory: str | Path, out: Path | None = None) -> Path:
-    """Write the report of a sweep directory; returns the Markdown file."""
+    """Write the report of a sweep directory; returns the Markdown file. A sweep with ``report: {kind:
+    compare}`` gets the estimator comparison's report (:mod:`heli_sweep.compare_study`)."""
     directory = Path(directory)
     rows, doc, planned = load_rows(directory)
+    if (doc.get("report") or {}).get("kind") == "compare":
+        from heli_sweep.compare_study import write_compare_report
+
+        return write_compare_report(directory, out).markdown_path
     out_dir = out or directory / REPORT_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = analysis_settings(rows, doc)

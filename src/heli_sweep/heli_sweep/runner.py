@@ -197,6 +197,8 @@ def make_row(spec: SweepSpec, point: Point, result: Mapping[str, Any], backend: 
         "artifact": result.get("artifact", ""),
         "finished_at": now_utc(),
     }
+    if result.get("excluded"):  # shadow estimators left out of a graph run (they could not start)
+        row["excluded"] = json.dumps(result["excluded"], sort_keys=True)
     row |= dict(result.get("metrics") or {})
     return row
 
@@ -330,6 +332,8 @@ class LocalExecutor:
         self._procs: ProcessPoolExecutor | None = None
         self._threads: ThreadPoolExecutor | None = None
         self._generation = 0  # of the process pool, so that one broken pool counts once
+        self._handled = 0  # the last generation whose breaking was handled
+        self._known: list[Any] = []  # the worker processes of the current pool (their exit codes, once lost)
         self.pool_losses = 0
 
     @property
@@ -344,11 +348,16 @@ class LocalExecutor:
         if self._procs is None:
             self._procs = ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn"))
             self._generation += 1
-        return self._procs.submit(tasks.run_task, task.payload)
+            self._known = []
+        future = self._procs.submit(tasks.run_task, task.payload)
+        known = {id(p) for p in self._known}
+        self._known += [p for p in (getattr(self._procs, "_processes", None) or {}).values() if id(p) not in known]
+        return future
 
     def _lost_worker_codes(self) -> list[int]:
-        procs = getattr(self._procs, "_processes", None) or {}
-        return [p.exitcode for p in procs.values() if p.exitcode not in (None, 0)]
+        for p in self._known:
+            p.join(timeout=1.0)  # a broken pool's processes are ending: their exit codes
+        return [p.exitcode for p in self._known if p.exitcode not in (None, 0)]
 
     def run(self, task_list: Sequence[Task]) -> Iterator[TaskOutcome]:
         """Each task with its results (or the exception it raised), as they finish."""
@@ -362,7 +371,8 @@ class LocalExecutor:
                 task, generation = queue.pop(fut)
                 exc = fut.exception()
                 if isinstance(exc, BrokenProcessPool):
-                    if generation == self._generation:  # the current pool broke: count it once
+                    if generation > self._handled:  # this pool broke: count it once
+                        self._handled = generation
                         self._pool_broken()
                     again.append(task)
                     continue

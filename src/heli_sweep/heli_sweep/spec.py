@@ -23,7 +23,7 @@ mistake one line naming the file and the field.
     keep: {trajectories: 2, bags: none}    # none | all | N (the first N runs) | {where: {axis: label}, first: N}
     metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricSettings fields
     report: {group_by: [method, plant.disturbance_case], curve: friction_scale,
-             compare: {a: cnn, b: integral_reconstructor}}
+             compare: {a: cnn, b: integral_reconstructor}}   # kind: study (default) | compare (make compare)
     backend: batched                       # batched | inprocess | graph (the command line wins)
     engine: {exact_learned: false}         # true: the batched learned forward pass bitwise the scalar one
 
@@ -130,6 +130,9 @@ class Selector:
         return {p.run_id for p in chosen}
 
 
+REPORT_KINDS = ("study", "compare")  # heli_sweep.report | heli_sweep.compare_study (heli_analysis.compare)
+
+
 @dataclass(frozen=True)
 class ReportSpec:
     group_by: tuple[str, ...] | None = None
@@ -137,6 +140,7 @@ class ReportSpec:
     compare_a: str | None = None
     compare_b: str | None = None
     metrics: tuple[str, ...] | None = None
+    kind: str = "study"
 
 
 @dataclass
@@ -404,11 +408,15 @@ def _metrics(value: Any, where: str) -> MetricSettings:
 
 def _report(value: Any, where: str) -> ReportSpec:
     data = _mapping(value, where, "report")
-    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics"})
+    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics", "kind"})
     if unknown:
         raise _fail(
-            where, f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, metrics"
+            where,
+            f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, kind, metrics",
         )
+    kind = data.get("kind", REPORT_KINDS[0])
+    if kind not in REPORT_KINDS:
+        raise _fail(where, f"field 'report.kind' must be one of {list(REPORT_KINDS)}, got {kind!r}")
 
     def names(key: str) -> tuple[str, ...] | None:
         if key not in data:
@@ -429,7 +437,7 @@ def _report(value: Any, where: str) -> ReportSpec:
             "field 'report.compare' must be {a: METHOD, b: METHOD} (methods: estimator names, or "
             "'integral_reconstructor' for the comparison scheme)",
         )
-    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"))
+    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), kind)
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:

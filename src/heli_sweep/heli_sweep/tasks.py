@@ -247,6 +247,45 @@ class DomainSlot:
         return free
 
 
+def _choice_name(item: Any) -> str:
+    return str(item.get("name") if isinstance(item, Mapping) else item)
+
+
+def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[str, str]]:
+    """A graph run's estimators built in-process exactly as their nodes build them at start-up (factory, Ts,
+    options, the run's sensor model), before any graph starts: ``(scenario, cannot_start, excluded)`` — the
+    estimator in the loop that cannot start fails the run with its message; a shadow estimator that cannot
+    start is left out of the run's scenario (``excluded``: name → message), so the other shadows still run."""
+    from heli_common.params import HeliParams
+    from heli_estimator.core.registry import estimator_entry
+
+    parsed = _parse(scenario)
+    config = parsed.config
+    sensors = config.plant.config.sensors
+
+    def problem(choice: Any) -> str:
+        if choice.external:
+            return ""
+        try:
+            estimator_entry(choice.name).build(
+                ts_s=config.ts_s, params=HeliParams(), options=dict(choice.options), sensors=sensors
+            )
+        except (ValueError, RuntimeError, OSError, KeyError, TypeError) as exc:
+            return (
+                f"estimator {choice.name!r} cannot start (sensors {sensors.preset!r}, Ts {config.ts_s:g} s): "
+                f"{_error_text(exc)}"
+            )
+        return ""
+
+    out = dict(scenario)
+    if config.estimator is not None and (message := problem(config.estimator)):
+        return out, message, {}
+    excluded = {c.name: message for c in config.shadows if (message := problem(c))}
+    if excluded:
+        out["shadow_estimators"] = [s for s in out.get("shadow_estimators") or [] if _choice_name(s) not in excluded]
+    return out, "", excluded
+
+
 def graph_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
     """The environment of a graph run: this worker's (the venv and ROS prefixes it was started with), ROS
     discovery confined to this host, the variables the sweep passes (``extra``: RMW_IMPLEMENTATION, …), one
@@ -302,12 +341,17 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     run_dir = Path(payload["run_dir"])
     timeout_s = float(payload["timeout_s"])
     keep_bag = bool(payload.get("keep_bag"))
-    base = {"run_id": point["run_id"], "batch_size": 1, "host": _host()}
+    base: dict[str, Any] = {"run_id": point["run_id"], "batch_size": 1, "host": _host()}
     if run_dir.exists():  # a run killed with its sweep: start it afresh
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
+    scenario, cannot_start, excluded = preflight(point["scenario"])
+    if cannot_start:
+        return [base | {"status": "failed", "error": cannot_start, "wall_s": 0.0}]
+    if excluded:
+        base["excluded"] = excluded
     scenario_file = run_dir / SCENARIO_INPUT
-    scenario_file.write_text(yaml.safe_dump(dict(point["scenario"]), sort_keys=False), encoding="utf-8")
+    scenario_file.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
     log_path = run_dir / LOG_FILE
     out_dir = run_dir / RUN_SUBDIR
     env = graph_environment(payload.get("env"))
@@ -412,19 +456,27 @@ def _graph_metrics(point: Mapping[str, Any], out_dir: Path, payload: Mapping[str
 
 
 TASKS = {"batch": run_batch_task, "inprocess": run_inprocess_task, "graph": run_graph_task}
-# Fault injection (tests): the first task that finds this file missing creates it and kills its own worker
-# process (os._exit), as a lost machine would; the scheduler must run the task again elsewhere.
+# Fault injection (tests): the first task that finds this file missing creates it and SIGKILLs its own worker
+# process, as a lost machine or the OOM killer would; the task must run again elsewhere. With
+# FAULT_KILL_WORKER_ENV = "always", every task does so.
 FAULT_KILL_WORKER_ONCE_ENV = "HELI_SWEEP_FAULT_KILL_WORKER_ONCE"
+FAULT_KILL_WORKER_ENV = "HELI_SWEEP_FAULT_KILL_WORKER"
 
 
-def run_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """Any task by its ``kind`` (what the executors submit)."""
+def _injected_kill() -> None:
     marker = os.environ.get(FAULT_KILL_WORKER_ONCE_ENV)
+    if os.environ.get(FAULT_KILL_WORKER_ENV) == "always":
+        os.kill(os.getpid(), signal.SIGKILL)
     if marker:
         try:
             os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
         except FileExistsError:
-            pass
-        else:
-            os._exit(17)
+            return
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def run_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Any task by its ``kind`` (what the executors submit)."""
+    if payload["kind"] != "graph":  # graph tasks of the local pool are threads of the runner itself
+        _injected_kill()
     return TASKS[payload["kind"]](payload)
