@@ -38,6 +38,11 @@ def _split(values: list[str]) -> list[str]:
     return [v.strip() for item in values for v in item.split(",") if v.strip()]
 
 
+def _first_line(text: str) -> str:
+    lines = [line for line in (text or "").strip().splitlines() if line.strip()]
+    return lines[0][:160] if lines else ""
+
+
 def parse_options(items: list[str]) -> dict[str, dict[str, Any]]:
     """``NAME.KEY=VALUE`` (VALUE read as YAML) → {NAME: {KEY: VALUE}}."""
     out: dict[str, dict[str, Any]] = {}
@@ -178,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     from heli_sweep.compare_study import compare_entries, failed_runs
 
     _, entries = compare_entries(args.out)
+    for entry in entries:
+        for est, message in (entry.status.get("excluded") or {}).items():
+            print(f"  {entry.name}: {est} left out of the shadow run: {_first_line(message)}")
     failed = failed_runs(entries)
     print(
         f"runs: {outcome.planned} ({outcome.ran} now, {outcome.skipped} done earlier, kept), failed: {len(failed)}"

@@ -1,5 +1,6 @@
-"""heli_analysis.compare (and the planning of bringup/compare.py) on synthetic run records with known answers:
-the cells, the statements, the actuator-lag verdicts, failed cells, the report files. No ROS graph."""
+"""heli_analysis.compare (and the comparison sweep: sweeps/compare.yaml, bringup/compare.py) on synthetic run
+records with known answers: the cells, the statements, the actuator-lag verdicts, failed cells, the report
+files. No ROS graph."""
 
 import importlib.util
 import json
@@ -390,11 +391,17 @@ def _write_bag(bag_dir: Path, rec: RunRecord) -> None:
 
 
 @pytest.mark.slow
-def test_report_from_a_directory_of_bags(tmp_path):
+def test_report_from_a_sweep_directory(tmp_path):
+    """The comparison's report from a sweep directory (plan, results table, kept bags; what `make compare`
+    writes) equals the in-memory numbers; a failed row's message fills its cells."""
+    from heli_sweep.report import write_report
+    from heli_sweep.runner import PLAN_FILE, SWEEP_FILE
+    from heli_sweep.table import ResultsTable, now_utc
+
     n = 500  # 50 s
-    runs = tmp_path / "compare"
+    out = tmp_path / "compare"
     recs = {
-        "case2_noise_free_shadows": record(
+        "shadows": record(
             "case2_noise_free_shadows",
             2,
             "noise_free",
@@ -402,56 +409,53 @@ def test_report_from_a_directory_of_bags(tmp_path):
             e=(0.01, 0.01),
             shadows={"kalman": _estimate("kalman", 0.01, 0.02, 0.03, n=n)},
         ),
-        "case2_noise_free_integral_reconstructor": record(
+        "integral_reconstructor": record(
             "case2_noise_free_integral_reconstructor", 2, "noise_free", "integral_reconstructor", n=n, e=(0.3, 0.4)
         ),
-        "case2_noise_free_loop_kalman": record(
-            "case2_noise_free_loop_kalman", 2, "noise_free", estimator="kalman", n=n, e=(0.05, 0.5)
-        ),
+        "loop_kalman": record("case2_noise_free_loop_kalman", 2, "noise_free", estimator="kalman", n=n, e=(0.05, 0.5)),
     }
-    for name, rec in recs.items():
-        (runs / name).mkdir(parents=True)
-        _write_bag(runs / name / "bag", rec)
-        (runs / name / "status.json").write_text(json.dumps({"status": "ok"}), encoding="utf-8")
-    failed = runs / "case2_noise_free_loop_cnn"
-    failed.mkdir()
-    (failed / "status.json").write_text(
-        json.dumps(
-            {
-                "case": 2,
-                "condition": "noise_free",
-                "status": "failed",
-                "message": "estimator 'cnn' cannot start: boom",
-                "cells": {"velocity": [], "loop": "cnn"},
-            }
-        ),
-        encoding="utf-8",
+    plan, rows = [], []
+    for run, rec in recs.items():
+        bag = out / "runs" / run / "run" / "bag"
+        bag.parent.mkdir(parents=True)
+        _write_bag(bag, rec)
+        labels = {"plant.disturbance_case": 2, "condition": "noise_free", "run": run}
+        plan.append({"run_id": run, "labels": labels, "scenario": rec.scenario})
+        rows.append({"run_id": run, "status": "ok", "error": "", "artifact": str(bag), "finished_at": now_utc()})
+    cnn = _scenario("case2_noise_free_loop_cnn", 2, "noise_free", "feedforward_estimates", "cnn", n=n)
+    plan.append({"run_id": "loop_cnn", "labels": {"condition": "noise_free", "run": "loop_cnn"}, "scenario": cnn})
+    rows.append(
+        {
+            "run_id": "loop_cnn",
+            "status": "failed",
+            "error": "estimator 'cnn' cannot start: boom",
+            "artifact": "",
+            "finished_at": now_utc(),
+        }
     )
-    (runs / "plan.json").write_text(
-        json.dumps(
-            {
-                "cases": [2],
-                "conditions": ["noise_free"],
-                "duration_s": 50.0,
-                "estimators": ["truth", "cnn", "kalman"],
-                "window_start_s": 45.0,
-                "warmup_s": 1.0,
-            }
-        ),
-        encoding="utf-8",
-    )
-    assert cmp.main([str(runs)]) == 0
-    out = runs / "report"
-    md = (out / cmp.REPORT_FILE).read_text(encoding="utf-8")
+    (out / PLAN_FILE).write_text("".join(json.dumps(p) + "\n" for p in plan), encoding="utf-8")
+    sweep = {
+        "name": "compare",
+        "set": {"duration_s": 50.0},
+        "metrics": {"window_start_s": 45.0, "velocity_warmup_s": 1.0},
+        "report": {"kind": "compare"},
+    }
+    (out / SWEEP_FILE).write_text(yaml.safe_dump(sweep), encoding="utf-8")
+    ResultsTable(out).append(rows)
+    md_path = write_report(out)
+    report = out / "report"
+    assert md_path == report / cmp.REPORT_FILE
+    md = md_path.read_text(encoding="utf-8")
     for png in ("compare_iae.png", "compare_velocity_rmse.png"):
-        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({png})" in md
+        assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({png})" in md
     # the numbers read back from the bags equal the in-memory ones
     direct = cmp.compute_compare(
         [cmp.entry_from_record(k, r) for k, r in recs.items()],
         OPTIONS,
         {"cases": [2], "conditions": ["noise_free"], "estimators": ["truth", "kalman"]},
     )
-    numbers = json.loads((out / cmp.NUMBERS_FILE).read_text(encoding="utf-8"))
+    numbers = json.loads((report / cmp.NUMBERS_FILE).read_text(encoding="utf-8"))
+    assert numbers["estimators"] == ["truth", "kalman", "cnn"] and numbers["cases"] == [2]
     cells = {(c["condition"], c["name"]): c for c in numbers["cells"]}
     assert cells[("noise_free", "kalman")]["velocity"]["theta"]["rmse_rad_s"] == pytest.approx(
         direct.velocity[(2, "noise_free", "kalman")].rmse("theta")
@@ -471,91 +475,49 @@ def test_report_from_a_directory_of_bags(tmp_path):
 def compare_script():
     spec = importlib.util.spec_from_file_location("compare_script", ROOT / "bringup" / "compare.py")
     module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     yield module
     sys.modules.pop(spec.name, None)
 
 
-@pytest.mark.slow
-def test_plan_runs_and_preflight(compare_script):
+def test_the_comparison_sweep_narrowed_and_its_runs_preflighted(compare_script):
+    """bringup/compare.py narrows sweeps/compare.yaml; every run is a validated scenario named by its labels;
+    the graph task's preflight leaves a shadow estimator that cannot start out of its run and fails a loop run
+    whose estimator cannot start, before any graph starts."""
+    from heli_sweep.spec import expand, load_sweep, parse_sweep
+    from heli_sweep.tasks import preflight
+
+    whole = expand(load_sweep(ROOT / "sweeps" / "compare.yaml"))
+    assert len(whole) == 2 * 3 * 9 and {p.labels["condition"] for p in whole} == set(cmp.CONDITIONS)
     options = compare_script.parse_options(["cnn.model_dir=/nonexistent/models"])
     assert options == {"cnn": {"model_dir": "/nonexistent/models"}}
     with pytest.raises(ValueError, match="NAME.KEY=VALUE"):
         compare_script.parse_options(["cnn=1"])
-    runs = compare_script.plan_runs(
-        [2], ["noise_free", "realistic_sensors_actuators"], ["truth", "cnn", "kalman"], 3.0, options
+    doc = compare_script.comparison_document(
+        [2], ["noise_free", "realistic_sensors_actuators"], ["truth", "cnn", "kalman"], 3.0, 1.0, None, options
     )
-    names = [r.name for r in runs]
+    points = expand(parse_sweep(doc, "compare", ROOT / "sweeps"))
+    names = [(p.labels["condition"], p.labels["run"]) for p in points]
     assert names == [
-        "case2_noise_free_shadows",
-        "case2_noise_free_integral_reconstructor",
-        "case2_noise_free_loop_cnn",
-        "case2_noise_free_loop_kalman",
-        "case2_realistic_sensors_actuators_shadows",
-        "case2_realistic_sensors_actuators_integral_reconstructor",
-        "case2_realistic_sensors_actuators_loop_cnn",
-        "case2_realistic_sensors_actuators_loop_kalman",
+        (c, r)
+        for c in ("noise_free", "realistic_sensors_actuators")
+        for r in ("shadows", "integral_reconstructor", "loop_cnn", "loop_kalman")
     ]
-    shadow = runs[4]
-    assert shadow.velocity == ["truth", "kalman"] and "cnn" in shadow.excluded  # cnn cannot start: left out
-    assert "/nonexistent/models" in shadow.excluded["cnn"]
-    assert [s.name for s in shadow.scenario.shadow_estimators] == ["kalman"]
-    assert shadow.scenario.estimator.name == "truth" and shadow.scenario.n_steps == 300
-    data = shadow.scenario.mapping()
-    assert cmp.condition_of(data) == "realistic_sensors_actuators" and data["plant"]["disturbance_case"] == 2
-    cnn_loop = runs[6]
-    assert cnn_loop.setup_failure == shadow.excluded["cnn"] and cnn_loop.loop == "cnn"
-    ir = runs[5]
-    assert ir.scenario.config.controller.scheme == "integral_reconstructor" and not ir.setup_failure
+    shadow = points[4]
+    assert shadow.parsed.n_steps == 300 and shadow.parsed.config.estimator.name == "truth"
+    assert cmp.condition_of(shadow.scenario) == "realistic_sensors_actuators"
+    assert shadow.scenario["plant"]["disturbance_case"] == 2 and shadow.scenario["layout"] == "composed"
+    scenario, cannot_start, excluded = preflight(shadow.scenario)
+    assert not cannot_start and list(excluded) == ["cnn"] and "/nonexistent/models" in excluded["cnn"]
+    assert [s["name"] if isinstance(s, dict) else s for s in scenario["shadow_estimators"]] == ["kalman"]
+    _, cannot_start, _ = preflight(points[6].scenario)  # the cnn loop run
+    assert cannot_start == excluded["cnn"]
+    ir = points[5]
+    assert ir.parsed.config.controller.scheme == "integral_reconstructor" and preflight(ir.scenario)[1:] == ("", {})
     # only the oracle: its shadow run is its loop run
-    assert [r.role for r in compare_script.plan_runs([3], ["noise_free"], ["truth"], 3.0, {})] == ["shadow", "scheme"]
-
-
-class _Result:
-    def __init__(self, exit_code, failure="", steps=0):
-        self.exit_code, self.failure = exit_code, failure
-        self.counts = {"/heli/measurement": steps}
-
-
-def test_execute_leaves_out_a_dying_shadow_and_resumes(compare_script, tmp_path, monkeypatch):
-    import heli_bringup.supervisor as supervisor
-
-    calls = []
-
-    def fake_run(scenario, run_dir, echo=True):
-        calls.append([s.name for s in scenario.shadow_estimators])
-        (run_dir / "bag").mkdir(parents=True)
-        (run_dir / "bag" / "metadata.yaml").write_text("x", encoding="utf-8")
-        if "levant" in calls[-1]:
-            return _Result(1, "process 'estimator_levant' exited with code 1 while the graph was starting; ...")
-        return _Result(0)
-
-    monkeypatch.setattr(supervisor, "run_scenario", fake_run)
-    shadow = compare_script.plan_runs([2], ["noise_free"], ["levant", "kalman"], 3.0, {})[0]
-    status = compare_script.execute(shadow, tmp_path, False)
-    assert status["status"] == "ok" and calls == [["levant", "kalman"], ["kalman"]]
-    assert "estimator_levant" in status["excluded"]["levant"] and status["cells"]["velocity"] == ["truth", "kalman"]
-    assert (tmp_path / "_attempts" / f"{shadow.name}.1").is_dir()  # the failed attempt is kept
-    assert compare_script.done_earlier(shadow, tmp_path / shadow.name)
-    # a failure of anything else fails the run (and does not retry)
-    calls.clear()
-    loop = compare_script.plan_runs([2], ["noise_free"], ["levant"], 3.0, {})[2]
-    status = compare_script.execute(loop, tmp_path, False)
-    assert status["status"] == "ok"
-    monkeypatch.setattr(supervisor, "run_scenario", lambda s, d, echo=True: _Result(1, "process 'plant' exited", 42))
-    ir = compare_script.plan_runs([2], ["noise_free"], ["levant"], 3.0, {})[1]
-    status = compare_script.execute(ir, tmp_path, False)
-    assert status["status"] == "failed" and "plant" in status["message"] and status["steps_recorded"] == 42
-    assert not compare_script.done_earlier(ir, tmp_path / ir.name)
-
-    def broken(scenario, run_dir, echo=True):
-        raise AttributeError("'Runner' object has no attribute 'processes'")
-
-    monkeypatch.setattr(supervisor, "run_scenario", broken)  # a bug of the bringup fails the run, not the comparison
-    status = compare_script.execute(ir, tmp_path, False)
-    assert status["status"] == "failed" and "AttributeError" in status["message"]
-    monkeypatch.setattr(supervisor, "run_scenario", lambda s, d, echo=True: _Result(130, "interrupted"))
-    with pytest.raises(KeyboardInterrupt):
-        compare_script.execute(ir, tmp_path, False)
-    assert json.loads((tmp_path / ir.name / "status.json").read_text())["status"] == "interrupted"
+    doc = compare_script.comparison_document([3], ["noise_free"], ["truth"], 3.0)
+    assert [p.labels["run"] for p in expand(parse_sweep(doc, "compare", ROOT / "sweeps"))] == [
+        "shadows",
+        "integral_reconstructor",
+    ]
