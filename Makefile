@@ -25,10 +25,12 @@ test-fast: setup
 demo: setup
 	@$(ENV) python bringup/demo.py
 
-# estimators x sensor/actuator conditions through the ROS graph -> runs/compare-<time>/report/compare.md;
-# COMPARE_ARGS passes options, e.g. COMPARE_ARGS="--out runs/compare-<time>" resumes that comparison
+# estimators x sensor/actuator conditions through the ROS graph: the sweep sweeps/compare.yaml (graph backend)
+# -> $(COMPARE_OUT)/report/compare.md; running it again resumes (finished runs are kept); COMPARE_ARGS passes
+# sweep options, e.g. COMPARE_ARGS="--retry-failed" or COMPARE_OUT=runs/compare-2 for a fresh directory
+COMPARE_OUT ?= runs/compare
 compare: setup
-	@$(ENV) python bringup/compare.py $(COMPARE_ARGS)
+	@$(ENV) python -m heli_sweep run sweeps/compare.yaml --out $(COMPARE_OUT) $(COMPARE_ARGS)
 
 # the shipped robustness study (sweeps/paper_robustness.yaml, 2800 runs, batched engine) -> runs/study-*/report
 study: setup

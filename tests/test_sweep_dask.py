@@ -194,3 +194,28 @@ def test_a_local_pool_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeyp
     monkeypatch.delenv(FAULT_KILL_WORKER_ENV)
     assert cli_main(argv) == 0
     assert len(ResultsTable(out).rows()) == 8
+
+
+@pytest.mark.slow
+def test_a_task_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeypatch):
+    """Every task kills its Dask worker: once a task has killed more than allowed-failures workers
+    (KilledWorker) the sweep stops as an infrastructure failure, with no row for any run."""
+    from heli_sweep.tasks import FAULT_KILL_WORKER_ENV
+
+    monkeypatch.setenv(FAULT_KILL_WORKER_ENV, "always")  # before the LocalCluster's workers start
+    path = write_sweep(tmp_path, name="killed", repeats=1, duration_s=0.5)
+    out = run_sweep(path, opts(tmp_path / "killed", scheduler="local"))
+    assert out.stopped is not None and out.exit_code == EXIT_INFRASTRUCTURE
+    assert "died more than 3 times (allowed-failures)" in out.stopped.what
+    assert (out.ran, out.pending) == (0, 8) and ResultsTable(tmp_path / "killed").rows() == []
+
+
+def test_batches_are_split_across_workers_only_while_they_stay_large():
+    from heli_sweep.runner import MIN_BATCH, batch_count
+
+    assert batch_count(56, 250, 2) == 1  # fewer than 2 x 32 runs: one batch, the engine's per-step cost shared
+    assert batch_count(2 * MIN_BATCH, 250, 2) == 2
+    assert batch_count(100, 250, 100) == 3  # a big cluster does not cut 100 runs into 100 batches of one
+    assert batch_count(1400, 250, 2) == 6  # never more than batch_size runs in one batch
+    assert batch_count(10, 1, 4) == 10 and batch_count(10, 4, 4) == 3  # --batch-size still caps
+    assert batch_count(0, 250, 4) == 0
