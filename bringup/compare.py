@@ -136,8 +136,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from heli_sim.scenario import ScenarioError
     from heli_estimator.core.registry import estimator_entry
+    from heli_sim.scenario import ScenarioError
     from heli_sweep.runner import SweepOptions, run_sweep
     from heli_sweep.spec import SweepError, parse_sweep
 
