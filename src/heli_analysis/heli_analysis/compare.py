@@ -1,12 +1,14 @@
 """``heli_compare``: every estimator and both schemes under sensor and actuator conditions, from the bags of
-``make compare`` (``bringup/compare.py``).
+their runs.
 
     python -m heli_analysis.compare RUNS_DIR [--out RUNS_DIR/report] [--warmup 1] [--window-start 45]
 
-``RUNS_DIR`` holds one directory per run (``<run>/bag``, and ``<run>/status.json`` written by
-``bringup/compare.py``) and optionally ``plan.json`` (the cases, conditions and estimators asked for). The
-numbers come from the bags alone; a status file adds only the message of a run that failed (or an estimator
-that was left out of a run because it could not start), so that the cell says why it is empty.
+``RUNS_DIR`` holds one directory per run (``<run>/bag``, optionally ``<run>/status.json`` with the run's status
+and message) and optionally ``plan.json`` (the cases, conditions and estimators asked for). The numbers come
+from the bags alone; a status adds only the message of a run that failed (or an estimator that was left out
+of a run because it could not start), so that the cell says why it is empty. ``make compare`` is a sweep
+(``sweeps/compare.yaml``): its directory is read by :mod:`heli_sweep.compare_study` (``heli-sil sweep report
+DIR``), which builds the same entries from the sweep's plan, results table and kept bags.
 
 Per (case, condition) the comparison expects:
 
@@ -196,7 +198,7 @@ __all__ = [
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="heli_compare", description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("runs_dir", type=Path, help="directory of `make compare` (one directory per run)")
+    ap.add_argument("runs_dir", type=Path, help="a directory of run directories (one per run, each with its bag)")
     ap.add_argument("--out", type=Path, default=None, help="report directory (default RUNS_DIR/report)")
     ap.add_argument("--warmup", type=float, default=None, help="velocity-error warm-up [s] (default: the plan's, 1)")
     ap.add_argument(

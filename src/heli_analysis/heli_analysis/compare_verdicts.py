@@ -18,7 +18,7 @@ VERDICT_BEATS = "beats"
 VERDICT_NOT_BEATS = "does not beat"
 NOT_MEASURED = "not measured"
 
-# The actuator lag (bringup/compare.py's ``realistic_sensors_actuators`` against ``realistic_sensors``):
+# The actuator lag (sweeps/compare.yaml's ``realistic_sensors_actuators`` against ``realistic_sensors``):
 # the closed loop "survives" it when the run completes and the IAE from the window start grows by at most
 # LAG_SURVIVES_MAX_RATIO on both axes; it "breaks" when the run fails, the error is not finite or the IAE
 # grows by LAG_BREAKS_MIN_RATIO or more on an axis; in between it "degrades".
