@@ -37,6 +37,7 @@ from typing import Any
 
 import yaml
 
+from heli_common.execution import STATUS_FAILED, STATUS_OK
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_sweep import tasks
@@ -50,7 +51,7 @@ from heli_sweep.spec import (
     load_sweep,
     resolved_document,
 )
-from heli_sweep.table import STATUS_FAILED, STATUS_OK, ResultsTable, now_utc, write_atomically
+from heli_sweep.table import ResultsTable, now_utc, write_atomically
 
 SWEEP_FILE = "sweep.yaml"
 PLAN_FILE = "plan.jsonl"
@@ -742,7 +743,3 @@ def _run_pending(
         progress.close()
         executor.shutdown(cancel=cancel)
 
-
-def clean_graph_runs(out: Path) -> None:
-    """Remove the graph run directories (bags included) of a sweep directory."""
-    shutil.rmtree(out / GRAPH_RUNS_DIR, ignore_errors=True)

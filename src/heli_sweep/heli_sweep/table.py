@@ -11,7 +11,6 @@ re-run, appears once). ``results.csv`` is an export of the same rows.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import UTC, datetime
@@ -23,13 +22,13 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from heli_common.execution import STATUS_OK
+
 RESULTS_FILE = "results.parquet"
 CSV_FILE = "results.csv"
 PARTS_DIR = "results"
 KEY = "run_id"
 STAMP = "finished_at"
-STATUS_OK = "ok"
-STATUS_FAILED = "failed"
 
 _sequence = count()
 
@@ -146,7 +145,3 @@ class ResultsTable:
             tmp.write_text("", encoding="utf-8")
         os.replace(tmp, target)
         return target
-
-
-def is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
