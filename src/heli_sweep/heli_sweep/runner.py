@@ -742,4 +742,3 @@ def _run_pending(
     finally:
         progress.close()
         executor.shutdown(cancel=cancel)
-
