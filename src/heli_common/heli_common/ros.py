@@ -27,6 +27,8 @@ from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
 from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
+from heli_common.faults import InjectedFaults, injected_faults
+from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
 from heli_common.timing import NS_PER_S
@@ -48,6 +50,7 @@ CLOCK_QOS = STEP_DATA_QOS
 EXIT_OK = 0
 EXIT_RUNTIME_FAULT = 1
 EXIT_BAD_PARAMETER = 2
+EXIT_DISK_FULL = 4  # the recorder's disk is full: the bag holds what reached it (readable); the run stops
 ACK_TIMEOUT_S = 2.0
 INTERRUPT_ACK_BUDGET_S = 0.25  # total, over every publisher, when told to stop (live readers ack within ms)
 TEARDOWN_DEADLINE_S = 2.0  # destroying the node and shutting rclpy down; past it the process exits
@@ -56,7 +59,12 @@ SPIN_SLICE_S = 0.1
 
 
 class RunFault(RuntimeError):
-    """A fault that must stop the run with a non-zero exit (the message names the cause)."""
+    """A fault that must stop the run with a non-zero exit (the message names the cause); ``exit_code``
+    :data:`EXIT_RUNTIME_FAULT` unless given (the recorder: :data:`EXIT_DISK_FULL`)."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_RUNTIME_FAULT):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 # ---------------------------------------------------------------------------------------------- time
@@ -214,11 +222,13 @@ def make_executor(kind: str = "events") -> Executor:
     raise ValueError(f"executor must be one of {EXECUTOR_CHOICES}, got {kind!r}")
 
 
-def kill_self_at(step: int, kill_at_step: int) -> None:
-    """Fault injection: SIGKILL this process when ``step`` reaches ``kill_at_step`` (a real SIGKILL, so
-    nothing is flushed or acknowledged — exactly like ``kill -9`` from outside, but at a chosen step)."""
-    if 0 <= kill_at_step == step:
-        os.kill(os.getpid(), signal.SIGKILL)
+def node_faults(node: Node) -> InjectedFaults:
+    """The test-only faults the harness asked this node to inject (:mod:`heli_common.faults`; none in a real
+    run). A malformed ``HELI_SIL_TEST_FAULTS`` stops the node at start-up with one line."""
+    try:
+        return injected_faults(node.get_name())
+    except ValueError as exc:
+        raise RunFault(str(exc)) from None
 
 
 class FinishableNode(Node):
@@ -276,11 +286,11 @@ def run_node(
     watch_parent(interrupted)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     previous = {
-        signum: signal.signal(signum, lambda signum, _frame: interrupted.append(signum))
-        for signum in (signal.SIGINT, signal.SIGTERM)
+        signum: signal.signal(signum, _on_stop_signal(interrupted)) for signum in (signal.SIGINT, signal.SIGTERM)
     }
     node = None
     code = EXIT_OK
+    trace = StopTrace(interrupted)
     try:
         try:
             node = node_factory()
@@ -289,18 +299,21 @@ def run_node(
             return EXIT_BAD_PARAMETER
         except RunFault as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
-            return EXIT_RUNTIME_FAULT
+            return exc.exit_code
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,
         # and the interrupt flag is checked between slices.
         while rclpy.ok() and not node.finish_future.done() and not interrupted:
             executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
+        trace.mark("spin")
         if interrupted and not node.finish_future.done() and drain_on_interrupt is not None:
             drain_on_interrupt(executor, node)
+            trace.mark("drain")
         # A node told to stop (or orphaned) waits a short total budget: a reader that died never acknowledges,
         # and the run must stop within a second; a node that finished by itself waits the full bound.
         wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S)
+        trace.mark("acks")
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
             print(f"[ERROR] {node.get_name()}: {node.exit_reason}", file=sys.stderr, flush=True)
@@ -314,11 +327,51 @@ def run_node(
         guard.start()
         if node is not None:
             node.destroy_node()
+        trace.mark("destroy")
         rclpy.try_shutdown()
+        trace.mark("shutdown")
         guard.cancel()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        trace.report()
     return code
+
+
+class StopTrace:
+    """Where a stopped node's time goes, from the signal (SIGINT/SIGTERM) to the end of its ``main``: one
+    line in its log (``stop trace: spin 0.05 s, drain 0.26 s, acks 0.25 s, ...``), read by the fault
+    trials (:mod:`heli_bringup.fault_trials`) to find a slow stop."""
+
+    def __init__(self, interrupted: list[int]):
+        self._interrupted = interrupted
+        self._since = 0.0
+        self._phases: list[tuple[str, float]] = []
+
+    def mark(self, phase: str) -> None:
+        if not self._interrupted:
+            return
+        now = time.monotonic()
+        if not self._since:
+            self._since = SIGNAL_TIMES[0] if SIGNAL_TIMES else now
+        self._phases.append((phase, now - self._since))
+        self._since = now
+
+    def report(self) -> None:
+        if self._phases:
+            text = ", ".join(f"{name} {seconds:.3f} s" for name, seconds in self._phases)
+            print(f"[INFO] stop trace: {text}", file=sys.stderr, flush=True)
+
+
+SIGNAL_TIMES: list[float] = []  # when this process was first told to stop (monotonic), for StopTrace
+
+
+def _on_stop_signal(interrupted: list[int]) -> Callable[[int, Any], None]:
+    def handler(signum: int, _frame: Any) -> None:
+        if not SIGNAL_TIMES:
+            SIGNAL_TIMES.append(time.monotonic())
+        interrupted.append(signum)
+
+    return handler
 
 
 def _exit_now(code: int) -> None:
@@ -332,10 +385,13 @@ def exit_process(code: int) -> NoReturn:
     That finalisation holds nothing of ours and costs 0.2–0.7 s per process (torch's teardown alone ~0.3 s,
     measured), which every run paid once per process at its end. For ``python -m <node module>`` only; a
     ``main()`` called as a function returns normally."""
+    started = time.monotonic()
     try:  # the DDS participant goes too (announced to peers), not only the nodes' endpoints
         rclpy.utilities.get_default_context().destroy()
     except RuntimeError:  # rclpy's InvalidHandle: already gone
         pass
+    if SIGNAL_TIMES:
+        print(f"[INFO] stop trace: context {time.monotonic() - started:.3f} s", file=sys.stderr)
     sys.stdout.flush()
     sys.stderr.flush()
     ctypes.CDLL(None).fflush(None)  # rcutils logs through C stdio

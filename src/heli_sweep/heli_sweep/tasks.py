@@ -31,7 +31,6 @@ from typing import Any
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 DOMAIN_SLOT_DIR = Path("/tmp/heli-sil-sweep-slots")
-DOMAIN_LOCK_DIR = Path("/tmp/heli-sil-domains")  # heli_bringup.domains.DOMAIN_LOCK_DIR
 DOMAIN_SLOTS = 10
 DOMAINS_PER_SLOT = 10  # slot i: ROS_DOMAIN_ID 1 + 10 i … 10 + 10 i
 STOP_GRACE_S = 20.0
@@ -233,18 +232,11 @@ class DomainSlot:
         return list(range(first, first + DOMAINS_PER_SLOT))
 
     def free_domains(self) -> list[int]:
-        """This slot's ids not leased by a running bringup right now (checked against its lock files)."""
-        DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-        free = []
-        for domain in self.domains():
-            with open(DOMAIN_LOCK_DIR / f"{domain}.lock", "w") as fh:
-                try:
-                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    continue
-                fcntl.flock(fh, fcntl.LOCK_UN)
-            free.append(domain)
-        return free
+        """This slot's ids not leased by a running bringup right now (checked against its lock files, shared
+        by every user of the host: heli_bringup.domains)."""
+        from heli_bringup.domains import domain_is_free
+
+        return [domain for domain in self.domains() if domain_is_free(domain)]
 
 
 def _choice_name(item: Any) -> str:
