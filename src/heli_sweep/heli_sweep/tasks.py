@@ -394,7 +394,7 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
             f"stopped (process group SIGINT, then SIGKILL)",
             "exit_code": code,
         }
-    elif code != 0 and _out_of_space(log_path, run_dir):
+    elif code != 0 and _out_of_space(code, log_path, run_dir):
         result = base | {
             "status": "failed",
             NO_SPACE_KEY: True,
@@ -418,9 +418,14 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     return [result]
 
 
-def _out_of_space(log_path: Path, run_dir: Path) -> bool:
-    """A graph run that failed because its filesystem is full: the bringup says so (ENOSPC in its last log
-    lines), or its log could not even be written."""
+def _out_of_space(code: int | None, log_path: Path, run_dir: Path) -> bool:
+    """A graph run that failed because its filesystem is full: the bringup's exit code for it
+    (``heli_common.ros.EXIT_DISK_FULL``: too little space to start, or the recorder's disk filled), ENOSPC in
+    its last log lines, or a log that could not even be written."""
+    from heli_common.ros import EXIT_DISK_FULL  # imports rclpy: only once a graph run has failed
+
+    if code == EXIT_DISK_FULL:
+        return True
     tail = _tail(log_path, 60)
     if any(text in tail for text in NO_SPACE_TEXTS):
         return True
