@@ -58,8 +58,8 @@ PLAN_FILE = "plan.jsonl"
 TRAJECTORY_DIR = "trajectories"
 GRAPH_RUNS_DIR = "runs"
 DEFAULT_BATCH = 250
-# The smallest batch a group of runs is split into to give every worker work: below ~32 runs the batched
-# engine's per-step Python overhead dominates (README "Sweeps", batch size and workers).
+# The smallest batch a group of runs is split into to give every worker work: a batch's cost hardly depends
+# on its size up to a few hundred runs (README "Sweeps", batch size and workers).
 MIN_BATCH = 32
 DASK_RETRIES = 2  # a task whose worker died is rescheduled; this many more on an exception
 DASK_ALLOWED_FAILURES = 3  # distributed.scheduler.allowed-failures: worker deaths a task survives
