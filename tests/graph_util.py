@@ -11,6 +11,7 @@ from rosbags.highlevel import AnyReader
 
 from heli_bringup.scenario import Scenario, load_scenario
 from heli_bringup.supervisor import RunResult, run_scenario
+from heli_common import topics
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "bringup" / "scenarios"
 
@@ -30,9 +31,10 @@ def max_abs_diff(a: Any, b: Any) -> float:
 
 
 def assert_readable(bag: Path) -> dict[str, int]:
-    """Open the bag with rosbags alone, deserialize every message; return the message count per topic."""
+    """Open the bag with rosbags alone, deserialize every message; return the message count per per-step topic
+    (``/parameter_events`` is deserialized too but not counted: it has no fixed number per run)."""
     with AnyReader([bag]) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections if c.topic != topics.PARAMETER_EVENTS}
         for conn, _, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
     return counts

@@ -21,6 +21,8 @@ from heli_estimator.core.registry import estimator_entry, needs_truth
 from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 
 RECORDER = "recorder"
+VIEWER = "viewer"
+VIEWER_ENDPOINT_FILE = "viewer.json"
 COMPOSED = "composed"
 LOG_TAIL_LINES = 25
 
@@ -97,6 +99,8 @@ def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, sou
             "topics": list(recorded),
             "types": list(recorded.values()),
             "expected_messages": n_steps,
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
             "scenario_yaml": source_text,
         },
         gated=False,
@@ -165,7 +169,34 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             )
         )
     nodes.insert(0, recorder_process(bag_path, recorded, s.n_steps, s.source_text))
+    if s.view.enabled:
+        nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))
     return nodes, recorded
+
+
+def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, str], endpoint: Path) -> NodeProcess:
+    """The live viewer (:mod:`heli_bringup.viewer`): every recorded topic, the parameters of every node; it
+    subscribes once the gated nodes are ready, so it is not gated itself and nothing waits for it. Lockstep
+    runs are shown at ``view.lockstep_rate_hz`` steps per wall second, realtime runs at every step."""
+    return NodeProcess(
+        VIEWER,
+        "heli_bringup.viewer",
+        {
+            "topics": list(recorded),
+            "types": list(recorded.values()),
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
+            "host": s.view.host,
+            "port": s.view.port,
+            "endpoint_file": str(endpoint),
+            "rate_hz": 0.0 if s.mode == MODE_REALTIME else s.view.lockstep_rate_hz,
+            "backlog": s.view.backlog,
+            "gated_nodes": [n.name for n in nodes if n.gated],
+            "parameter_nodes": [n.name for n in nodes],
+            "parameter_writes": s.view.parameter_writes,
+        },
+        gated=False,
+    )
 
 
 def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:

@@ -9,6 +9,8 @@
 * Subscriptions are raw (the CDR bytes go to the bag unchanged), reliable and keep-all: nothing is dropped.
   Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
 * With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages.
+  ``event_topics`` (``/parameter_events``: every accepted parameter change of every node) are recorded as
+  they come, with their publishers' QoS, and not counted: they have no fixed number per run.
   On Ctrl-C/SIGINT (the bringup's stop) or a fault it closes the bag, so what was written stays readable.
 """
 
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
+from rclpy.qos import qos_profile_parameter_events
 
 from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagConnection, BagWriter
 from heli_common.bags import heli_typestore
@@ -47,6 +50,8 @@ RECORDER_PARAMS = [
     ParamSpec(
         "expected_messages", 0, "finish once every topic has this many messages (0: until stopped)", 0, 100_000_000
     ),
+    ParamSpec("event_topics", [""], "topics recorded as they come, not counted (e.g. /parameter_events)"),
+    ParamSpec("event_types", [""], "message type of each event topic"),
     ParamSpec("scenario_yaml", "", "scenario text stored in metadata.yaml custom_data"),
     ParamSpec(
         "chunk_size_bytes",
@@ -102,6 +107,18 @@ class Recorder(FinishableNode):
                         _python_type(msgtype), topic, self._make_callback(topic, conn), STEP_DATA_QOS, raw=True
                     )
                 )
+            events = [(t, m) for t, m in zip(self.p["event_topics"], self.p["event_types"], strict=True) if t]
+            for topic, msgtype in events:
+                conn = self.writer.add_connection(topic, msgtype, typestore=typestore)
+                self._subs.append(
+                    self.create_subscription(
+                        _python_type(msgtype),
+                        topic,
+                        self._make_event_callback(conn),
+                        qos_profile_parameter_events,
+                        raw=True,
+                    )
+                )
         except (KeyError, ValueError, ImportError, AttributeError) as exc:
             self.close_bag()
             raise RunFault(f"recorder: cannot record {topic!r} as {msgtype!r}: {exc}") from exc
@@ -127,6 +144,13 @@ class Recorder(FinishableNode):
                 self.finish(EXIT_OK, f"all {len(counts)} topics complete with {self.expected} messages each")
 
         return on_message
+
+    def _make_event_callback(self, conn: BagConnection):  # noqa: ANN202 - an rclpy callback
+        def on_event(raw: bytes) -> None:
+            if not self._closed:
+                self.writer.write(conn, time.time_ns(), raw)
+
+        return on_event
 
     def take_pending(self) -> int:
         """Write whatever is still queued in the readers, bypassing the executor (end of a drain)."""

@@ -39,6 +39,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=LAYOUTS,
         help="override layout (separate: a process per node; composed: every node in one process)",
     )
+    ap.add_argument(
+        "--view",
+        action="store_true",
+        help="live viewer: a Foxglove WebSocket server (ws://127.0.0.1:8765) with every topic and the parameters",
+    )
+    ap.add_argument("--view-port", type=int, help="viewer port (default 8765; 0: a free one, see logs/viewer.json)")
+    ap.add_argument(
+        "--view-writable", action="store_true", help="let viewer clients set parameters (live tuning from Foxglove)"
+    )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
     return ap.parse_args(argv)
@@ -58,6 +67,12 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         out["mode"] = args.mode
     if args.layout:
         out["layout"] = args.layout
+    if args.view or args.view_port is not None or args.view_writable:
+        out["view.enabled"] = True
+    if args.view_port is not None:
+        out["view.port"] = args.view_port
+    if args.view_writable:
+        out["view.parameter_writes"] = True
     return out
 
 

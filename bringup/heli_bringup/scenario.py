@@ -21,8 +21,9 @@ import yaml
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
+from heli_common.view_config import ViewConfig, view_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
-from heli_controller.core.controller import ControllerConfig
+from heli_controller.core.controller import ControllerConfig, controller_param_specs
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
 from heli_plant.plant_config import PLANT_PARAMS, PlantSetup
@@ -78,6 +79,7 @@ TOP_LEVEL_KEYS = {
     "estimator",
     "shadow_estimators",
     "timeouts",
+    "view",
 }
 
 
@@ -102,6 +104,7 @@ class Scenario:
     timeouts: dict[str, float]
     source_text: str = ""
     layout: str = LAYOUT_SEPARATE
+    view: ViewConfig = ViewConfig()
 
     @property
     def ts_s(self) -> float:
@@ -234,9 +237,16 @@ def _controller_config(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
     try:
-        return ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
+        config = ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
+        values = config.to_parameters()
+        for spec in controller_param_specs():  # the node's descriptor ranges (e.g. the gains')
+            try:
+                validate_value(spec, values[spec.name], where="field")
+            except ParameterValidationError as exc:
+                raise ValueError(str(exc).replace("field '", "field 'controller.", 1)) from exc
     except ValueError as exc:
         raise _fail(where, str(exc)) from exc
+    return config
 
 
 def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") -> Scenario:
@@ -339,6 +349,10 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
             f"field 'estimator' is required: scheme {controller.scheme!r} (field "
             f"'controller.scheme') needs an estimator",
         )
+    try:
+        view = view_config(_mapping(data.get("view"), where, "view"))
+    except ParameterValidationError as exc:
+        raise _fail(where, str(exc)) from exc
     config = RunConfig(
         ts_s=top["ts_s"],
         n_steps=n_steps,
@@ -363,6 +377,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         timeouts,
         source_text,
         top["layout"],
+        view,
     )
 
 

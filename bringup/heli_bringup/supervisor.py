@@ -391,7 +391,7 @@ class Runner:
         notes = self._recover_bag_if_recorder_died()
         if (self.bag_path / "metadata.yaml").exists():
             (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
-        counts = bag_message_counts(self.bag_path)
+        counts = {t: c for t, c in bag_message_counts(self.bag_path).items() if t in expected}  # events uncounted
         if exit_code == 0 and counts != expected:
             exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.plan.n_steps} per topic"
         if topics.TIMING in self.plan.recorded and counts.get(topics.TIMING):

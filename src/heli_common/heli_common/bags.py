@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,7 +17,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from heli_common.resources import share_or_source
-from heli_common.topics import HELI_MSG_NAMES
+from heli_common.topics import HELI_MSG_NAMES, MEASUREMENT, PARAMETER_EVENTS
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -151,7 +152,8 @@ def read_bag(bag_dir: str | os.PathLike, topics: Iterable[str] | None = None) ->
     """Read a bag into ``{topic: {field: array}}`` (header stamps become ``header.stamp_s``; the bag's
     receive time is ``log_time_ns``). Message definitions come from the bag itself. A topic whose messages
     share one flat layout (all of ours) is decoded column-wise with numpy, 5–10× faster than one message at
-    a time and equal to it (tested); anything else falls back to rosbags' deserializer."""
+    a time and equal to it (tested); anything else falls back to rosbags' deserializer. Without ``topics``
+    every topic but ``/parameter_events`` is read (:func:`read_parameter_changes` reads that one)."""
     from rosbags.highlevel import AnyReader
 
     wanted = set(topics) if topics is not None else None
@@ -160,7 +162,9 @@ def read_bag(bag_dir: str | os.PathLike, topics: Iterable[str] | None = None) ->
     types: dict[str, str] = {}
     out: dict[str, dict[str, np.ndarray]] = {}
     with AnyReader([Path(bag_dir)], default_typestore=heli_typestore()) as reader:
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        conns = [
+            c for c in reader.connections if (c.topic in wanted if wanted is not None else c.topic != PARAMETER_EVENTS)
+        ]
         for conn, timestamp, raw in reader.messages(connections=conns):
             raws.setdefault(conn.topic, []).append(raw)
             stamps.setdefault(conn.topic, []).append(timestamp)
@@ -176,3 +180,75 @@ def read_bag(bag_dir: str | os.PathLike, topics: Iterable[str] | None = None) ->
             columns["log_time_ns"] = np.asarray(stamps[topic])
             out[topic] = columns
     return out
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    """One accepted parameter change recorded on ``/parameter_events``: which node and parameter, the new
+    value, when the recorder received it (wall clock, as every log time) and where that falls in the run:
+    the step of the last measurement recorded before it (-1: before the first), so the change applies from
+    about ``after_step + 1`` (the node applies it at its next step; the recorder and the node see the steps
+    at slightly different moments), at simulated time ``t_s`` of that measurement."""
+
+    node: str
+    name: str
+    value: object
+    log_time_ns: int
+    after_step: int
+    t_s: float
+
+
+def read_parameter_changes(bag_dir: str | os.PathLike) -> list[ParameterChange]:
+    """The changed parameters of every ``/parameter_events`` message in a bag (declarations at start-up,
+    ``new_parameters``, are not changes), in order, placed against ``/heli/measurement``."""
+    from rosbags.highlevel import AnyReader
+
+    events: list[tuple[int, Any]] = []
+    meas_log: list[int] = []
+    meas_step: list[int] = []
+    meas_t: list[float] = []
+    with AnyReader([Path(bag_dir)], default_typestore=heli_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic in (PARAMETER_EVENTS, MEASUREMENT)]
+        for conn, timestamp, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == PARAMETER_EVENTS:
+                if msg.changed_parameters:
+                    events.append((timestamp, msg))
+            else:
+                meas_log.append(timestamp)
+                meas_step.append(int(msg.step))
+                meas_t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    order = np.argsort(np.asarray(meas_log, dtype=np.int64), kind="stable")
+    logs = np.asarray(meas_log, dtype=np.int64)[order]
+    changes = []
+    for timestamp, msg in sorted(events, key=lambda e: e[0]):
+        i = int(np.searchsorted(logs, timestamp, side="right")) - 1
+        step = meas_step[order[i]] if i >= 0 else -1
+        t_s = meas_t[order[i]] if i >= 0 else float("nan")
+        for param in msg.changed_parameters:
+            changes.append(
+                ParameterChange(msg.node, param.name, _parameter_value(param.value), int(timestamp), step, t_s)
+            )
+    return changes
+
+
+# rcl_interfaces/ParameterValue.type -> the field holding the value
+_PARAMETER_FIELDS = {
+    1: "bool_value",
+    2: "integer_value",
+    3: "double_value",
+    4: "string_value",
+    5: "byte_array_value",
+    6: "bool_array_value",
+    7: "integer_array_value",
+    8: "double_array_value",
+    9: "string_array_value",
+}
+
+
+def _parameter_value(value: Any) -> object:
+    field = _PARAMETER_FIELDS.get(int(value.type))
+    if field is None:
+        return None
+    out = getattr(value, field)
+    return out.tolist() if isinstance(out, np.ndarray) else out

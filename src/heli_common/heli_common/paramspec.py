@@ -20,7 +20,10 @@ class ParameterValidationError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """A node parameter: name, default, description with unit, optional numeric range or choices."""
+    """A node parameter: name, default, description with unit, optional numeric range or choices.
+
+    ``live`` parameters can be changed while the node runs (``ros2 param set``; the node applies the value at
+    its next step); every other parameter is ``read_only`` in its descriptor (set at start-up only)."""
 
     name: str
     default: object
@@ -28,6 +31,7 @@ class ParamSpec:
     min_value: float | None = None
     max_value: float | None = None
     choices: tuple[str, ...] = ()
+    live: bool = False
 
 
 def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> object:

@@ -41,6 +41,16 @@ STEP_DATA_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+# The live viewer's subscriptions (heli_bringup.viewer): best effort and keep-last, so a reader that falls
+# behind loses samples of its own instead of applying back-pressure: a reliable writer never waits for a
+# best-effort reader (no acknowledgements; wait_for_all_acked ignores it), so the lockstep chain and the
+# recorder never see the viewer.
+VIEWER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=50,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # /clock: one sample per step, recorded like the data topics (ClockQoS subscribers are compatible).
 CLOCK_QOS = STEP_DATA_QOS
 
@@ -142,11 +152,13 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]
     """Declare parameters with descriptors (ranges shown by `ros2 param describe`) and validate them.
 
     rclpy checks numeric ranges when a value is declared or set; types, finiteness and choices are checked
-    here too. A bad value raises :class:`ParameterValidationError` naming the parameter.
+    here too. A bad value raises :class:`ParameterValidationError` naming the parameter. Parameters that are
+    not ``live`` are ``read_only`` (a parameters file or ``-p`` sets them at start-up; ``ros2 param set``
+    is refused with rclpy's reason).
     """
     values: dict[str, Any] = {}
     for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.description)
+        descriptor = ParameterDescriptor(description=spec.description, read_only=not spec.live)
         if spec.choices:
             descriptor.additional_constraints = f"one of {list(spec.choices)}"
         if isinstance(spec.default, bool):

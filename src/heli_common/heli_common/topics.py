@@ -10,6 +10,9 @@ TRACKING = "/heli/tracking"
 CLOCK = "/clock"
 TIMING = "/heli/timing"  # real-time mode: the plant's schedule, one StepTiming per step
 SHADOW_PREFIX = "/heli/shadow"
+# Every node's parameter changes (rclpy publishes them): recorded, not one per step, so not counted.
+PARAMETER_EVENTS = "/parameter_events"
+PARAMETER_EVENT_TYPE = "rcl_interfaces/msg/ParameterEvent"
 
 MSG_TYPES = {
     MEASUREMENT: "heli_msgs/msg/Measurement",

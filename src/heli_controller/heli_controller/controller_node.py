@@ -6,11 +6,21 @@ publishes ``/heli/command`` and ``/heli/tracking`` once per step. Command(k) is 
 Measurement(k) and Estimate(k) (paired by step index). An estimate that is NaN/inf, for another step, or
 missing is a fault: nothing is published for that step and the node stops with exit code 1 naming the
 cause (the lockstep plant then cannot advance either, so the run stops).
+
+Live tuning: the GPI gains (``theta_gains.k3`` ... ``psi_gains.k0``) can be changed while the node runs
+(``ros2 param set /controller theta_gains.k3 10.0``, or through the live viewer's parameter panel). A change
+is checked (the descriptor's range; every root of (33) in the left half-plane) and refused with the reason,
+or applied from the next step: the callback swaps the gains object the GPI law reads at every step (the
+integrator states carry on). Every other parameter is ``read_only``. rclpy publishes each accepted change on
+``/parameter_events``, which the recorder keeps in the bag.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 
 from heli_common import topics
 from heli_common.params import HeliParams
@@ -35,6 +45,7 @@ from heli_controller.core.controller import Controller, ControllerConfig, Estima
 # Every ControllerConfig setting is its own ROS parameter (dotted names: scheme, theta_gains.k3,
 # reference.theta.t_start_s, pwm_limits.u_theta_min_pwm, ...), so `ros2 param get /controller scheme` works.
 CONFIG_PARAMS = controller_param_specs()
+LIVE_PARAMS = frozenset(s.name for s in CONFIG_PARAMS if s.live)
 CONTROLLER_PARAMS = (
     CONFIG_PARAMS
     + [
@@ -98,7 +109,47 @@ class ControllerNode(FinishableNode):
             },
             sources,
         )
+        self._last_step = -1
+        self.add_on_set_parameters_callback(self._check_live_change)
+        self.add_post_set_parameters_callback(self._apply_live_change)
         self.get_logger().info(f"controller scheme {self.config.scheme!r}")
+
+    def _live_config(self, params: list[Any]) -> ControllerConfig | None:
+        """The configuration with the live parameters among ``params`` changed (None: none of them)."""
+        changes = {p.name: p.value for p in params if p.name in LIVE_PARAMS}
+        if not changes:
+            return None
+        return controller_config(self.p | changes)
+
+    def _check_live_change(self, params: list[Any]) -> SetParametersResult:
+        """Refuse a change whose gains would make (33) unstable (rclpy has checked type, range, read_only)."""
+        try:
+            config = self._live_config(params)
+        except ParameterValidationError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if config is not None:
+            for axis, gains in (("theta_gains", config.theta_gains), ("psi_gains", config.psi_gains)):
+                roots = np.roots(gains.characteristic_polynomial())
+                if not np.all(roots.real < 0.0):
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"{axis}: s^4 + k3 s^3 + k2 s^2 + k1 s + k0 of eq. (33) has roots "
+                        f"{np.round(roots, 3).tolist()} not in the left half-plane",
+                    )
+        return SetParametersResult(successful=True)
+
+    def _apply_live_change(self, params: list[Any]) -> None:
+        """An accepted change: the GPI law reads the new gains from the next step on."""
+        config = self._live_config(params)
+        if config is None:
+            return
+        self.p.update({p.name: p.value for p in params if p.name in LIVE_PARAMS})
+        self.config = config
+        self.core.config = config
+        self.core.theta_gpi.gains = config.theta_gains
+        self.core.psi_gpi.gains = config.psi_gains
+        changed = ", ".join(f"{p.name} = {p.value}" for p in params if p.name in LIVE_PARAMS)
+        self.get_logger().info(f"live change: {changed}, from step {self._last_step + 1}")
 
     def _on_measurement(self, msg: Any) -> None:
         self._measurements[msg.step] = msg
@@ -121,6 +172,7 @@ class ControllerNode(FinishableNode):
             return
         kill_self_at(step, self.p["fault_kill_at_step"])
         m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
+        self._last_step = step
         est_msg = self._estimates.pop(step, None)
         est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])
         try:

@@ -104,6 +104,13 @@ class ControllerConfig:
         return _flatten(self)
 
 
+# The gains can change during a run (the controller node swaps them in at the next step); their range is what
+# the descriptor advertises and `ros2 param set` enforces: positive (a necessary condition of Hurwitz (33)),
+# at most 1e4.
+LIVE_GAIN_PREFIXES = ("theta_gains.", "psi_gains.")
+GAIN_RANGE = (1e-6, 1e4)
+
+
 def controller_param_specs() -> list[ParamSpec]:
     """One ROS parameter per :class:`ControllerConfig` setting (dotted names), defaults of Tables 1 and 3."""
     specs = []
@@ -112,6 +119,8 @@ def controller_param_specs() -> list[ParamSpec]:
             specs.append(ParamSpec(name, default, "control scheme (Sections III and V)", choices=SCHEMES))
         elif name == "ts_s":
             specs.append(ParamSpec(name, default, "control sample period Ts [s]", 1e-4, 1.0))
+        elif name.startswith(LIVE_GAIN_PREFIXES):  # GPI gains: > 0 (Hurwitz necessary), changeable live
+            specs.append(ParamSpec(name, default, f"ControllerConfig.{name} [{_unit(name)}]", *GAIN_RANGE, live=True))
         else:
             specs.append(ParamSpec(name, default, f"ControllerConfig.{name} [{_unit(name)}]"))
     return specs

@@ -1,0 +1,314 @@
+"""ROS 2 node ``viewer``: the run, live, in Foxglove (or PlotJuggler) over a Foxglove WebSocket server.
+
+* Every recorded topic is subscribed raw and its CDR bytes go to a Foxglove channel unchanged, with the
+  ``ros2msg`` definition the bag embeds (:mod:`heli_bringup.view_server`); a message's log time and the
+  server's time are the simulated time of its stamp.
+* Never in the way of the loop: the subscriptions are best effort and keep-last (``VIEWER_QOS``), so no
+  writer waits for the viewer; each client has a bounded backlog (``backlog``, the SDK drops the oldest for
+  that client only). The viewer subscribes only once every gated node's ``~/ready`` has said yes, so the
+  readiness gate (which counts matched subscriptions) never counts the viewer and never waits for it.
+* What is shown: in ``realtime`` runs every step; in ``lockstep`` runs (many times faster than real time)
+  whole steps at ``rate_hz`` per second of wall time (:class:`~heli_bringup.view_server.Decimator`).
+* Parameters: the server's Parameters capability is the nodes' real parameter services
+  (``/<node>.<parameter>``, e.g. ``/controller.theta_gains.k3``); a set goes to ``/<node>/set_parameters``
+  (only with ``parameter_writes``), a refusal is shown to the client with the node's reason, and every
+  change on ``/parameter_events`` is pushed to the clients.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterEvent
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter as RosParameter
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
+from std_srvs.srv import Trigger
+
+from heli_bringup.recorder import _python_type
+from heli_bringup.view_server import (
+    Decimator,
+    cdr_channel,
+    message_definition,
+    stamp_ns,
+    start_view_server,
+    write_endpoint,
+)
+from heli_common import topics
+from heli_common.bags import heli_typestore
+from heli_common.ros import (
+    VIEWER_QOS,
+    FinishableNode,
+    ParameterValidationError,
+    ParamSpec,
+    declare_parameters,
+    exit_process,
+    run_node,
+)
+from heli_common.view_config import DEFAULT_VIEW_PORT, LOCAL_HOST
+
+GATE_POLL_S = 0.1
+SERVICE_TIMEOUT_S = 2.0
+
+VIEWER_PARAMS = [
+    ParamSpec("topics", [""], "topics to forward"),
+    ParamSpec("types", [""], "message type of each topic"),
+    ParamSpec("event_topics", [""], "topics forwarded without decimation (e.g. /parameter_events)"),
+    ParamSpec("event_types", [""], "message type of each event topic"),
+    ParamSpec("host", LOCAL_HOST, "interface to listen on"),
+    ParamSpec("port", DEFAULT_VIEW_PORT, "TCP port (0: any free port)", 0, 65535),
+    ParamSpec("endpoint_file", "", "where to write the bound host/port as JSON (empty: nowhere)"),
+    ParamSpec("rate_hz", 0.0, "steps forwarded per second of wall time (0: every step)", 0.0, 1e6),
+    ParamSpec("backlog", 1024, "messages queued per client before the oldest is dropped", 16, 1_000_000),
+    ParamSpec("gated_nodes", [""], "nodes whose ~/ready must say yes before the viewer subscribes"),
+    ParamSpec("parameter_nodes", [""], "nodes whose parameters the viewer serves"),
+    ParamSpec("parameter_writes", False, "let clients set parameters"),
+]
+
+
+def split_name(full: str) -> tuple[str, str]:
+    """``/controller.theta_gains.k3`` -> (``/controller``, ``theta_gains.k3``): node names have no dots."""
+    node, dot, name = full.partition(".")
+    if not dot or not node.startswith("/") or not name:
+        raise ValueError(f"parameter {full!r} is not of the form /<node>.<parameter>")
+    return node, name
+
+
+class ParameterBridge:
+    """Foxglove's ``getParameters`` / ``setParameters`` on the nodes' own parameter services. Called on the
+    server's threads; the node's executor (another thread) answers the service calls."""
+
+    def __init__(self, node: FinishableNode, nodes: Sequence[str], writes: bool):
+        self.node = node
+        self.writes = writes
+        self.nodes = [n if n.startswith("/") else f"/{n}" for n in nodes if n]
+        self._list = {n: node.create_client(ListParameters, f"{n}/list_parameters") for n in self.nodes}
+        self._get = {n: node.create_client(GetParameters, f"{n}/get_parameters") for n in self.nodes}
+        self._set = {n: node.create_client(SetParameters, f"{n}/set_parameters") for n in self.nodes}
+        self.server: Any = None
+
+    def _call(self, client: Any, request: Any) -> Any:
+        if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
+            return None
+        return client.call(request, timeout_sec=SERVICE_TIMEOUT_S)
+
+    def values(self, full_names: Sequence[str]) -> list[Any]:
+        """Foxglove parameters for ``full_names`` (empty: every parameter of every node)."""
+        from foxglove.websocket import Parameter
+
+        wanted: dict[str, list[str]] = {}
+        if full_names:
+            for full in full_names:
+                try:
+                    node, name = split_name(full)
+                except ValueError:
+                    continue
+                if node in self._get:
+                    wanted.setdefault(node, []).append(name)
+        else:
+            for node, client in self._list.items():
+                listed = self._call(client, ListParameters.Request())
+                if listed is not None:
+                    wanted[node] = list(listed.result.names)
+        out = []
+        for node, names in wanted.items():
+            got = self._call(self._get[node], GetParameters.Request(names=names))
+            if got is None:
+                continue
+            for name, value in zip(names, got.values, strict=False):
+                native = parameter_value_to_python(value)
+                if isinstance(native, bytes | bytearray) or native is None:
+                    continue
+                out.append(Parameter(f"{node}.{name}", value=list(native) if isinstance(native, tuple) else native))
+        return out
+
+    def set(self, parameters: Sequence[Any]) -> list[Any]:
+        """Forward a client's set to each node; refusals go back to the client as a status with the reason.
+        Returns the parameters' values afterwards (what the node holds)."""
+        from foxglove import StatusLevel
+
+        names = [p.name for p in parameters]
+        if not self.writes:
+            self._status("parameter writes are off for this viewer (scenario view.parameter_writes / --view-writable)")
+            return self.values(names)
+        current = {p.name: p.get_value() for p in self.values(names)}
+        by_node: dict[str, list[RosParameter]] = {}
+        for p in parameters:
+            try:
+                node, name = split_name(p.name)
+            except ValueError as exc:
+                self._status(str(exc))
+                continue
+            value = p.get_value()
+            if isinstance(current.get(p.name), float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)  # JSON may carry 10.0 as 10
+            by_node.setdefault(node, []).append(RosParameter(name, value=value))
+        for node, params in by_node.items():
+            if node not in self._set:
+                self._status(f"{node}: not a node of this run")
+                continue
+            response = self._call(
+                self._set[node], SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+            )
+            if response is None:
+                self._status(f"{node}: set_parameters did not answer within {SERVICE_TIMEOUT_S} s")
+                continue
+            for param, result in zip(params, response.results, strict=False):
+                if result.successful:
+                    self.node.get_logger().info(f"viewer client set {node}.{param.name} = {param.value}")
+                else:
+                    self._status(f"{node}.{param.name} = {param.value} refused: {result.reason}", StatusLevel.Warning)
+        return self.values(names)
+
+    def _status(self, text: str, level: Any = None) -> None:
+        from foxglove import StatusLevel
+
+        self.node.get_logger().warning(text)
+        if self.server is not None:
+            self.server.publish_status(text, level if level is not None else StatusLevel.Warning)
+
+
+def _listener(bridge: ParameterBridge) -> Any:
+    from foxglove.websocket import ServerListener
+
+    class Listener(ServerListener):
+        def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
+            return bridge.values(param_names)
+
+        def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
+            return bridge.set(parameters)
+
+    return Listener()
+
+
+class Viewer(FinishableNode):
+    def __init__(self, **node_kwargs: object) -> None:
+        super().__init__("viewer", **node_kwargs)
+        from foxglove.websocket import Capability
+
+        self.p = declare_parameters(self, VIEWER_PARAMS)
+        pairs = [(t, m) for t, m in zip(self.p["topics"], self.p["types"], strict=True) if t]
+        events = [(t, m) for t, m in zip(self.p["event_topics"], self.p["event_types"], strict=True) if t]
+        if not pairs:
+            raise ParameterValidationError("parameters 'topics' and 'types' must name at least one topic")
+        typestore = heli_typestore()
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.decimator = Decimator(self.p["rate_hz"], time.monotonic)
+        self.bridge = ParameterBridge(self, self.p["parameter_nodes"], self.p["parameter_writes"])
+        self.server = start_view_server(
+            "heli-sil",
+            self.p["host"],
+            self.p["port"],
+            self.p["backlog"],
+            listener=_listener(self.bridge),
+            capabilities=[Capability.Time, Capability.Parameters],
+        )
+        self.bridge.server = self.server
+        if self.p["endpoint_file"]:
+            write_endpoint(
+                Path(self.p["endpoint_file"]),
+                self.p["host"],
+                self.server.port,
+                ros_domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")),
+            )
+        self._channels = {
+            topic: (cdr_channel(topic, msgtype, message_definition(msgtype, typestore)), msgtype, topic in dict(events))
+            for topic, msgtype in pairs + events
+        }
+        self._subs: list[Any] = []
+        self._gates = {n: self.create_client(Trigger, f"/{n}/ready") for n in self.p["gated_nodes"] if n}
+        self._open: set[str] = set()
+        self._in_flight: set[str] = set()
+        self._gate_timer = self.create_timer(GATE_POLL_S, self._poll_gates, clock=self._wall)
+        self.get_logger().info(
+            f"viewer on ws://{self.p['host']}:{self.server.port} (subprotocol foxglove.sdk.v1), "
+            f"{len(self._channels)} topics, "
+            + (f"lockstep: {self.p['rate_hz']:g} steps per wall second" if self.p["rate_hz"] > 0 else "every step")
+        )
+        self._poll_gates()
+
+    # ---------------------------------------------------------------------------------- attaching
+    def _poll_gates(self) -> None:
+        for name, client in self._gates.items():
+            if name in self._open or name in self._in_flight or not client.service_is_ready():
+                continue
+            self._in_flight.add(name)
+            client.call_async(Trigger.Request()).add_done_callback(lambda f, n=name: self._gate_answer(n, f))
+        if len(self._open) == len(self._gates) and not self._subs:
+            self._attach()
+
+    def _gate_answer(self, name: str, future: Any) -> None:
+        self._in_flight.discard(name)
+        response = future.result()
+        if response is not None and response.success:
+            self._open.add(name)
+
+    def _attach(self) -> None:
+        self._gate_timer.cancel()
+        for topic, (channel, msgtype, is_event) in self._channels.items():
+            qos = qos_profile_parameter_events if is_event else VIEWER_QOS
+            self._subs.append(
+                self.create_subscription(
+                    _python_type(msgtype), topic, self._forwarder(topic, channel, is_event), qos, raw=True
+                )
+            )
+        self._subs.append(
+            self.create_subscription(
+                ParameterEvent, topics.PARAMETER_EVENTS, self._on_parameter_event, qos_profile_parameter_events
+            )
+        )
+        self.get_logger().info("graph ready: viewer subscribed")
+
+    def _forwarder(self, topic: str, channel: Any, is_event: bool):  # noqa: ANN202 - an rclpy callback
+        admit = self.decimator.admit
+        server = self.server
+        is_clock = topic == topics.CLOCK
+
+        def forward(raw: bytes) -> None:
+            t_ns = stamp_ns(raw)
+            if is_event or admit(t_ns):
+                channel.log(raw, log_time=t_ns)
+                if is_clock:
+                    server.broadcast_time(t_ns)
+
+        return forward
+
+    def _on_parameter_event(self, msg: Any) -> None:
+        """Push every change of a run node's parameter to the clients (``ros2 param set`` included)."""
+        from foxglove.websocket import Parameter
+
+        if not msg.changed_parameters or msg.node not in self.bridge.nodes:
+            return
+        params = []
+        for p in msg.changed_parameters:
+            native = parameter_value_to_python(p.value)
+            if native is not None and not isinstance(native, bytes | bytearray):
+                params.append(
+                    Parameter(f"{msg.node}.{p.name}", value=list(native) if isinstance(native, tuple) else native)
+                )
+        if params:
+            self.server.publish_parameter_values(params)
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(
+            f"viewer: {self.decimator.forwarded} messages forwarded, {self.decimator.dropped} left out by the pacing"
+        )
+        self.server.stop()
+        return super().destroy_node()
+
+
+NODE_CLASS = Viewer  # what the composed layout instantiates (heli_bringup.composed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Viewer, argv)
+
+
+if __name__ == "__main__":
+    exit_process(main())
