@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -95,6 +97,30 @@ def test_live_values_equal_the_bag_and_the_layout_paths_exist(tmp_path):
         assert decoded, f"no message on {topic}"
         assert hasattr(decoded[0], field), path
         assert field in bag[topic], path
+
+    # heli-sil view BAG: the same server on the recorded bag, every message at its simulated time
+    endpoint = tmp_path / "view.json"
+    server = subprocess.Popen(
+        [sys.executable, "-m", "heli_bringup.view", str(result.bag_path), "--port", "0", "--speed", "10"]
+        + ["--endpoint-file", str(endpoint), "--exit-at-end"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        replay = FoxgloveClient(wait_for_endpoint(endpoint, 60.0, lambda: server.poll() is None)).open()
+        assert {"time", "playbackControl"} <= set(replay.server_info["capabilities"])
+        assert replay.until(lambda: set(wanted) <= set(replay.channels), 10.0)
+        assert replay.channels[topics.MEASUREMENT]["schema"] == client.channels[topics.MEASUREMENT]["schema"]
+        replay.subscribe([topics.MEASUREMENT])
+        while replay.pump(0.5):
+            pass
+        served = replay.decoded(topics.MEASUREMENT)
+        assert [int(m.step) for m in served] == list(range(s.n_steps))
+        assert [m.theta_rad for m in served] == bag[topics.MEASUREMENT]["theta_rad"].tolist()
+    finally:
+        server.kill()
+        server.wait()
 
 
 class ServiceSetter:
@@ -227,7 +253,7 @@ def test_a_client_that_reads_nothing_never_slows_or_breaks_the_run(tmp_path):
         TRUTH_SCENARIO,
         duration_s=60.0,
         layout="composed",
-        **{"view.enabled": True, "view.port": 0, "view.lockstep_rate_hz": 10_000.0, "view.backlog": 16},
+        **{"view.enabled": True, "view.port": 0, "view.lockstep_rate_hz": 1000.0, "view.backlog": 16},
     )
     runner = RunInThread(s, tmp_path)
     client = FoxgloveClient(runner.url()).open()

@@ -23,6 +23,7 @@ from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 RECORDER = "recorder"
 VIEWER = "viewer"
 VIEWER_ENDPOINT_FILE = "viewer.json"
+REALTIME_VIEW_TICK_HZ = 50.0
 COMPOSED = "composed"
 LOG_TAIL_LINES = 25
 
@@ -177,7 +178,8 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
 def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, str], endpoint: Path) -> NodeProcess:
     """The live viewer (:mod:`heli_bringup.viewer`): every recorded topic, the parameters of every node; it
     subscribes once the gated nodes are ready, so it is not gated itself and nothing waits for it. Lockstep
-    runs are shown at ``view.lockstep_rate_hz`` steps per wall second, realtime runs at every step."""
+    runs are shown as the newest sample of each topic, ``view.lockstep_rate_hz`` times per wall second;
+    realtime runs at every step (forwarded in batches, ``REALTIME_VIEW_TICK_HZ`` times a second)."""
     return NodeProcess(
         VIEWER,
         "heli_bringup.viewer",
@@ -189,7 +191,8 @@ def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, st
             "host": s.view.host,
             "port": s.view.port,
             "endpoint_file": str(endpoint),
-            "rate_hz": 0.0 if s.mode == MODE_REALTIME else s.view.lockstep_rate_hz,
+            "rate_hz": REALTIME_VIEW_TICK_HZ if s.mode == MODE_REALTIME else s.view.lockstep_rate_hz,
+            "every_step": s.mode == MODE_REALTIME,
             "backlog": s.view.backlog,
             "gated_nodes": [n.name for n in nodes if n.gated],
             "parameter_nodes": [n.name for n in nodes],

@@ -1,9 +1,9 @@
 """What the live viewer (:mod:`heli_bringup.viewer`, a ROS node) and the bag server (:mod:`heli_bringup.view`,
 no ROS) share: the Foxglove WebSocket server (``foxglove-sdk``, subprotocol ``foxglove.sdk.v1``), one channel
 per topic carrying the CDR bytes unchanged with the topic's ``ros2msg`` definition (the text the bag embeds,
-from the same typestore the recorder uses), the simulated time of a message, and the lockstep decimation.
+from the same typestore the recorder uses), and the simulated time of a message.
 
-No rclpy here: the server and the decimation are tested without a graph.
+No rclpy here: the bag server uses it without a graph.
 """
 
 from __future__ import annotations
@@ -11,9 +11,6 @@ from __future__ import annotations
 import json
 import struct
 import sys
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +18,6 @@ from heli_common.view_config import LOCAL_HOST
 
 CDR_HEADER_BYTES = 4
 NS_PER_S = 1_000_000_000
-SELECTED_STAMPS_KEPT = 16  # stamps of recently forwarded steps: their other topics still pass
 
 
 def message_definition(msgtype: str, typestore: Any = None) -> str:
@@ -49,39 +45,6 @@ def stamp_ns(raw: bytes) -> int:
     order = "<" if raw[1] == 1 else ">"
     sec, nanosec = struct.unpack_from(order + "iI", raw, CDR_HEADER_BYTES)
     return sec * NS_PER_S + nanosec
-
-
-@dataclass
-class Decimator:
-    """Which messages a lockstep run forwards: whole steps, at most ``rate_hz`` steps per second of wall time.
-
-    The first message of a new step (a stamp later than the last step chosen) that arrives once the wall-clock
-    period has passed chooses its step; every other topic of a chosen step is forwarded as it arrives, so a
-    client sees θ, θ*, estimates, truth and PWM of the *same* steps. ``rate_hz`` = 0 forwards everything
-    (realtime runs: one step per Ts anyway)."""
-
-    rate_hz: float
-    clock: Callable[[], float]
-    _next_due: float = 0.0
-    _last: int = -1
-    _chosen: deque[int] = field(default_factory=lambda: deque(maxlen=SELECTED_STAMPS_KEPT))
-    forwarded: int = 0
-    dropped: int = 0
-
-    def admit(self, t_ns: int) -> bool:
-        if self.rate_hz <= 0.0 or t_ns in self._chosen:
-            self.forwarded += 1
-            return True
-        if t_ns > self._last:
-            now = self.clock()
-            if now >= self._next_due:
-                self._next_due = max(self._next_due + 1.0 / self.rate_hz, now)
-                self._last = t_ns
-                self._chosen.append(t_ns)
-                self.forwarded += 1
-                return True
-        self.dropped += 1
-        return False
 
 
 def start_view_server(

@@ -8,7 +8,7 @@
   that client only). The viewer subscribes only once every gated node's ``~/ready`` has said yes, so the
   readiness gate (which counts matched subscriptions) never counts the viewer and never waits for it.
 * What is shown: in ``realtime`` runs every step; in ``lockstep`` runs (many times faster than real time)
-  whole steps at ``rate_hz`` per second of wall time (:class:`~heli_bringup.view_server.Decimator`).
+  the newest sample of every topic, ``rate_hz`` times per second of wall time (docs/decisions.md).
 * Parameters: the server's Parameters capability is the nodes' real parameter services
   (``/<node>.<parameter>``, e.g. ``/controller.theta_gains.k3``); a set goes to ``/<node>/set_parameters``
   (only with ``parameter_writes``), a refusal is shown to the client with the node's reason, and every
@@ -33,7 +33,6 @@ from std_srvs.srv import Trigger
 
 from heli_bringup.recorder import _python_type
 from heli_bringup.view_server import (
-    Decimator,
     cdr_channel,
     message_definition,
     stamp_ns,
@@ -43,6 +42,7 @@ from heli_bringup.view_server import (
 from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
+    VIEWER_EVERY_STEP_QOS,
     VIEWER_QOS,
     FinishableNode,
     ParameterValidationError,
@@ -64,12 +64,17 @@ VIEWER_PARAMS = [
     ParamSpec("host", LOCAL_HOST, "interface to listen on"),
     ParamSpec("port", DEFAULT_VIEW_PORT, "TCP port (0: any free port)", 0, 65535),
     ParamSpec("endpoint_file", "", "where to write the bound host/port as JSON (empty: nowhere)"),
-    ParamSpec("rate_hz", 0.0, "steps forwarded per second of wall time (0: every step)", 0.0, 1e6),
+    ParamSpec("rate_hz", 50.0, "forwarding ticks per second of wall time [Hz]", 1.0, 1000.0),
+    ParamSpec("every_step", True, "forward every sample (realtime runs); else the newest of each topic per tick"),
     ParamSpec("backlog", 1024, "messages queued per client before the oldest is dropped", 16, 1_000_000),
     ParamSpec("gated_nodes", [""], "nodes whose ~/ready must say yes before the viewer subscribes"),
     ParamSpec("parameter_nodes", [""], "nodes whose parameters the viewer serves"),
     ParamSpec("parameter_writes", False, "let clients set parameters"),
 ]
+
+
+def _never_called(_raw: bytes) -> None:  # the taps' subscriptions are read by the viewer's timer
+    raise AssertionError("a viewer tap was spun by an executor")
 
 
 def split_name(full: str) -> tuple[str, str]:
@@ -199,7 +204,9 @@ class Viewer(FinishableNode):
             raise ParameterValidationError("parameters 'topics' and 'types' must name at least one topic")
         typestore = heli_typestore()
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.decimator = Decimator(self.p["rate_hz"], time.monotonic)
+        self.forwarded = 0
+        self._taps: list[tuple[Any, Any, bool]] = []
+        self._taps_node: Any = None
         self.bridge = ParameterBridge(self, self.p["parameter_nodes"], self.p["parameter_writes"])
         self.server = start_view_server(
             "heli-sil",
@@ -229,7 +236,7 @@ class Viewer(FinishableNode):
         self.get_logger().info(
             f"viewer on ws://{self.p['host']}:{self.server.port} (subprotocol foxglove.sdk.v1), "
             f"{len(self._channels)} topics, "
-            + (f"lockstep: {self.p['rate_hz']:g} steps per wall second" if self.p["rate_hz"] > 0 else "every step")
+            + ("every step" if self.p["every_step"] else f"the newest sample {self.p['rate_hz']:g} times per second")
         )
         self._poll_gates()
 
@@ -250,34 +257,53 @@ class Viewer(FinishableNode):
             self._open.add(name)
 
     def _attach(self) -> None:
+        """Subscribe, once the graph is connected. The data subscriptions live on a node of their own that no
+        executor spins (``viewer_taps``): nothing runs per message, in this process or in the loop's (in the
+        composed layout the loop's thread would pay for every callback); the viewer's timer takes what they
+        hold — every sample queued (realtime) or the newest of each topic (lockstep) — and forwards it."""
+        from rclpy.node import Node
+
         self._gate_timer.cancel()
+        self._taps_node = Node(
+            "viewer_taps", context=self.context, use_global_arguments=False, start_parameter_services=False
+        )
+        qos = VIEWER_EVERY_STEP_QOS if self.p["every_step"] else VIEWER_QOS
         for topic, (channel, msgtype, is_event) in self._channels.items():
-            qos = qos_profile_parameter_events if is_event else VIEWER_QOS
-            self._subs.append(
-                self.create_subscription(
-                    _python_type(msgtype), topic, self._forwarder(topic, channel, is_event), qos, raw=True
+            if is_event:  # rare: a callback each, never paced
+                self._subs.append(
+                    self.create_subscription(
+                        _python_type(msgtype),
+                        topic,
+                        lambda raw, c=channel: c.log(raw, log_time=stamp_ns(raw)),
+                        qos_profile_parameter_events,
+                        raw=True,
+                    )
                 )
-            )
+            else:
+                sub = self._taps_node.create_subscription(_python_type(msgtype), topic, _never_called, qos, raw=True)
+                self._taps.append((sub, channel, topic == topics.CLOCK))
         self._subs.append(
             self.create_subscription(
                 ParameterEvent, topics.PARAMETER_EVENTS, self._on_parameter_event, qos_profile_parameter_events
             )
         )
+        self._tick_timer = self.create_timer(1.0 / self.p["rate_hz"], self._tick, clock=self._wall)
         self.get_logger().info("graph ready: viewer subscribed")
 
-    def _forwarder(self, topic: str, channel: Any, is_event: bool):  # noqa: ANN202 - an rclpy callback
-        admit = self.decimator.admit
-        server = self.server
-        is_clock = topic == topics.CLOCK
-
-        def forward(raw: bytes) -> None:
-            t_ns = stamp_ns(raw)
-            if is_event or admit(t_ns):
-                channel.log(raw, log_time=t_ns)
-                if is_clock:
-                    server.broadcast_time(t_ns)
-
-        return forward
+    def _tick(self) -> None:
+        for sub, channel, is_clock in self._taps:
+            raws = []
+            while True:
+                with sub.handle:
+                    item = sub.handle.take_message(sub.msg_type, True)
+                if item is None:
+                    break
+                raws.append(item[0])
+            for raw in raws:
+                channel.log(raw, log_time=stamp_ns(raw))
+            self.forwarded += len(raws)
+            if is_clock and raws:
+                self.server.broadcast_time(stamp_ns(raws[-1]))
 
     def _on_parameter_event(self, msg: Any) -> None:
         """Push every change of a run node's parameter to the clients (``ros2 param set`` included)."""
@@ -296,10 +322,10 @@ class Viewer(FinishableNode):
             self.server.publish_parameter_values(params)
 
     def destroy_node(self) -> None:
-        self.get_logger().info(
-            f"viewer: {self.decimator.forwarded} messages forwarded, {self.decimator.dropped} left out by the pacing"
-        )
+        self.get_logger().info(f"viewer: {self.forwarded} messages forwarded")
         self.server.stop()
+        if self._taps_node is not None:
+            self._taps_node.destroy_node()
         return super().destroy_node()
 
 

@@ -44,10 +44,17 @@ STEP_DATA_QOS = QoSProfile(
 # The live viewer's subscriptions (heli_bringup.viewer): best effort and keep-last, so a reader that falls
 # behind loses samples of its own instead of applying back-pressure: a reliable writer never waits for a
 # best-effort reader (no acknowledgements; wait_for_all_acked ignores it), so the lockstep chain and the
-# recorder never see the viewer.
+# recorder never see the viewer. Lockstep runs keep the newest sample of each topic (the viewer forwards it
+# at its own pace); realtime runs keep up to 10 s at 100 Hz for the viewer to forward every step.
 VIEWER_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=50,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+VIEWER_EVERY_STEP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )

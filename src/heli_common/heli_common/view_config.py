@@ -26,7 +26,7 @@ class ViewConfig:
     port: int = DEFAULT_VIEW_PORT  # 0: a free port (the viewer writes the one it bound to logs/viewer.json)
     host: str = LOCAL_HOST
     parameter_writes: bool = False  # Foxglove's parameter panel may set parameters (else: read only)
-    lockstep_rate_hz: float = 200.0  # lockstep: steps shown per second of wall time (realtime: every step)
+    lockstep_rate_hz: float = 50.0  # lockstep: newest samples forwarded per second of wall time (realtime: all)
     backlog: int = 1024  # messages queued per client; when full the oldest is dropped, for that client only
 
 
@@ -38,7 +38,7 @@ VIEW_SPECS = {
         "parameter_writes", False, "let viewer clients set the nodes' parameters (live tuning)"
     ),
     "lockstep_rate_hz": ParamSpec(
-        "lockstep_rate_hz", 200.0, "lockstep runs: steps forwarded per second of wall time [Hz]", 1.0, 10_000.0
+        "lockstep_rate_hz", 50.0, "lockstep runs: newest samples forwarded per second of wall time [Hz]", 1.0, 1000.0
     ),
     "backlog": ParamSpec("backlog", 1024, "messages queued per client before the oldest is dropped", 16, 1_000_000),
 }
