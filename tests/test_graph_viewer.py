@@ -18,6 +18,7 @@ import pytest
 
 from foxglove_client import FoxgloveClient, wait_for_endpoint
 from graph_util import run, scenario
+from heli_analysis.report import build_report
 from heli_bringup.foxglove_layout import layout_paths
 from heli_bringup.graph import VIEWER_ENDPOINT_FILE
 from heli_bringup.supervisor import RunResult
@@ -246,6 +247,12 @@ def test_parameters_live_through_the_viewer_and_the_service(tmp_path):
         switches.append((int(bag[topics.MEASUREMENT]["step"][first]), change.name, float(change.value)))
     assert _first_difference(_replay_commands(bag, s.ts_s, switches, s.config.controller), recorded) is None
     assert switches[0][0] < switches[1][0]
+
+    # the report marks both changes, at the step where the bag has them
+    report = build_report([result.bag_path], tmp_path / "report").markdown_path.read_text(encoding="utf-8")
+    section = report.split("## Parameter changes during the runs", 1)[1].split("\n## ", 1)[0]
+    for change in changes:
+        assert f"| /controller | `{change.name}` | {change.value!r} | {change.after_step} |" in section, section
 
 
 def test_a_client_that_reads_nothing_never_slows_or_breaks_the_run(tmp_path):

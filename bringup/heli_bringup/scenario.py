@@ -21,8 +21,8 @@ import yaml
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
-from heli_common.view_config import ViewConfig, view_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
+from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.controller import ControllerConfig, controller_param_specs
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry

@@ -37,7 +37,8 @@ from heli_analysis.run_metrics import (
     convergence_entries,
     mean_cells,
 )
-from heli_analysis.runs import load_replay, load_run, split_replays
+from heli_analysis.runs import bag_label, load_replay, load_run, split_replays
+from heli_common.bags import ParameterChange, read_parameter_changes
 from heli_common.paper_tables import PAPER_CONVERGENCE_S
 
 METRIC_UNITS = {"IE": "rad·s", "IAE": "rad·s", "MSE": "rad²"}
@@ -105,6 +106,7 @@ def render_markdown(
     replays: Sequence[ReplayMetrics] = (),
     claims: Sequence[paper.Claim] = (),
     table2_parts: Sequence[str] = (),
+    parameter_changes: Mapping[str, Sequence[ParameterChange]] | None = None,
 ) -> str:
     """The whole ``report.md``: sections in order, figures linked by file name."""
     replays = list(replays)
@@ -131,6 +133,8 @@ def render_markdown(
                     "",
                     tables.metric_table(results, metric, windowed),
                 ]
+    if parameter_changes and any(parameter_changes.values()):
+        parts += ["", "## Parameter changes during the runs", "", parameter_changes_table(parameter_changes)]
     parts += list(table2_parts)
     fig7 = [p for p in figures if p.name.startswith("fig7_")]
     tol = options.convergence_tolerance_rad_s
@@ -195,6 +199,25 @@ def render_markdown(
     return "\n".join(parts) + "\n"
 
 
+def parameter_changes_table(changes: Mapping[str, Sequence[ParameterChange]]) -> str:
+    """Every accepted live change (``ros2 param set``, the viewer's parameter panel), from the bags'
+    ``/parameter_events``: when it was recorded, as the step and simulated time of the last measurement
+    recorded before it (the node applies it at its next step)."""
+    rows = [
+        "Accepted while the run was going (from each bag's `/parameter_events`); the node applies a change at "
+        "its next step, so it acts from about the step after the one given. The metrics above cover the "
+        "whole run, before and after.",
+        "",
+        "| run | node | parameter | new value | after step | t [s] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, items in changes.items():
+        for c in items:
+            when = f"{c.t_s:.2f}" if c.after_step >= 0 else "before the first step"
+            rows.append(f"| {label} | {c.node} | `{c.name}` | {c.value!r} | {c.after_step} | {when} |")
+    return "\n".join(rows)
+
+
 def build_report(
     bag_dirs: Sequence[str | Path], out_dir: str | Path, options: ReportOptions = ReportOptions()
 ) -> ReportResult:
@@ -214,7 +237,10 @@ def build_report(
     figures = make_figures(results, out, options, replays)
     claims = paper_claims(results, replays, summary, options)
     md_path = out / REPORT_FILE
-    md_path.write_text(render_markdown(results, figures, options, replays, claims, table2_parts), encoding="utf-8")
+    changes = {bag_label(d): read_parameter_changes(d) for d in run_dirs}
+    md_path.write_text(
+        render_markdown(results, figures, options, replays, claims, table2_parts, changes), encoding="utf-8"
+    )
     results_path = out / readme_results.RESULTS_FILE
     numbers = readme_results.results_numbers(results, replays, summary, options)
     results_path.write_text(json.dumps(numbers, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
