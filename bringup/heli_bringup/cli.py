@@ -9,6 +9,7 @@
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
+    heli-sil param get | set | describe NODE NAME    a node's parameters, live (ros2cli stand-in)
     heli-sil view BAG [--port 8765]                  a bag to Foxglove / PlotJuggler (live: run --view)
 
 Each verb takes ``--help``. Every verb is also a module with ``python -m`` (listed by ``heli-sil --help``).
@@ -29,6 +30,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "data": ("heli_sim.identification", "generate the identification data sets DTR / DTE"),
     "bench": ("heli_bringup.bench", "lockstep speed against the bare transport"),
     "sweep": ("heli_sweep.cli", "a sweep file: run (batched, in-process, graph; local or Dask) | report DIR"),
+    "param": ("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
     "view": ("heli_bringup.view", "serve a recorded bag to Foxglove / PlotJuggler (Foxglove WebSocket)"),
     "topic": ("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
 }

@@ -8,7 +8,8 @@
   that client only). The viewer subscribes only once every gated node's ``~/ready`` has said yes, so the
   readiness gate (which counts matched subscriptions) never counts the viewer and never waits for it.
 * What is shown: in ``realtime`` runs every step; in ``lockstep`` runs (many times faster than real time)
-  the newest sample of every topic, ``rate_hz`` times per second of wall time (docs/decisions.md).
+  the newest sample of every topic, ``rate_hz`` times per second of wall time
+  (docs/decisions.md#live-viewer-and-live-tuning).
 * Parameters: the server's Parameters capability is the nodes' real parameter services
   (``/<node>.<parameter>``, e.g. ``/controller.theta_gains.k3``); a set goes to ``/<node>/set_parameters``
   (only with ``parameter_writes``), a refusal is shown to the client with the node's reason, and every
