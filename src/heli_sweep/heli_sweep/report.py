@@ -200,9 +200,65 @@ def _positive(values: Any) -> bool:
     return seen
 
 
+BOX_ROW_IN = 0.26  # height per group in the box plots [in]
+MAX_BANDS = 6  # the degradation curves' P5–P95 bands are drawn for at most this many groups (else a smear)
+LINESTYLES = ("-", "--", ":", "-.")
+
+
+def _log_axis(axis: Any, values: Sequence[float]) -> None:
+    """A log axis whose labels never collide and always show a scale: majors only, at 1, 2, 5 × 10ⁿ when fewer
+    than two powers of ten fall inside the data (there matplotlib labels the crowded minor ticks, or only
+    one tick), minors unlabelled."""
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    lo, hi = min(values), max(values)
+    if math.floor(math.log10(hi)) - math.ceil(math.log10(lo)) + 1 < 2:
+        axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _boxplot_panel(ax: Any, data: list[list[float]], title: str) -> None:
+    """Horizontal box plots, on a log axis when there are positive values. Values ≤ 0 (an exact estimator's
+    zero error) cannot sit on a log axis: such a group shows "0" (all zero) or its count of zeros."""
+    positive = [[v for v in d if v > 0.0] for d in data]
+    flat = [v for d in positive for v in d]
+    use_log = bool(flat)
+    ax.boxplot(
+        [d or [math.nan] for d in (positive if use_log else data)],
+        orientation="horizontal",
+        whis=(5, 95),
+        showfliers=True,
+        flierprops={"markersize": 2},
+        widths=0.6,
+    )
+    if use_log:
+        ax.set_xscale("log")
+        _log_axis(ax.xaxis, flat)
+        for i, (d, pos) in enumerate(zip(data, positive, strict=True), start=1):
+            zeros = len(d) - len(pos)
+            if zeros:
+                text = "0 (every run)" if not pos else f"+{zeros} at 0"
+                ax.annotate(
+                    text,
+                    (0.0, i),
+                    xycoords=("axes fraction", "data"),
+                    xytext=(3, 0),
+                    textcoords="offset points",
+                    va="center",
+                    fontsize=6,
+                    color="dimgray",
+                )
+    ax.set_title(title, fontsize=9)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.grid(True, axis="x", which="major", alpha=0.3)
+
+
 def make_figures(
     numbers: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any], out_dir: Path
 ) -> list[Path]:
+    """``boxplots.png``: one row of panels per metric pair (θ | ψ), the groups on a shared y-axis labelled once,
+    first group on top; ``degradation.png``: the curves, one colour per first grouping value (the method) and
+    one line style per combination of the others, with a single legend beside the panels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -215,53 +271,79 @@ def make_figures(
     ncols = 2
     nrows = -(-len(metrics) // ncols)
     fig, axes = plt.subplots(
-        nrows, ncols, figsize=(7.0 * ncols, 0.45 * max(6, len(names)) * nrows + 1.0), squeeze=False
+        nrows,
+        ncols,
+        figsize=(11.0, BOX_ROW_IN * max(6, len(names)) * nrows + 1.2),
+        squeeze=False,
+        sharey=True,
+        layout="constrained",
     )
     for ax, m in zip(axes.flat, metrics, strict=False):
         data = [[r[m] for r in members if r.get(m) is not None and math.isfinite(r[m])] for members in groups.values()]
-        ax.boxplot(
-            [d or [math.nan] for d in data],
-            orientation="horizontal",
-            whis=(5, 95),
-            showfliers=True,
-            flierprops={"markersize": 2},
-        )
+        _boxplot_panel(ax, data, METRIC_LABELS.get(m, m))
+    for ax in axes[:, 0]:
         ax.set_yticks(range(1, len(names) + 1), names, fontsize=7)
-        ax.set_title(METRIC_LABELS.get(m, m), fontsize=9)
-        if _positive(v for d in data for v in d):
-            ax.set_xscale("log")
-        ax.grid(True, axis="x", alpha=0.3)
+        ax.set_ylim(len(names) + 0.5, 0.5)  # the first group on top, as in the tables
     for ax in list(axes.flat)[len(metrics) :]:
         ax.axis("off")
     fig.suptitle("Per group: box = P25–P75, whiskers = P5–P95, points beyond", fontsize=10)
-    fig.tight_layout()
     path = out_dir / "boxplots.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     paths.append(path)
     curve = numbers.get("curve")
     if curve:
-        fig, axes = plt.subplots(nrows, ncols, figsize=(7.0 * ncols, 3.6 * nrows), squeeze=False)
+        fig, axes = plt.subplots(
+            nrows,
+            ncols,
+            figsize=(11.0, 3.2 * nrows + 0.8 + 0.1 * len(numbers["curve"]["metrics"].get(metrics[0], [])) / 3),
+            squeeze=False,
+            layout="constrained",
+        )
+        entries = curve["metrics"][metrics[0]] if metrics else []
+        firsts = list(dict.fromkeys(str(next(iter(e["group"].values()), "")) for e in entries))
+        rests = list(dict.fromkeys(tuple(list(e["group"].values())[1:]) for e in entries))
+        colours = plt.get_cmap("tab10" if len(firsts) <= 10 else "tab20")
+        bands = len(entries) <= MAX_BANDS
+        handles = []
         for ax, m in zip(axes.flat, metrics, strict=False):
+            handles = []
             for entry in curve["metrics"][m]:
                 pts = entry["points"]
                 if not pts:
                     continue
+                values = list(entry["group"].values())
+                colour = colours(firsts.index(str(values[0])) % colours.N) if values else None
+                style = LINESTYLES[rests.index(tuple(values[1:])) % len(LINESTYLES)] if values else "-"
                 x = [p["x"] for p in pts]
                 line = ax.plot(
-                    x, [p["median"] for p in pts], marker="o", markersize=3, label=_group_name(entry["group"]) or "all"
+                    x,
+                    [p["median"] for p in pts],
+                    marker="o",
+                    markersize=3,
+                    color=colour,
+                    linestyle=style,
+                    label=_group_name(entry["group"]) or "all",
                 )[0]
-                ax.fill_between(x, [p["p5"] for p in pts], [p["p95"] for p in pts], color=line.get_color(), alpha=0.15)
-            if _positive(p["p5"] for e in curve["metrics"][m] for p in e["points"]):
+                handles.append(line)
+                if bands:
+                    ax.fill_between(
+                        x, [p["p5"] for p in pts], [p["p95"] for p in pts], color=line.get_color(), alpha=0.15
+                    )
+            positives = [p["p5"] for e in curve["metrics"][m] for p in e["points"]]
+            if _positive(positives):
                 ax.set_yscale("log")
+                _log_axis(ax.yaxis, positives + [p["p95"] for e in curve["metrics"][m] for p in e["points"]])
             ax.set_xlabel(curve["x"])
             ax.set_title(METRIC_LABELS.get(m, m), fontsize=9)
+            ax.tick_params(labelsize=7)
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=6)
         for ax in list(axes.flat)[len(metrics) :]:
             ax.axis("off")
-        fig.suptitle(f"Robustness: median (line) and P5–P95 (band) against {curve['x']}", fontsize=10)
-        fig.tight_layout()
+        if handles:
+            fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=6, frameon=False)
+        band_note = "P5–P95 (band)" if bands else f"P5–P95 in summary.json (bands drawn for ≤ {MAX_BANDS} groups)"
+        fig.suptitle(f"Robustness: median (line) and {band_note} against {curve['x']}", fontsize=10)
         path = out_dir / "degradation.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
