@@ -63,6 +63,7 @@ def heatmap(
                         data[r, c] = v
             positive = data[np.isfinite(data)]
             masked = np.ma.masked_invalid(data)
+            norm = None
             if positive.size:
                 lo, hi = float(positive.min()), float(positive.max())
                 norm = LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10.0)
@@ -74,11 +75,8 @@ def heatmap(
                 ax.imshow(np.zeros(data.shape), cmap="Greys", vmin=0, vmax=1, aspect="auto")
             for r in range(len(rows)):
                 for c in range(n_cond):
-                    bright = (
-                        np.isfinite(data[r, c])
-                        and positive.size
-                        and data[r, c] < math.sqrt(float(positive.min()) * float(positive.max()))
-                    )
+                    # white on the dark half of viridis (by the cell's place on this panel's colour scale)
+                    bright = norm is not None and np.isfinite(data[r, c]) and float(norm(data[r, c])) < 0.5
                     ax.text(
                         c, r, text[r][c], ha="center", va="center", fontsize=6, color="white" if bright else "black"
                     )
