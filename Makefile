@@ -35,7 +35,8 @@ study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
 bench: setup
-	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
+	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer \
+		&& python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
 
 clean:

@@ -15,6 +15,7 @@ from typing import Any
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA = 1
@@ -45,7 +46,7 @@ class FoxgloveClient:
     replies: list[dict[str, Any]] = field(default_factory=list)  # parameterValues, status, ...
 
     def open(self, timeout_s: float = 10.0) -> FoxgloveClient:
-        self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=timeout_s, max_size=None)
+        self.ws = connect(self.url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=timeout_s, max_size=None)
         assert self.ws.subprotocol == SUBPROTOCOL
         assert self.until(lambda: bool(self.server_info), timeout_s), "no serverInfo"
         return self

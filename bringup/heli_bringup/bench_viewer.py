@@ -39,6 +39,7 @@ class ReadingClient(threading.Thread):
     def run(self) -> None:
         from websockets.exceptions import ConnectionClosed
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         deadline = time.monotonic() + ENDPOINT_WAIT_S
         while not self.endpoint.exists() and time.monotonic() < deadline and not self.stop.is_set():
@@ -46,7 +47,7 @@ class ReadingClient(threading.Thread):
         if not self.endpoint.exists():
             return
         url = json.loads(self.endpoint.read_text(encoding="utf-8"))["url"]
-        with connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        with connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None) as ws:
             subscribed: set[int] = set()
             while not self.stop.is_set():
                 try:
@@ -62,9 +63,7 @@ class ReadingClient(threading.Thread):
                 if msg.get("op") == "advertise":
                     new = [c["id"] for c in msg["channels"] if c["id"] not in subscribed]
                     subscribed.update(new)
-                    ws.send(
-                        json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": i} for i in new]})
-                    )
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": i} for i in new]}))
 
 
 def one_run(layout: str, view: bool, steps: int, tmp: Path, label: str) -> tuple[float, int]:
@@ -99,23 +98,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs per (layout, viewer) cell, alternating")
     args = ap.parse_args(argv)
     print(f"bench_viewer: {args.steps} steps per run, {args.repeats} alternating repeats", flush=True)
-    rows = []
+    rows: list[tuple[str, float, float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for layout in ("separate", "composed"):
             off: list[float] = []
             on: list[float] = []
-            frames: list[int] = []
+            frames: list[float] = []
             for i in range(args.repeats):
                 off.append(one_run(layout, False, args.steps, Path(tmp), f"{layout}-off-{i}")[0])
-                us, n = one_run(layout, True, args.steps, Path(tmp), f"{layout}-on-{i}")
-                on.append(us)
-                frames.append(n)
+                us_on, n_frames = one_run(layout, True, args.steps, Path(tmp), f"{layout}-on-{i}")
+                on.append(us_on)
+                frames.append(float(n_frames))
             rows.append((layout, statistics.median(off), statistics.median(on), statistics.median(frames)))
     print()
     print("| layout | viewer off, µs per step | viewer on + client reading, µs per step | ratio | frames to client |")
     print("|---|---|---|---|---|")
-    for layout, off_us, on_us, n in rows:
-        print(f"| {layout} | {off_us:.1f} | {on_us:.1f} | {on_us / off_us:.2f} | {n:.0f} |")
+    for name, off_us, on_us, n in rows:
+        print(f"| {name} | {off_us:.1f} | {on_us:.1f} | {on_us / off_us:.2f} | {n:.0f} |")
     return 0
 
 

@@ -77,6 +77,13 @@ def _never_called(_raw: bytes) -> None:  # the taps' subscriptions are read by t
     raise AssertionError("a viewer tap was spun by an executor")
 
 
+def _event_forwarder(channel: Any):  # noqa: ANN202 - an rclpy callback
+    def forward(raw: bytes) -> None:
+        channel.log(raw, log_time=stamp_ns(raw))
+
+    return forward
+
+
 def split_name(full: str) -> tuple[str, str]:
     """``/controller.theta_gains.k3`` -> (``/controller``, ``theta_gains.k3``): node names have no dots."""
     node, dot, name = full.partition(".")
@@ -274,7 +281,7 @@ class Viewer(FinishableNode):
                     self.create_subscription(
                         _python_type(msgtype),
                         topic,
-                        lambda raw, c=channel: c.log(raw, log_time=stamp_ns(raw)),
+                        _event_forwarder(channel),
                         qos_profile_parameter_events,
                         raw=True,
                     )

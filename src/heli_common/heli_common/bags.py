@@ -210,7 +210,7 @@ def read_parameter_changes(bag_dir: str | os.PathLike) -> list[ParameterChange]:
     with AnyReader([Path(bag_dir)], default_typestore=heli_typestore()) as reader:
         conns = [c for c in reader.connections if c.topic in (PARAMETER_EVENTS, MEASUREMENT)]
         for conn, timestamp, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)
             if conn.topic == PARAMETER_EVENTS:
                 if msg.changed_parameters:
                     events.append((timestamp, msg))

@@ -54,7 +54,7 @@ def view_config(values: Mapping[str, Any] | None) -> ViewConfig:
         raise ParameterValidationError(
             f"unknown field(s) {['view.' + str(k) for k in unknown]}; known: {sorted(VIEW_SPECS)}"
         )
-    checked = {}
+    checked: dict[str, Any] = {}
     for key, value in values.items():
         try:
             checked[key] = validate_value(VIEW_SPECS[key], value, where="field")

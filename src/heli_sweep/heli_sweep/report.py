@@ -305,7 +305,7 @@ def make_figures(
         rests = list(dict.fromkeys(tuple(list(e["group"].values())[1:]) for e in entries))
         colours = plt.get_cmap("tab10" if len(firsts) <= 10 else "tab20")
         bands = len(entries) <= MAX_BANDS
-        handles = []
+        handles: list[Any] = []
         for ax, m in zip(axes.flat, metrics, strict=False):
             handles = []
             for entry in curve["metrics"][m]:
