@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast demo compare study bench train clean
+.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -22,8 +22,19 @@ test-core: setup
 test-fast: setup
 	@$(ENV) python -m pytest tests -m "not slow and not graph"
 
+# the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
+# core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
+LOAD_LIMIT_S ?= 3600
+test-loaded: setup
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+
+# writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
 	@$(ENV) python bringup/demo.py
+
+# the README's results block and docs/results.json from a full demo: DEMO=runs/demo-<time> (default the newest)
+readme-results: setup
+	@$(ENV) python -m heli_analysis.readme_results $(or $(DEMO),$(lastword $(sort $(wildcard runs/demo-*))),runs/demo-none)
 
 # estimators x sensor/actuator conditions through the ROS graph -> runs/compare-<time>/report/compare.md;
 # COMPARE_ARGS passes options, e.g. COMPARE_ARGS="--out runs/compare-<time>" resumes that comparison
@@ -34,20 +45,31 @@ compare: setup
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
+# speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
-	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer \
-		&& python -m heli_estimator.bench_forward --calls 5000 \
-		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
+	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
+		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_bringup.bench_stops --trials 4
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
 
-# every learned estimator for every (sensor preset, Ts): 24 networks, ~15 min, reproduces the committed files.
-# Every model of a data set gets the same budget; the 10 ms sets get 12000 steps of 64 (the CNN needs them:
-# with 3000 of 256 its closed-loop velocity error was 0.085 rad/s), the ten-times larger 1 ms sets 3000 of 256.
+# every learned estimator for every (sensor preset, Ts): 24 networks, ~13 min on one thread (772 s on this 2-core
+# machine, the time column of train_summary.md). Every model of a data set gets the same budget; the 10 ms sets get
+# up to 12000 steps of 64 with a patience of 40 checks (the CNN needs them: with 3000 of 256 its closed-loop velocity
+# error was 0.085 rad/s), the ten-times larger 1 ms sets up to 3000 of 256 with a patience of 12. Deterministic on
+# one machine; bitwise equal to the committed files only where their machine fingerprint matches yours
+# (docs/decisions.md#training-reproducibility). TRAIN_OUT chooses the directory (default: the committed models/).
+TRAIN_OUT ?= src/heli_estimator/models
 train: setup
 	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.001 \
 	  --max-steps 3000 --batch-size 256 --patience 12 \
-	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress \
+	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress \
 	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.01 \
-	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress
+	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress
+
+# make train into runs/train-check, then every checkpoint against the committed one: bitwise where the machine
+# fingerprints match, within the stated tolerance elsewhere (heli_estimator.training_reproduction)
+train-check: setup
+	@$(MAKE) --no-print-directory train TRAIN_OUT=runs/train-check \
+	  && $(ENV) python -m heli_estimator.training_reproduction runs/train-check src/heli_estimator/models

@@ -62,7 +62,7 @@ class PlannedRun:
     case: int
     condition: str
     role: str
-    scenario: Any = None  # heli_bringup.scenario.Scenario
+    scenario: Any = None  # heli_sim.scenario.Scenario
     velocity: list[str] = field(default_factory=list)
     loop: str | None = None
     excluded: dict[str, str] = field(default_factory=dict)  # estimators left out of the run, with the reason
@@ -110,7 +110,7 @@ def preflight(name: str, options: dict[str, Any], scenario: Any) -> str:
         entry.build(
             ts_s=scenario.ts_s, params=HeliParams(), options=options, sensors=scenario.config.plant.config.sensors
         )
-    except Exception as exc:  # noqa: BLE001 (any start-up error of the estimator is the cell's message)
+    except Exception as exc:  # any start-up error of the estimator is the cell's message
         return (
             f"estimator {name!r} cannot start (sensors {scenario.config.plant.config.sensors.preset!r}, "
             f"Ts {scenario.ts_s:g} s): {type(exc).__name__}: {exc}"
@@ -127,7 +127,7 @@ def plan_runs(
 ) -> list[PlannedRun]:
     """Every run of the comparison, in order (per case and condition: shadow run, IR scheme, loop runs)."""
     from heli_analysis.compare import CONDITIONS, IR_SCHEME, ORACLE
-    from heli_bringup.scenario import ScenarioError, load_scenario
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     runs: list[PlannedRun] = []
     checked: dict[tuple[str, str], str] = {}
@@ -233,9 +233,9 @@ def execute(run: PlannedRun, out: Path, verbose: bool) -> dict[str, Any]:
     """Run one planned run (a shadow estimator that dies at start-up is left out and the run repeated); returns
     its status, also written to ``<run>/status.json``. Raises KeyboardInterrupt when the run was interrupted."""
     from heli_bringup.graph import estimator_node_name
-    from heli_bringup.scenario import ScenarioError, load_scenario
     from heli_bringup.supervisor import run_scenario
     from heli_common import topics
+    from heli_sim.scenario import ScenarioError, load_scenario
 
     run_dir = out / run.name
     _move_aside(run_dir, out)
@@ -252,7 +252,7 @@ def execute(run: PlannedRun, out: Path, verbose: bool) -> dict[str, Any]:
         except KeyboardInterrupt:
             _write_status(run_dir, run.status("interrupted", "interrupted (Ctrl-C)"))
             raise
-        except Exception as exc:  # noqa: BLE001 (a bug of the bringup fails this run, not the comparison)
+        except Exception as exc:  # a bug of the bringup fails this run, not the comparison
             trace = "".join(traceback.format_exception(exc)[-6:])
             status = run.status(
                 "failed",

@@ -10,10 +10,11 @@ from pathlib import Path
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from heli_bringup.cli import VERBS
+from heli_sil.cli import VERBS
 from heli_bringup.foxglove_layout import build_layout, layout_json, layout_paths
 from heli_bringup.graph import VIEWER, build_graph
-from heli_bringup.scenario import ScenarioError, load_scenario, shipped_scenario
+from heli_bringup.shipped import shipped_scenario
+from heli_sim.scenario import ScenarioError, load_scenario
 from heli_bringup.view_server import message_definition, stamp_ns
 from heli_common import topics
 from heli_common.bags import heli_typestore
@@ -118,4 +119,4 @@ def test_parameter_names_and_the_view_verb():
     for bad in ("controller.k3", "/controller", "/controller."):
         with pytest.raises(ValueError):
             split_name(bad)
-    assert VERBS["view"][0] == "heli_bringup.view"
+    assert VERBS["view"].module == "heli_bringup.view" and VERBS["param"].module == "heli_bringup.param_tools"

@@ -21,12 +21,12 @@ import numpy as np
 
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
+from heli_common.signals import AXES
 
 VALIDATION_SEED = 4242
 VALIDATION_CASES = ("case2_feedforward_truth", "case3_feedforward_truth")
 VALIDATION_SENSORS = "realistic"
 DEFAULT_GRID = (0.01, 0.02, 0.03, 0.07, 0.1, 0.15, 0.2, 0.5, 1.0, 10.0)
-AXES = ("theta", "psi")
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,8 @@ def replayed_rmse(
 
 
 def tune(duration_s: float, grid: tuple[float, ...], from_s: float) -> TuningResult:
-    from heli_bringup.scenario import load_scenario, shipped_scenario
+    from heli_bringup.shipped import shipped_scenario
+    from heli_sim.scenario import load_scenario
     from heli_sim.scenario_run import run_inprocess
 
     ratios = []

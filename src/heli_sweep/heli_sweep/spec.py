@@ -30,7 +30,7 @@ mistake one line naming the file and the field.
 An axis is a scenario field (dotted), the virtual ``friction_scale`` (the TRUE plant friction B_θ, B_ψ as a
 multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller keep B̄), or a choice axis whose
 labels stand for override mappings. Every point of the product × random samples × repeats is a resolved
-scenario (base ← set ← axes ← seed), validated by :func:`heli_bringup.scenario.parse_scenario` before
+scenario (base ← set ← axes ← seed), validated by :func:`heli_sim.scenario.parse_scenario` before
 anything runs, with a stable run id: the SHA-256 of its canonical JSON (name and description excluded). Runs
 that differ only in the control method (``controller.scheme``, ``estimator``, ``shadow_estimators``) share a
 ``pair_id``: the pairs of the paired comparison.
@@ -51,21 +51,22 @@ from typing import Any
 
 import numpy as np
 
-from heli_bringup.scenario import (
+from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
+from heli_sim.batched_metrics import MetricSettings
+from heli_sim.scenario import (
     NAME_PATTERN,
     Scenario,
     ScenarioError,
     load_yaml,
+    mapping_field,
     merge_overrides,
     parse_scenario,
+    read_text,
 )
-from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
-from heli_sim.batched_metrics import MetricSettings
 
 BACKENDS = ("batched", "inprocess", "graph")
 DEFAULT_BACKEND = "batched"
 FRICTION_SCALE = "friction_scale"
-VIRTUAL_AXES = (FRICTION_SCALE,)
 METHOD_FIELDS = ("controller", "estimator", "shadow_estimators")
 NUMERIC_SPECS = ("range", "linspace", "values")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
@@ -197,14 +198,7 @@ def _fail(where: str, message: str) -> SweepError:
 
 
 def _mapping(value: Any, where: str, name: str) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise _fail(where, f"field '{name}' must be a mapping, got {type(value).__name__}")
-    for key in value:
-        if not isinstance(key, str):
-            raise _fail(where, f"field '{name}': keys must be strings, got {key!r}")
-    return dict(value)
+    return mapping_field(value, where, name, _fail)
 
 
 def _number(value: Any, where: str, name: str) -> float:
@@ -462,6 +456,8 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise _fail(where, f"field 'base': cannot read scenario {path}: {exc.strerror or exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise _fail(where, f"field 'base': scenario {path} is not UTF-8 text (byte {exc.start})") from exc
         try:
             base = load_yaml(text, str(path))
         except ScenarioError as exc:
@@ -529,13 +525,30 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
     return spec
 
 
+def with_base_overrides(spec: SweepSpec, overrides: Mapping[str, Any], overrides_from: str = "--set") -> SweepSpec:
+    """The sweep with ``overrides`` (dotted keys, :func:`~heli_sim.scenario.merge_overrides`) merged into its base
+    scenario, under ``set`` and the axes; a field they break is named like a file's (``sweep x.yaml with
+    --set: field ...``). Where the base needs its axes to be complete, :func:`expand` checks every point."""
+    if not overrides:
+        return spec
+    new = copy.copy(spec)
+    new.base = merge_overrides(spec.base, overrides)
+    try:
+        parse_scenario(merge_overrides(new.base, new.set), where="resolved")
+    except ScenarioError as exc:
+        try:
+            parse_scenario(merge_overrides(spec.base, spec.set), where="resolved")
+        except ScenarioError:
+            return new
+        message = str(exc).removeprefix("scenario resolved: ")
+        raise SweepError(f"sweep {spec.where} with {overrides_from}: base scenario: {message}") from exc
+    return new
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (paths in it are relative to its directory)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"sweep {path}: cannot read: {exc.strerror or exc}") from exc
+    text = read_text(path, SweepError, "sweep")
     try:
         data = load_yaml(text, str(path))
     except ScenarioError as exc:
