@@ -10,16 +10,16 @@ from pathlib import Path
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from heli_sil.cli import VERBS
 from heli_bringup.foxglove_layout import build_layout, layout_json, layout_paths
 from heli_bringup.graph import VIEWER, build_graph
 from heli_bringup.shipped import shipped_scenario
-from heli_sim.scenario import ScenarioError, load_scenario
 from heli_bringup.view_server import message_definition, stamp_ns
 from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.view_config import ViewConfig
 from heli_controller.core.controller import GAIN_RANGE, controller_param_specs
+from heli_sil.cli import VERBS
+from heli_sim.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "bringup" / "foxglove" / "heli_sil_layout.json"

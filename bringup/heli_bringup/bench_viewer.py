@@ -70,8 +70,8 @@ def one_run(layout: str, view: bool, steps: int, tmp: Path, label: str) -> tuple
     """(µs per step of the lockstep loop, message frames the client received)."""
     from heli_bringup.graph import VIEWER_ENDPOINT_FILE
     from heli_bringup.shipped import shipped_scenario
-    from heli_sim.scenario import load_scenario
     from heli_bringup.supervisor import run_scenario
+    from heli_sim.scenario import load_scenario
 
     overrides: dict[str, Any] = {"duration_s": steps * 0.01, "layout": layout}
     if view:

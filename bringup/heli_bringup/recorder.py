@@ -145,7 +145,7 @@ class Recorder(FinishableNode):
 
         return on_message
 
-    def _make_event_callback(self, conn: BagConnection):  # noqa: ANN202 - an rclpy callback
+    def _make_event_callback(self, conn: BagConnection):
         def on_event(raw: bytes) -> None:
             if not self._closed:
                 self.writer.write(conn, time.time_ns(), raw)

@@ -77,7 +77,7 @@ def _never_called(_raw: bytes) -> None:  # the taps' subscriptions are read by t
     raise AssertionError("a viewer tap was spun by an executor")
 
 
-def _event_forwarder(channel: Any):  # noqa: ANN202 - an rclpy callback
+def _event_forwarder(channel: Any):
     def forward(raw: bytes) -> None:
         channel.log(raw, log_time=stamp_ns(raw))
 

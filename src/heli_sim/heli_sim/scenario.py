@@ -390,7 +390,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
             f"'controller.scheme') needs an estimator",
         )
     try:
-        view = view_config(_mapping(data.get("view"), where, "view"))
+        view = view_config(mapping_field(data.get("view"), where, "view"))
     except ParameterValidationError as exc:
         raise _fail(where, str(exc)) from exc
     config = RunConfig(
