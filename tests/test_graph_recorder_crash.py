@@ -125,12 +125,15 @@ def test_recorder_killed_mid_run_is_recovered(tmp_path, name, seed):
     assert recovery.messages > 0 and recovery.truncated_path is not None and recovery.truncated_path.exists()
     assert f"bag recovered: {recovery.messages} messages" in result.notes[0]
 
-    counts = assert_readable(bag)  # rosbags alone, every message decoded
-    assert counts == recovery.messages_by_topic
+    counts = assert_readable(bag)  # rosbags alone, every message decoded (per-step topics counted)
+    per_step = {k: v for k, v in recovery.messages_by_topic.items() if k != topics.PARAMETER_EVENTS}
+    assert counts == per_step
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["custom_data"] == {"heli_sil.scenario": s.source_text}
-    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == counts
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == dict(
+        recovery.messages_by_topic
+    )
 
     data = read_bag(bag)
     for topic in per_step_topics(s):
