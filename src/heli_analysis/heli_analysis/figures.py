@@ -33,6 +33,7 @@ from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 FIGSIZE_IN = (7.0, 4.5)
 FIGSIZE_TALL_IN = (7.0, 6.5)
 DPI = 150
+RUN_LINESTYLES = ("-", "--", "-.", ":")
 FIG7_ZOOM_S = 3.0  # the zoomed Fig. 7 shows the first seconds, where the paper's 0.5 s convergence lies
 
 Signal = Callable[[RunRecord, str], np.ndarray]  # (run, axis) → values on run.t_s
@@ -95,8 +96,14 @@ def plot_per_axis(
             ref = results[0].run
             assert ref.tracking is not None
             ax.plot(ref.t_s, ref.tracking[f"{axis}_ref_rad"], "k--", lw=1.2, label=f"{sym}*")
-        for r in results:
-            ax.plot(r.run.t_s, signal(r.run, axis), lw=1.0, label=label.format(sym=sym, group=run_group(r.run)))
+        for i, r in enumerate(results):  # a line style per run: runs that agree stay visible under each other
+            ax.plot(
+                r.run.t_s,
+                signal(r.run, axis),
+                lw=1.0,
+                linestyle=RUN_LINESTYLES[i % len(RUN_LINESTYLES)],
+                label=label.format(sym=sym, group=run_group(r.run)),
+            )
         ax.set_ylabel(ylabel.format(sym=sym))
         ax.legend(loc="best", fontsize=7)
     axes[0].set_title(f"{_case_title(case)}: {title}")
