@@ -175,6 +175,14 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     return nodes, recorded
 
 
+def viewer_note(s: Scenario) -> str:
+    """Where the viewer listens, for the bringup's first line (the viewer's own log has it too)."""
+    if not s.view.enabled:
+        return ""
+    where = f"ws://{s.view.host}:{s.view.port}" if s.view.port else f"a free port (logs/{VIEWER_ENDPOINT_FILE})"
+    return f", viewer on {where} (Foxglove WebSocket)"
+
+
 def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, str], endpoint: Path) -> NodeProcess:
     """The live viewer (:mod:`heli_bringup.viewer`): every recorded topic, the parameters of every node; it
     subscribes once the gated nodes are ready, so it is not gated itself and nothing waits for it. Lockstep
@@ -210,7 +218,7 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
     )
     return RunPlan(
         s.name,
-        headline + f", layout={s.layout}",
+        headline + f", layout={s.layout}" + viewer_note(s),
         nodes,
         recorded,
         s.n_steps,

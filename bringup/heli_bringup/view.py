@@ -173,15 +173,19 @@ def main(argv: list[str] | None = None) -> int:
 
     channels = {topic: cdr_channel(topic, msgtype, text) for topic, (msgtype, text) in definitions.items()}
     player = Player(messages, channels, args.speed)
-    server = start_view_server(
-        "heli-sil view",
-        args.host,
-        args.port,
-        1024,
-        listener=_listener(player),
-        capabilities=[Capability.Time],
-        playback_time_range=(messages[0].t_ns, messages[-1].t_ns),
-    )
+    try:
+        server = start_view_server(
+            "heli-sil view",
+            args.host,
+            args.port,
+            1024,
+            listener=_listener(player),
+            capabilities=[Capability.Time],
+            playback_time_range=(messages[0].t_ns, messages[-1].t_ns),
+        )
+    except RuntimeError as exc:  # foxglove's FoxgloveError, e.g. the port is taken
+        print(f"error: cannot listen on {args.host}:{args.port}: {exc} (--port 0 picks a free one)", file=sys.stderr)
+        return EXIT_BAD_BAG
     player.server = server
     if args.endpoint_file is not None:
         write_endpoint(args.endpoint_file, args.host, server.port)

@@ -47,6 +47,7 @@ from heli_common.ros import (
     FinishableNode,
     ParameterValidationError,
     ParamSpec,
+    RunFault,
     declare_parameters,
     exit_process,
     run_node,
@@ -215,14 +216,19 @@ class Viewer(FinishableNode):
         self._taps: list[tuple[Any, Any, bool]] = []
         self._taps_node: Any = None
         self.bridge = ParameterBridge(self, self.p["parameter_nodes"], self.p["parameter_writes"])
-        self.server = start_view_server(
-            "heli-sil",
-            self.p["host"],
-            self.p["port"],
-            self.p["backlog"],
-            listener=_listener(self.bridge),
-            capabilities=[Capability.Time, Capability.Parameters],
-        )
+        try:
+            self.server = start_view_server(
+                "heli-sil",
+                self.p["host"],
+                self.p["port"],
+                self.p["backlog"],
+                listener=_listener(self.bridge),
+                capabilities=[Capability.Time, Capability.Parameters],
+            )
+        except RuntimeError as exc:  # foxglove's FoxgloveError, e.g. the port is taken by another run
+            raise RunFault(
+                f"viewer: cannot listen on {self.p['host']}:{self.p['port']}: {exc} (--view-port 0 picks a free one)"
+            ) from exc
         self.bridge.server = self.server
         if self.p["endpoint_file"]:
             write_endpoint(
