@@ -7,7 +7,10 @@ validated like the file's fields (a mistake: one line, exit 3). ``--print-scenar
 scenario and exits.
 
 Exit code 0 when the run completed and the bag holds exactly N messages per per-step topic; non-zero
-otherwise, with the cause printed.
+otherwise, with the cause printed: 1 a run failure, 3 a bad scenario or run directory, 130 Ctrl-C, and
+4 (``EXIT_DISK_FULL``) a full disk — before the start (the free space of ``--out``'s filesystem is below the
+estimated size of the bag; ``--no-space-check`` skips the check) or during the run (the bag holds what
+reached the disk and is readable as it stands). Each failure is one line on stderr.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ from typing import Any
 
 import yaml
 
-from heli_bringup.supervisor import EXIT_SETUP_FAILED, default_run_dir, run_scenario
+from heli_bringup.graph import scenario_plan
+from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
 from heli_common.command_line import add_set_option, prog
 from heli_common.command_line import parse_args as parse_command_line
 from heli_common.execution import LAYOUTS, MODES
@@ -58,6 +62,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
+    ap.add_argument(
+        "--no-space-check",
+        action="store_true",
+        help="start even if the free space of the run directory's filesystem is below the bag's estimated size",
+    )
     add_set_option(ap)
     ap.add_argument(
         "--print-scenario",
@@ -106,8 +115,16 @@ def main(argv: list[str] | None = None) -> int:
     if run_dir.exists():
         print(f"error: run directory {run_dir} exists already", file=sys.stderr)
         return EXIT_SETUP_FAILED
+    if not args.no_space_check:
+        problem = space_problem(scenario_plan(scenario, run_dir / "bag"), run_dir)
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return EXIT_DISK_FULL
     result = run_scenario(scenario, run_dir, domain_id=args.domain_id)
-    print(result.summary(), flush=True)
+    if result.exit_code == EXIT_DISK_FULL:
+        print(f"error: {result.failure}", file=sys.stderr, flush=True)
+    else:
+        print(result.summary(), flush=True)
     return result.exit_code
 
 
