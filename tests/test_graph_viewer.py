@@ -171,8 +171,10 @@ def _replay_commands(bag: dict, ts_s: float, switches: list[tuple[int, str, floa
         while pending and pending[0][0] == step:
             _, name, value = pending.pop(0)
             axis, gain = name.split(".")
-            gpi = controller.theta_gpi if axis == "theta_gains" else controller.psi_gpi
-            gpi.gains = GpiGains(**(dataclasses.asdict(gpi.gains) | {gain: value}))
+            gains = getattr(controller.config, axis)
+            controller.config = dataclasses.replace(
+                controller.config, **{axis: GpiGains(**(dataclasses.asdict(gains) | {gain: value}))}
+            )
         m = Measurement(**{f: m_cols[f][i].item() for f in m_fields}, t_s=step * ts_s)
         e = Estimate(**{f: e_cols[f][i].item() for f in e_fields}, t_s=step * ts_s)
         command, _ = controller.step(m, e)

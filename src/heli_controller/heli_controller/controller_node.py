@@ -146,9 +146,7 @@ class ControllerNode(FinishableNode):
             return
         self.p.update({p.name: p.value for p in params if p.name in LIVE_PARAMS})
         self.config = config
-        self.core.config = config
-        self.core.theta_gpi.gains = config.theta_gains
-        self.core.psi_gpi.gains = config.psi_gains
+        self.core.config = config  # the core reads its config's gains at every step
         changed = ", ".join(f"{p.name} = {p.value}" for p in params if p.name in LIVE_PARAMS)
         self.get_logger().info(f"live change: {changed}, from step {self._last_step + 1}")
 
