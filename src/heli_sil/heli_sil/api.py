@@ -133,12 +133,14 @@ def run(
     layout: str | None = None,
     realtime: bool | None = None,
     domain_id: int | None = None,
+    view: bool | int | None = None,
     overrides: Mapping[str, Any] | None = None,
     echo: bool = False,
 ) -> Run:
     """Run a scenario (or a file, or a shipped name) through the ROS graph into ``out`` (default
     ``runs/<name>-<time>``; it must not exist): ``layout`` ``"separate"`` or ``"composed"``, ``realtime`` the
     plant's wall-clock pacing instead of lockstep, ``domain_id`` a ROS domain instead of a free one,
+    ``view`` the live Foxglove viewer (``True``: on its default port; an int: on that port, 0 a free one),
     ``overrides`` any other field; ``echo`` prints the bringup's log lines. Returns when every process has
     stopped; a failed run is a :class:`Run` whose ``exit_code`` is not 0 (``graph.failure`` says why)."""
     extra: dict[str, Any] = dict(overrides or {})
@@ -146,6 +148,10 @@ def run(
         extra["layout"] = layout
     if realtime is not None:
         extra["mode"] = "realtime" if realtime else "lockstep"
+    if view is not None and view is not False:
+        extra["view.enabled"] = True
+        if not isinstance(view, bool):
+            extra["view.port"] = int(view)
     resolved = _resolve(scenario, extra)
     run_dir = Path(out) if out is not None else default_run_dir(DEFAULT_RUNS_DIR, resolved)
     if run_dir.exists():
