@@ -21,6 +21,18 @@ NOBODY = 65534
 def lease_as_other_user(lock_dir: Path, preferred: int | None = None) -> tuple[int, str]:
     """Take a lease in a forked child switched to another user (nobody): (0, "domain|directory|note") or
     (1, the error). Skips where this process cannot switch users."""
+    return as_other_user(lock_dir, lambda: _lease_text(preferred))
+
+
+def _lease_text(preferred: int | None) -> str:
+    lease = DomainLease(preferred)
+    text = f"{lease.domain_id}|{lease.directory}|{lease.note}"
+    lease.release()
+    return text
+
+
+def as_other_user(lock_dir: Path, work) -> tuple[int, str]:
+    """``work()`` in a forked child switched to nobody: (0, what it returned) or (1, the error)."""
     if os.getuid() != 0:
         pytest.skip("switching to another user needs root (CI runs as root)")
     read_fd, write_fd = os.pipe()
@@ -35,9 +47,7 @@ def lease_as_other_user(lock_dir: Path, preferred: int | None = None) -> tuple[i
             os.environ[LOCK_DIR_ENV] = str(lock_dir)
             os.environ.pop("XDG_RUNTIME_DIR", None)
             try:
-                lease = DomainLease(preferred)
-                text = f"{lease.domain_id}|{lease.directory}|{lease.note}"
-                lease.release()
+                text = work()
                 code = 0
             except Exception as exc:
                 text = f"{type(exc).__name__}: {exc}"
@@ -111,3 +121,16 @@ def test_a_lock_directory_the_user_cannot_write_falls_back_to_a_per_user_one(mac
         finally:
             lease.release()
             shared.chmod(0o755)
+
+
+def test_a_second_users_sweep_worker_gets_another_slot(machine_tmp, monkeypatch):
+    """Sweep workers' domain slots live in the same machine-wide directory: another user's worker neither
+    fails (PermissionError) nor takes a slot this user's worker holds."""
+    from heli_sweep.tasks import DomainSlot
+
+    shared = machine_tmp / "domains"
+    monkeypatch.setenv(LOCK_DIR_ENV, str(shared))
+    mine = DomainSlot()
+    code, text = as_other_user(shared, lambda: str(DomainSlot().slot))
+    assert code == 0, text
+    assert int(text) != mine.slot

@@ -68,9 +68,11 @@ def lock_directory() -> tuple[Path, str]:
     )
 
 
-def open_lock_file(directory: Path, domain: int) -> int:
-    """A read-only descriptor of ``<directory>/<domain>.lock`` (created readable by all if missing)."""
-    path = directory / f"{domain}.lock"
+def open_lock_file(directory: Path, name: int | str) -> int:
+    """A read-only descriptor of ``<directory>/<name>.lock`` (created readable by all if missing; -1 where
+    another user's file cannot be read). ``name`` is a domain id, or another machine-wide lock's name (the
+    sweep workers' slots, ``heli_sweep.tasks.DomainSlot``)."""
+    path = directory / f"{name}.lock"
     try:
         fd = os.open(path, os.O_RDONLY | os.O_CREAT, LOCK_FILE_MODE)
     except PermissionError:  # exists, made by another user without read permission (another program)

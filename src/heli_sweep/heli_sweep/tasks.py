@@ -7,7 +7,8 @@ group of their own, so a run that exceeds its time-out is stopped as a whole (SI
 bag, then SIGKILL; the bringup's nodes die with it). Their environment is explicit: the worker's own
 environment with ROS discovery confined to the host, the ROS variables the sweep passes
 (:func:`graph_environment`) and one BLAS thread. The ``ROS_DOMAIN_ID`` is allocated per worker: a worker
-holds one of :data:`DOMAIN_SLOTS` slots of the host (an ``flock`` under ``/tmp/heli-sil-sweep-slots`` held for
+holds one of :data:`DOMAIN_SLOTS` slots of the host (an ``flock`` on ``sweep-slot-<i>.lock`` in the machine-wide
+lock directory of the domain leases, ``heli_bringup.domains``, shared by every user, held for
 the worker's life, released by the kernel when it dies) and uses only the ids of its slot, each checked free
 against the bringup's own leases (``/tmp/heli-sil-domains``) — so workers on one host never collide, with
 each other or with runs outside the sweep.
@@ -30,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-DOMAIN_SLOT_DIR = Path("/tmp/heli-sil-sweep-slots")
 DOMAIN_SLOTS = 10
 DOMAINS_PER_SLOT = 10  # slot i: ROS_DOMAIN_ID 1 + 10 i … 10 + 10 i
 STOP_GRACE_S = 20.0
@@ -208,15 +208,19 @@ class DomainSlot:
     _local = threading.local()
 
     def __init__(self) -> None:
-        DOMAIN_SLOT_DIR.mkdir(parents=True, exist_ok=True)
+        from heli_bringup.domains import lock_directory, open_lock_file
+
+        directory, _ = lock_directory()
         for slot in range(DOMAIN_SLOTS):
-            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # held for the thread's life
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                fh.close()
+            fd = open_lock_file(directory, f"sweep-slot-{slot}")  # held for the thread's life
+            if fd < 0:
                 continue
-            self.slot, self._fh = slot, fh
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self.slot, self._fd = slot, fd
             return
         raise RuntimeError(f"all {DOMAIN_SLOTS} ROS domain slots of this host are taken by other sweep workers")
 
