@@ -36,10 +36,12 @@ demo: setup
 readme-results: setup
 	@$(ENV) python -m heli_analysis.readme_results $(or $(DEMO),$(lastword $(sort $(wildcard runs/demo-*))),runs/demo-none)
 
-# estimators x sensor/actuator conditions through the ROS graph -> runs/compare-<time>/report/compare.md;
-# COMPARE_ARGS passes options, e.g. COMPARE_ARGS="--out runs/compare-<time>" resumes that comparison
+# estimators x sensor/actuator conditions through the ROS graph: the sweep sweeps/compare.yaml (graph backend)
+# -> $(COMPARE_OUT)/report/compare.md; running it again resumes (finished runs are kept); COMPARE_ARGS passes
+# sweep options, e.g. COMPARE_ARGS="--retry-failed" or COMPARE_OUT=runs/compare-2 for a fresh directory
+COMPARE_OUT ?= runs/compare
 compare: setup
-	@$(ENV) python bringup/compare.py $(COMPARE_ARGS)
+	@$(ENV) python -m heli_sweep run sweeps/compare.yaml --out $(COMPARE_OUT) $(COMPARE_ARGS)
 
 # the shipped robustness study (sweeps/paper_robustness.yaml, 2800 runs, batched engine) -> runs/study-*/report
 study: setup
@@ -51,7 +53,7 @@ study-controllers: setup
 
 # speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
-	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
+	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
 		&& python -m heli_bringup.bench_stops --trials 4 \
 		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5

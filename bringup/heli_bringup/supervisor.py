@@ -459,7 +459,7 @@ class Runner:
                 (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
             except OSError as exc:  # a full disk: the scenario is in metadata.yaml's custom_data too
                 notes.append(f"bag/scenario.yaml not written: {exc.strerror}")
-        counts = bag_message_counts(self.bag_path)
+        counts = {t: c for t, c in bag_message_counts(self.bag_path).items() if t in expected}  # events uncounted
         if exit_code == EXIT_DISK_FULL:
             failure = self._disk_full_line(counts.get(self.plan.step_topic, 0))
         if exit_code == 0 and counts != expected:

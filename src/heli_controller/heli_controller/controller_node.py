@@ -12,12 +12,21 @@ either, so the run stops).
 Parameters: ``scheme`` (the controller's catalogue name), ``ts_s``, ``pwm_limits.*``, ``reference.*`` (the run's
 reference, :mod:`heli_controller.core.references`) and each option of the chosen controller under its own
 name (``theta_gains.k3`` of the GPI schemes, ``omega_theta_rad_s`` of ``pid``, ...), each with a descriptor.
+
+Live tuning: the GPI gains (``theta_gains.k3`` ... ``psi_gains.k0``) of the paper's schemes can be changed while
+the node runs (``ros2 param set /controller theta_gains.k3 10.0``, or through the live viewer's parameter panel).
+A change is checked (the descriptor's range; every root of (33) in the left half-plane) and refused with the
+reason, or applied from the next step (the integrator states carry on). Every other parameter is ``read_only``.
+rclpy publishes each accepted change on ``/parameter_events``, which the recorder keeps in the bag.
 """
 
 from __future__ import annotations
 
 from dataclasses import fields
 from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 
 from heli_common import topics
 from heli_common.params import HeliParams, PwmLimits
@@ -41,7 +50,8 @@ from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 from heli_common.signals import Command, Tracking
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry, known_controllers
 from heli_controller.core.contract import ControllerEntry, ControllerFault, ControllerSetup, control_step
-from heli_controller.core.controller import EstimateFault
+from heli_controller.core.controller import ControllerConfig, EstimateFault
+from heli_controller.core.gpi_schemes import GpiScheme
 from heli_controller.core.references import ReferenceSpec, reference_param_specs
 
 PWM_LIMIT_PARAMS = [
@@ -133,7 +143,54 @@ class ControllerNode(FinishableNode):
             },
             sources,
         )
+        self._last_step = -1
+        self.add_on_set_parameters_callback(self._check_live_change)
+        self.add_post_set_parameters_callback(self._apply_live_change)
         self.get_logger().info(f"controller {scheme!r} ({self.entry.description}), reference {self.reference.kind!r}")
+
+    def _live_names(self) -> frozenset[str]:
+        return frozenset(s.name for s in self.entry.options if getattr(s, "live", False))
+
+    def _live_config(self, params: list[Any]) -> ControllerConfig | None:
+        """The GPI configuration with the live parameters among ``params`` changed (None: none of them, or a
+        controller without live parameters)."""
+        live = self._live_names()
+        changes = {p.name: p.value for p in params if p.name in live}
+        if not changes or not isinstance(self.core, GpiScheme):
+            return None
+        try:
+            return ControllerConfig.from_mapping(self.core.config.to_parameters() | changes, where="parameter")
+        except ValueError as exc:
+            raise ParameterValidationError(str(exc)) from exc
+
+    def _check_live_change(self, params: list[Any]) -> SetParametersResult:
+        """Refuse a change whose gains would make (33) unstable (rclpy has checked type, range, read_only)."""
+        try:
+            config = self._live_config(params)
+        except ParameterValidationError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if config is not None:
+            for axis, gains in (("theta_gains", config.theta_gains), ("psi_gains", config.psi_gains)):
+                roots = np.roots(gains.characteristic_polynomial())
+                if not np.all(roots.real < 0.0):
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f"{axis}: s^4 + k3 s^3 + k2 s^2 + k1 s + k0 of eq. (33) has roots "
+                        f"{np.round(roots, 3).tolist()} not in the left half-plane",
+                    )
+        return SetParametersResult(successful=True)
+
+    def _apply_live_change(self, params: list[Any]) -> None:
+        """An accepted change: the GPI law reads the new gains from the next step on."""
+        config = self._live_config(params)
+        if config is None or not isinstance(self.core, GpiScheme):
+            return
+        live = self._live_names()
+        self.p.update({p.name: p.value for p in params if p.name in live})
+        self.core.config = config
+        self.core.core.config = config  # the core reads its config's gains at every step
+        changed = ", ".join(f"{p.name} = {p.value}" for p in params if p.name in live)
+        self.get_logger().info(f"live change: {changed}, from step {self._last_step + 1}")
 
     def _on_measurement(self, msg: Any) -> None:
         self._measurements[msg.step] = msg
@@ -156,6 +213,7 @@ class ControllerNode(FinishableNode):
             return
         kill_self_at(step, self.faults.kill_at_step)
         m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
+        self._last_step = step
         est_msg = self._estimates.pop(step, None)
         est = None if est_msg is None else estimate_from_msg(est_msg, self.p["ts_s"])
         try:

@@ -24,6 +24,7 @@ from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
+from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry
 from heli_controller.core.controller import ControllerConfig
 from heli_controller.core.references import reference_from_mapping
@@ -84,6 +85,7 @@ TOP_LEVEL_KEYS = {
     "estimator",
     "shadow_estimators",
     "timeouts",
+    "view",
 }
 
 
@@ -108,6 +110,7 @@ class Scenario:
     timeouts: dict[str, float]
     source_text: str = ""
     layout: str = LAYOUT_SEPARATE
+    view: ViewConfig = ViewConfig()
 
     @property
     def ts_s(self) -> float:
@@ -286,6 +289,12 @@ def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> Cont
     else:
         try:
             legacy = ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
+            values = legacy.to_parameters()
+            for spec in controller_param_specs():  # the node's descriptor ranges (e.g. the gains')
+                try:
+                    validate_value(spec, values[spec.name], where="field")
+                except ParameterValidationError as exc:
+                    raise ValueError(str(exc).replace("field '", "field 'controller.", 1)) from exc
         except ValueError as exc:
             raise _fail(where, str(exc)) from exc
         choice = ControllerChoice.from_gpi_config(legacy)
@@ -447,6 +456,10 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
             where,
             f"field 'estimator' is required: controller {controller.name!r} (field 'controller') reads an estimate",
         )
+    try:
+        view = view_config(mapping_field(data.get("view"), where, "view"))
+    except ParameterValidationError as exc:
+        raise _fail(where, str(exc)) from exc
     config = RunConfig(
         ts_s=top["ts_s"],
         n_steps=n_steps,
@@ -471,6 +484,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         timeouts,
         source_text,
         top["layout"],
+        view,
     )
 
 
