@@ -26,7 +26,7 @@ from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config,
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
 from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry
-from heli_controller.core.controller import ControllerConfig
+from heli_controller.core.controller import ControllerConfig, controller_param_specs
 from heli_controller.core.references import reference_from_mapping
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
