@@ -61,6 +61,15 @@ def gravity_torque(c: np.ndarray, cos_theta: float) -> float:
 
 
 @njit(cache=True)
+def gravity_torque_batch(c: np.ndarray, cos_theta: np.ndarray) -> np.ndarray:
+    """:func:`gravity_torque` for every run (``cos_theta`` of shape (N,))."""
+    out = np.empty(cos_theta.shape[0])
+    for i in range(cos_theta.shape[0]):
+        out[i] = gravity_torque(c, cos_theta[i])
+    return out
+
+
+@njit(cache=True)
 def centripetal_torque(c: np.ndarray, sin_cos_theta: float, psi_dot: float) -> float:
     """m L² sθ cθ ψ̇² (row θ, subtracted)."""
     return c[ML2] * sin_cos_theta * psi_dot * psi_dot

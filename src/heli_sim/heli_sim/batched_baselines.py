@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from heli_common import model
 from heli_common.params import HeliParams, PwmLimits
 from heli_controller.core.lqr import gain_schedule, lqr_law
 from heli_controller.core.pid import pid_axis_gains, pid_law
@@ -45,7 +46,7 @@ class BatchedBaseline:
             self.g_theta, self.g_psi = pid_axis_gains(params, options["omega_theta_rad_s"], options["omega_psi_rad_s"])
         else:
             self.schedule = gain_schedule(params, ts_s, dict(options))
-        self._mgl = params.m_h_kg * params.g_m_s2 * params.l_cm_m  # gravity_torque_nm = m g L · cos θ, in that order
+        self._constants = params.constants  # eq. (6)'s constants: the gravity torque of heli_common.model
         self.i_theta = np.zeros(n)
         self.i_psi = np.zeros(n)
         self._zero = np.zeros(n)
@@ -73,7 +74,7 @@ class BatchedBaseline:
                 self.params,
                 self.limits,
                 self.ts_s,
-                self._mgl * np.cos(theta),
+                model.gravity_torque_batch(self._constants, np.cos(theta)),
                 e_th,
                 e_ps,
                 vel_th - th_vel,
