@@ -17,6 +17,11 @@ from heli_bringup.scenario import Scenario
 from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE, MODE_REALTIME
 from heli_common.sensing import SensorConfig, flatten
+from heli_estimator.core.checkpoint_selection import (
+    CheckpointChoice,
+    CheckpointSelectionError,
+    choice_for_estimator,
+)
 from heli_estimator.core.registry import estimator_entry, needs_truth
 from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 
@@ -67,6 +72,7 @@ class RunPlan:
     driver: str = "plant"
     step_topic: str = topics.MEASUREMENT  # one message per step reached
     layout: str = LAYOUT_SEPARATE
+    notes: list[str] = field(default_factory=list)  # printed in the run summary (e.g. the checkpoint choices)
 
 
 def estimator_node_name(estimator: str, shadow: bool) -> str:
@@ -88,7 +94,9 @@ def estimator_process(
     return NodeProcess(estimator_node_name(choice.name, shadow), "heli_estimator.estimator_node", params)
 
 
-def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str) -> NodeProcess:
+def recorder_process(
+    bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str, checkpoints_yaml: str = ""
+) -> NodeProcess:
     return NodeProcess(
         RECORDER,
         "heli_bringup.recorder",
@@ -98,9 +106,35 @@ def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, sou
             "types": list(recorded.values()),
             "expected_messages": n_steps,
             "scenario_yaml": source_text,
+            "checkpoints_yaml": checkpoints_yaml,
         },
         gated=False,
     )
+
+
+def checkpoint_choices(s: Scenario) -> dict[str, CheckpointChoice]:
+    """{estimator node name: which checkpoints it loads and why} for the learned estimators of a run
+    (heli_estimator.core.checkpoint_selection). One whose selection fails is left out: its node fails at
+    start-up naming the cause."""
+    config = s.config
+    out: dict[str, CheckpointChoice] = {}
+    for choice, shadow in config.estimators():
+        if choice.external:
+            continue
+        try:
+            found = choice_for_estimator(choice.name, s.ts_s, config.plant.config.sensors, choice.options)
+        except CheckpointSelectionError:
+            continue
+        if found is not None:
+            out[estimator_node_name(choice.name, shadow)] = found
+    return out
+
+
+def checkpoints_yaml(choices: dict[str, CheckpointChoice]) -> str:
+    """The recorder's ``checkpoints_yaml`` (the bag's ``custom_data``): {node: choice record}; '' for none."""
+    import yaml
+
+    return yaml.safe_dump({node: c.record() for node, c in choices.items()}, sort_keys=True) if choices else ""
 
 
 def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[str, str]]:
@@ -164,7 +198,9 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 },
             )
         )
-    nodes.insert(0, recorder_process(bag_path, recorded, s.n_steps, s.source_text))
+    nodes.insert(
+        0, recorder_process(bag_path, recorded, s.n_steps, s.source_text, checkpoints_yaml(checkpoint_choices(s)))
+    )
     return nodes, recorded
 
 
@@ -185,4 +221,5 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         s.timeouts,
         s.source_text,
         layout=s.layout,
+        notes=[c.describe() for c in checkpoint_choices(s).values()],
     )

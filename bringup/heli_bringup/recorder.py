@@ -39,6 +39,7 @@ DRAIN_QUIET_S = 0.25
 DRAIN_MAX_S = 20.0
 DRAIN_SLICE_S = 0.05
 CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
+CUSTOM_DATA_CHECKPOINTS_KEY = "heli_sil.checkpoints"  # the learned estimators' checkpoints and why (YAML)
 
 RECORDER_PARAMS = [
     ParamSpec("bag_path", "", "rosbag2 directory to create (must not exist)"),
@@ -48,6 +49,9 @@ RECORDER_PARAMS = [
         "expected_messages", 0, "finish once every topic has this many messages (0: until stopped)", 0, 100_000_000
     ),
     ParamSpec("scenario_yaml", "", "scenario text stored in metadata.yaml custom_data"),
+    ParamSpec(
+        "checkpoints_yaml", "", "the learned estimators' checkpoint choices (YAML) stored in metadata.yaml custom_data"
+    ),
     ParamSpec(
         "chunk_size_bytes",
         DEFAULT_CHUNK_SIZE,
@@ -90,6 +94,8 @@ class Recorder(FinishableNode):
         self.writer.open()
         if self.p["scenario_yaml"]:
             self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+        if self.p["checkpoints_yaml"]:
+            self.writer.set_custom_data(CUSTOM_DATA_CHECKPOINTS_KEY, self.p["checkpoints_yaml"])
         self._closed = False
         self.counts: dict[str, int] = {}
         self._subs = []

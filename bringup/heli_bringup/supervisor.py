@@ -388,7 +388,7 @@ class Runner:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
-        notes = self._recover_bag_if_recorder_died()
+        notes = list(self.plan.notes) + self._recover_bag_if_recorder_died()
         if (self.bag_path / "metadata.yaml").exists():
             (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
         counts = bag_message_counts(self.bag_path)

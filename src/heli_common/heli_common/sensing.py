@@ -36,6 +36,9 @@ TWO_PI = 2.0 * math.pi
 SENSOR_PRESET_EXACT = "exact"
 ACTUATOR_PRESET_IDEAL = "ideal"
 PRESET_CUSTOM = "custom"
+# The training family whose data draw a sensor model per segment (heli_sim.sensor_distribution): not a
+# sensor model a run can have, the name of checkpoints meant for any sensor model without its own.
+SENSOR_FAMILY_RANDOMISED = "randomised"
 QUANSER_PITCH_COUNTS = 4096
 QUANSER_YAW_COUNTS = 8192
 
@@ -126,6 +129,8 @@ SENSOR_PRESETS: dict[str, SensorConfig] = {
         preset="noisy",
     ),
 }
+# The sensor sets training data and checkpoints can be made for: every preset, and the randomised family.
+TRAINING_SENSOR_SETS = (*SENSOR_PRESETS, SENSOR_FAMILY_RANDOMISED)
 ACTUATOR_PRESETS: dict[str, ActuatorConfig] = {
     ACTUATOR_PRESET_IDEAL: ActuatorConfig(),
     "realistic": ActuatorConfig(0.020, 0.020, 1000.0, 1000.0, preset="realistic"),

@@ -96,6 +96,9 @@ class EstimatorNode(FinishableNode):
             self.sub_truth = self.create_subscription(TruthMsg, topics.PLANT_TRUTH, self._on_truth, STEP_DATA_QOS)
         self.gate = ReadinessGate(self, {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])})
         self.get_logger().info(f"estimator {self.core.name!r} publishing on {self.p['output_topic']}")
+        choice = getattr(self.core, "checkpoint_choice", None)  # a learned estimator: which checkpoints, why
+        if choice is not None:
+            self.get_logger().info(choice.describe())
 
     def _on_measurement(self, msg: Any) -> None:
         if self.sub_truth is None:

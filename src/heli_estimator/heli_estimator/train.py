@@ -59,9 +59,9 @@ import torch
 
 from heli_common.paper_tables import PAPER_TABLE2
 from heli_common.params import HeliParams
-from heli_common.sensing import SENSOR_PRESET_EXACT, SENSOR_PRESETS
+from heli_common.sensing import SENSOR_FAMILY_RANDOMISED, SENSOR_PRESET_EXACT, TRAINING_SENSOR_SETS
 from heli_common.timing import DEFAULT_TS_S, same_ts
-from heli_estimator.core.dataset import TEST, TRAIN, NarxDataset
+from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, TEST, TRAIN, NarxDataset, load_openloop
 from heli_estimator.core.model import KINDS
 from heli_estimator.core.narx import AXES, axis_dataset, default_order
 from heli_estimator.core.paths import default_model_dir
@@ -154,8 +154,9 @@ def _parser() -> argparse.ArgumentParser:
         "--sensors",
         nargs="+",
         default=[SENSOR_PRESET_EXACT],
-        choices=sorted(SENSOR_PRESETS),
-        help="sensor preset(s) of the training / test data (one checkpoint set each; default exact)",
+        choices=sorted(TRAINING_SENSOR_SETS),
+        help="sensor preset(s) of the training / test data (one checkpoint set each; default exact); "
+        "'randomised': data whose sensor model is drawn per segment (heli_sim.sensor_distribution)",
     )
     ap.add_argument(
         "--ts",
@@ -252,12 +253,14 @@ def train_set(
     datasets = datasets_record(train_sets, test_sets, val_sets)
     params = train_sets[0].meta.get("params", HeliParams().as_dict())
     sensors = training_sensors(train_sets, sensor_preset)
+    preset_tests = _preset_test_sets(args, sensor_preset, ts_s)
     results = []
     for axis in axes:
         order = default_order(axis, ts_s, sensor_preset)
         fit_xy = axis_dataset(fit_sets, axis, order)
         val_xy = axis_dataset(val_sets, axis, order)
         test_xy = axis_dataset(test_sets, axis, order)
+        preset_xy = {p: axis_dataset([d], axis, order) for p, d in preset_tests.items()}
         max_steps = args.max_steps or (
             math.ceil(args.epochs * fit_xy[0].shape[0] / args.batch_size) if args.epochs else DEFAULT_MAX_STEPS
         )
@@ -277,6 +280,11 @@ def train_set(
             tuned = tune_model(kind, axis, fit_xy, val_xy, cfg, args.lrs, order=order, progress=not args.no_progress)
             res = tuned.best
             metrics = {**res.metrics, **evaluate_test(res.net, axis, test_xy), "tuning": tuned.grid}
+            if preset_xy:  # the randomised family on every preset's DTE too (Table 2's extra columns)
+                metrics["test_mse_by_dte_nm2"] = {
+                    sensor_preset: metrics["test_mse_nm2"],
+                    **{p: evaluate_test(res.net, axis, xy)["test_mse_nm2"] for p, xy in preset_xy.items()},
+                }
             path = write_checkpoint(
                 out_dir,
                 kind,
@@ -310,6 +318,20 @@ def train_set(
                 }
             )
     return results, test_sets
+
+
+def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float) -> dict[str, NarxDataset]:
+    """For the randomised family trained on the open-loop sets: the DTE of every committed preset at ``ts_s``
+    found in ``--data-dir`` (each is a test set only: the randomised DTR never holds them); else {}."""
+    if sensor_preset != SENSOR_FAMILY_RANDOMISED or args.test_source != [OPENLOOP]:
+        return {}
+    found = {}
+    for preset in OPENLOOP_SENSOR_PRESETS:
+        try:
+            found[preset] = load_openloop(TEST, data_dir=args.data_dir, ts_s=ts_s, sensor_preset=preset)
+        except FileNotFoundError:
+            continue
+    return found
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:

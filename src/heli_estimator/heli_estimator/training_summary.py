@@ -80,6 +80,7 @@ def _collect(out_dir: Path) -> dict[tuple[str, float], dict[str, dict[str, Any]]
             "narx": {"r1": ck.order.r1, "r2": ck.order.r2},
             "train_time_s": m.get("tune_time_s", m.get("train_time_s")),
             "test_velocity_rmse_rad_s": m.get("test_velocity_rmse_rad_s"),
+            "test_mse_by_dte_nm2": m.get("test_mse_by_dte_nm2"),
             "datasets": ck.meta.get("datasets"),
         }
     return sets
@@ -105,6 +106,31 @@ def _table_md(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
             f"{_fmt(ps.get('test_mse_nm2'))} | {PAPER_TABLE2[kind]['psi']:.3g} |"
         )
     return lines
+
+
+def _by_dte_md(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The randomised family's extra Table 2 columns: the test MSE on its own DTE and on each preset's DTE
+    (the models' ``test_mse_by_dte_nm2``); [] for a set without them."""
+    dtes: list[str] = []
+    for r in rows.values():
+        for e in r.values():
+            for name in e.get("test_mse_by_dte_nm2") or {}:
+                if name not in dtes:
+                    dtes.append(name)
+    if not dtes:
+        return []
+    cols = [f"MSE {sym} on {d} DTE" for sym in ("θ", "ψ") for d in dtes]
+    lines = [
+        "Test MSE on every data set's DTE (the presets' DTE are test sets only: never in this DTR):",
+        "",
+        "| Model | " + " | ".join(cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    for kind in TABLE_ORDER:
+        r = rows.get(kind, {})
+        cells = [_fmt((r.get(axis, {}).get("test_mse_by_dte_nm2") or {}).get(d)) for axis in AXES for d in dtes]
+        lines.append(f"| {kind.upper()} | " + " | ".join(cells) + " |")
+    return ["", *lines]
 
 
 def _ranking_md(ranking: Mapping[str, Sequence[str]]) -> str:
@@ -205,6 +231,7 @@ def summarize(out_dir: Path, test_sets: Sequence[NarxDataset] | None = None, *, 
             f"## {s['label']}",
             "",
             *_table_md(rows),
+            *_by_dte_md(rows),
             "",
             _ranking_md(s["ranking"]),
             "",

@@ -75,14 +75,22 @@ import argparse
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from heli_common.params import HeliParams, hover_pwm
-from heli_common.sensing import SENSOR_PRESETS, SensorConfig
+from heli_common.sensing import (
+    ACTUATOR_PRESET_IDEAL,
+    PRESET_CUSTOM,
+    SENSOR_FAMILY_RANDOMISED,
+    SENSOR_PRESETS,
+    TRAINING_SENSOR_SETS,
+    ActuatorConfig,
+    SensorConfig,
+)
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.dataset import (
     MEASUREMENT_FIELDS,
@@ -103,6 +111,7 @@ from heli_estimator.core.dataset import (
 from heli_estimator.core.paths import DATA_DIR_NAME, source_resource_dir
 from heli_plant.core.disturbance import make_disturbance
 from heli_plant.core.simulator import PlantConfig, PlantSimulator
+from heli_sim.sensor_distribution import DEFAULT_SENSOR_DISTRIBUTION, SensorDistribution
 
 # One target segment: (t_start_s, ramp_s, level_from, level_to, pitch_gain_pwm_per_rad).
 Segment = tuple[float, float, float, float, float]
@@ -257,18 +266,21 @@ def generate_openloop_dataset(
     disturbance_seed: int | None = None,
     name: str = "",
     sensors: SensorConfig | None = None,
+    actuators: ActuatorConfig | None = None,
 ) -> NarxDataset:
     """Simulate the identification experiment (module docstring) with the plant core; returns the data set.
 
     The plant starts as in Section IV-B (θ = 0.92 rad at rest) — PlantConfig defaults, 1 ms RK4. ``n_samples``
     None: 92.5 s (:func:`~heli_estimator.core.dataset.default_n_samples`). ``sensors`` (default exact): the
-    sensor model of the recorded angles, its draws seeded by ``seed``.
+    sensor model of the recorded angles, its draws seeded by ``seed``; ``actuators`` (default ideal): the rotor
+    model.
     """
     params = params if params is not None else HeliParams()
     sensors = sensors if sensors is not None else SensorConfig()
+    actuators = actuators if actuators is not None else ActuatorConfig()
     n_samples = default_n_samples(ts_s) if n_samples is None else int(n_samples)
     duration_s = n_samples * ts_s
-    config = PlantConfig(ts_s=ts_s, sensors=sensors, sensor_seed=int(seed))
+    config = PlantConfig(ts_s=ts_s, sensors=sensors, actuators=actuators, sensor_seed=int(seed))
     dist = make_disturbance(
         disturbance_case,
         seed=seed if disturbance_seed is None else disturbance_seed,
@@ -304,6 +316,87 @@ def generate_openloop_dataset(
     )
 
 
+# The randomised family (docs/decisions.md#randomised-sensor-training): DTR and DTE seeds of their own (the
+# presets' sets use 1 and 2), so no segment repeats an excitation of another set.
+RANDOMISED_TRAIN_SEED = 11
+RANDOMISED_TEST_SEED = 12
+RANDOMISED_SEGMENTS = {TRAIN: 10, TEST: 4}
+_DRAW_STREAM = 0xD15E  # the SeedSequence word of the per-segment sensor draws
+
+
+def segment_seed(seed: int, segment: int) -> int:
+    """The excitation / sensor seed of segment ``segment`` of a randomised set of seed ``seed``."""
+    return 1000 * int(seed) + int(segment)
+
+
+def generate_randomised_dataset(
+    seed: int,
+    *,
+    n_segments: int,
+    n_samples: int | None = None,
+    ts_s: float = DEFAULT_TS_S,
+    distribution: SensorDistribution = DEFAULT_SENSOR_DISTRIBUTION,
+    disturbance_case: int = OPENLOOP_CASE,
+    name: str = "",
+) -> NarxDataset:
+    """The ``randomised`` identification data: ``n_segments`` runs of the identification experiment, each
+    with its own excitation seed (:func:`segment_seed`) and a sensor model drawn from ``distribution``
+    (optionally a true-friction scale and a rotor lag), concatenated with a gap in ``step`` between
+    segments (no eq. (10) window spans two). Regressor angles as measured, targets the true B·γ̇ of the
+    segment's plant. ``n_samples``: per segment (default 92.5 s)."""
+    if n_segments < 1:
+        raise ValueError(f"n_segments must be >= 1, got {n_segments}")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), _DRAW_STREAM]))
+    nominal = HeliParams()
+    parts: list[NarxDataset] = []
+    draws = []
+    for i in range(n_segments):
+        draw = distribution.draw(rng)
+        params = replace(
+            nominal,
+            b_theta_nms_rad=nominal.b_theta_nms_rad * draw.friction_scale,
+            b_psi_nms_rad=nominal.b_psi_nms_rad * draw.friction_scale,
+        )
+        lag = draw.rotor_lag_s
+        actuators = ActuatorConfig(lag, lag, preset=PRESET_CUSTOM) if lag > 0.0 else ActuatorConfig()
+        parts.append(
+            generate_openloop_dataset(
+                segment_seed(seed, i),
+                n_samples=n_samples,
+                ts_s=ts_s,
+                params=params,
+                disturbance_case=disturbance_case,
+                sensors=draw.sensors,
+                actuators=actuators,
+            )
+        )
+        draws.append({**draw.describe(), "excitation_seed": segment_seed(seed, i)})
+    offset = 0
+    cols: dict[str, list[np.ndarray]] = {}
+    for part in parts:
+        for key, values in part.arrays.items():
+            cols.setdefault(key, []).append(values + offset if key == "step" else values)
+        offset += part.n_samples + 1  # one missing step: a gap between segments
+    first = parts[0].meta
+    return make_dataset(
+        {key: np.concatenate(values) for key, values in cols.items()},
+        name=name or f"openloop_case{disturbance_case}_randomised_seed{seed}",
+        source="openloop_simulation_randomised",
+        seed=int(seed),
+        ts_s=float(ts_s),
+        dt_s=first["dt_s"],
+        n_samples=int(sum(p.n_samples for p in parts)),
+        n_segments=int(n_segments),
+        segments=draws,
+        disturbance=first["disturbance"],
+        excitation={**first["excitation"], "seed": "per segment (segments[i].excitation_seed)"},
+        params=nominal.as_dict(),
+        actuators=ACTUATOR_PRESET_IDEAL if distribution.rotor_lag_range_s is None else "per segment",
+        initial_state=first["initial_state"],
+        sensors={"preset": SENSOR_FAMILY_RANDOMISED, "distribution": distribution.describe()},
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m heli_sim.identification``: generate and write DTR and DTE (module docstring)."""
     ap = argparse.ArgumentParser(
@@ -314,27 +407,59 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--ts", type=float, default=DEFAULT_TS_S, help="sample period Ts [s]")
     ap.add_argument(
         "--sensors",
-        choices=sorted(SENSOR_PRESETS),
+        choices=sorted(TRAINING_SENSOR_SETS),
         default="exact",
-        help="sensor preset of the measured angles (heli_common.sensing)",
+        help="sensor preset of the measured angles (heli_common.sensing), or 'randomised': a sensor model "
+        "drawn per segment (heli_sim.sensor_distribution)",
+    )
+    ap.add_argument(
+        "--segments",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("DTR", "DTE"),
+        help=f"randomised: segments of DTR and DTE (default {RANDOMISED_SEGMENTS[TRAIN]} "
+        f"{RANDOMISED_SEGMENTS[TEST]}), each --n-samples long",
     )
     ap.add_argument("--case", type=int, default=OPENLOOP_CASE, help="disturbance case (1: φ ≡ 0)")
-    ap.add_argument("--train-seed", type=int, default=TRAIN_SEED)
-    ap.add_argument("--test-seed", type=int, default=TEST_SEED)
+    ap.add_argument(
+        "--train-seed", type=int, default=None, help=f"default {TRAIN_SEED} ({RANDOMISED_TRAIN_SEED} randomised)"
+    )
+    ap.add_argument(
+        "--test-seed", type=int, default=None, help=f"default {TEST_SEED} ({RANDOMISED_TEST_SEED} randomised)"
+    )
     args = ap.parse_args(argv)
-    if args.train_seed == args.test_seed:
+    randomised = args.sensors == SENSOR_FAMILY_RANDOMISED
+    train_seed = (
+        args.train_seed if args.train_seed is not None else (RANDOMISED_TRAIN_SEED if randomised else TRAIN_SEED)
+    )
+    test_seed = args.test_seed if args.test_seed is not None else (RANDOMISED_TEST_SEED if randomised else TEST_SEED)
+    if train_seed == test_seed:
         raise SystemExit("DTR and DTE must use different seeds (Algorithm 1: DTR ≠ DTE)")
+    if args.segments is not None and not randomised:
+        raise SystemExit("--segments is for --sensors randomised")
+    segments = dict(zip((TRAIN, TEST), args.segments, strict=True)) if args.segments else RANDOMISED_SEGMENTS
     out = Path(args.out) if args.out else source_resource_dir(DATA_DIR_NAME)
-    sensors = SENSOR_PRESETS[args.sensors]
-    for which, seed in ((TRAIN, args.train_seed), (TEST, args.test_seed)):
-        dataset = generate_openloop_dataset(
-            seed,
-            n_samples=args.n_samples,
-            ts_s=args.ts,
-            disturbance_case=args.case,
-            sensors=sensors,
-            name=openloop_set_name(which, args.case, args.ts, args.sensors),
-        )
+    for which, seed in ((TRAIN, train_seed), (TEST, test_seed)):
+        set_name = openloop_set_name(which, args.case, args.ts, args.sensors)
+        if randomised:
+            dataset = generate_randomised_dataset(
+                seed,
+                n_segments=segments[which],
+                n_samples=args.n_samples,
+                ts_s=args.ts,
+                disturbance_case=args.case,
+                name=set_name,
+            )
+        else:
+            dataset = generate_openloop_dataset(
+                seed,
+                n_samples=args.n_samples,
+                ts_s=args.ts,
+                disturbance_case=args.case,
+                sensors=SENSOR_PRESETS[args.sensors],
+                name=set_name,
+            )
         path = save_dataset(dataset, out / openloop_file_name(which, args.case, args.ts, args.sensors))
         r = dataset.meta["ranges"]
         print(

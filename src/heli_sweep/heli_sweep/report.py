@@ -9,7 +9,11 @@ Writes ``DIR/report/report.md`` with PNG figures beside it and ``DIR/report/summ
   probability that A has the smaller metric than B on the same scenario and seed, with its Clopper–Pearson
   95 % interval, per condition and pooled;
 * box plots per group, and the robustness-degradation curve (median and P5–P95 of each metric against
-  ``report.curve``, default the friction scale).
+  ``report.curve``, default the friction scale);
+* with ``report.ratio``: per condition and method, each metric as a ratio to the reference method's (e.g. the
+  truth oracle) on the same seed — median with a distribution-free 95 % interval, worst — and to a baseline
+  method's, whether the targets hold, a headline table (:func:`ratio_headline`) and a figure of the median
+  ratio against the ``against`` axes.
 
 Only the runs of the directory's current plan (``plan.jsonl``) are reported.
 """
@@ -121,6 +125,7 @@ def analysis_settings(rows: Sequence[Mapping[str, Any]], doc: Mapping[str, Any])
         "curve": curve_col,
         "compare": (a, b) if a in methods and b in methods else None,
         "metrics": metrics,
+        "ratio": dict(rep["ratio"]) if rep.get("ratio") else None,
     }
 
 
@@ -183,7 +188,241 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
                 for key, pts in data.items()
             ]
         out["curve"] = {"x": _label(settings["curve"]), "by": [_label(c) for c in curve_by], "metrics": curves}
+    if settings.get("ratio"):
+        out["ratio"] = analyse_ratios(rows, settings, out["groups"])
     return out
+
+
+def analyse_ratios(
+    rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any], groups: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """``report.ratio``: per condition (``group_by`` without the method) and method, every ratio metric over
+    the reference's and the baseline's on the same pair, the velocity RMSE medians, and the targets."""
+    spec = settings["ratio"]
+    method_col = _column("method", rows)
+    by = [c for c in settings["group_by"] if c != method_col]
+    reference, baseline = spec["reference"], spec.get("baseline")
+    metrics = list(spec["metrics"])
+    target = dict(spec.get("target") or {})
+    vel = {
+        (
+            tuple(str(v) for k, v in g["group"].items() if k != _label(method_col)),
+            str(g["group"][_label(method_col)]),
+        ): {m: g["metrics"][m]["median"] for m in ("vel_rmse_theta", "vel_rmse_psi") if m in g["metrics"]}
+        for g in groups
+        if _label(method_col) in g["group"]
+    }
+    to_ref = stats.paired_ratios(rows, reference, metrics, by=by, method_column=method_col)
+    to_base = (
+        {
+            (r.key, r.method, r.metric): r
+            for r in stats.paired_ratios(rows, baseline, metrics, by=by, method_column=method_col)
+        }
+        if baseline
+        else {}
+    )
+    cells: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for r in to_ref:
+        cell = cells.setdefault(
+            (r.key, r.method),
+            {
+                "condition": dict(zip([_label(c) for c in by], [str(k) for k in r.key], strict=True)),
+                "method": r.method,
+                "to_reference": {},
+                "to_baseline": {},
+                "velocity_rmse": vel.get((tuple(str(k) for k in r.key), r.method), {}),
+            },
+        )
+        cell["to_reference"][r.metric] = {
+            "pairs": r.pairs,
+            "median": r.median,
+            "ci95": list(r.interval),
+            "worst": r.worst,
+        }
+        b = to_base.get((r.key, r.method, r.metric))
+        if b is not None:
+            cell["to_baseline"][r.metric] = {"pairs": b.pairs, "median": b.median, "ci95": list(b.interval)}
+    for cell in cells.values():
+        ok_ref = (
+            all(v["median"] <= target["reference"] for v in cell["to_reference"].values())
+            if "reference" in target
+            else None
+        )
+        ok_base = (
+            all(v["median"] <= target["baseline"] for v in cell["to_baseline"].values())
+            if "baseline" in target and cell["to_baseline"]
+            else None
+        )
+        cell["target_met"] = {"reference": ok_ref, "baseline": ok_base}
+    return {
+        "reference": reference,
+        "baseline": baseline,
+        "metrics": metrics,
+        "by": [_label(c) for c in by],
+        "against": list(spec.get("against") or []),
+        "target": target,
+        "cells": list(cells.values()),
+    }
+
+
+RATIO_SYMBOLS = {"iae_theta_window": "θ", "iae_psi_window": "ψ", "mse_theta_window": "θ MSE", "mse_psi_window": "ψ MSE"}
+
+
+def ratio_headline(ratio: Mapping[str, Any]) -> str:
+    """The headline table of a ratio analysis, one row per method (the reference's row left out): over all
+    conditions, the worst (largest) median ratio to the reference and to the baseline per metric, the number
+    of conditions meeting both targets, and the range of the median velocity RMSE. Deterministic in its
+    input (the README block is this text, regenerated by ``python -m heli_sweep.readme``)."""
+    metrics = ratio["metrics"]
+    target = ratio.get("target") or {}
+    by_method: dict[str, list[Mapping[str, Any]]] = {}
+    for cell in ratio["cells"]:
+        by_method.setdefault(cell["method"], []).append(cell)
+    sym = [RATIO_SYMBOLS.get(m, m) for m in metrics]
+    ref, base = ratio["reference"], ratio.get("baseline")
+    head = [f"worst median ÷ {ref} ({' / '.join(sym)})"]
+    if base:
+        head.append(f"worst median ÷ {base} ({' / '.join(sym)})")
+    head.append("median ÷ " + ref + " 95 % interval, worst cell")
+    if target:
+        head.append(
+            "conditions meeting "
+            + " and ".join(f"≤ {v:g} × {ref if k == 'reference' else base}" for k, v in target.items())
+        )
+    head.append("velocity RMSE θ̇ / ψ̇ [rad/s] (range of medians)")
+    lines = ["| method | " + " | ".join(head) + " |", "|" + "---|" * (len(head) + 1)]
+
+    def worst(cells: Sequence[Mapping[str, Any]], kind: str, metric: str) -> Mapping[str, Any] | None:
+        have = [c[kind][metric] for c in cells if metric in c[kind] and math.isfinite(c[kind][metric]["median"])]
+        return max(have, key=lambda v: v["median"]) if have else None
+
+    for method in sorted(by_method):
+        cells = by_method[method]
+        row = [method]
+        w_ref = [worst(cells, "to_reference", m) for m in metrics]
+        row.append(" / ".join(_fmt3(w["median"] if w else None) for w in w_ref))
+        if base:
+            row.append(
+                " / ".join(_fmt3(w["median"] if w else None) for w in (worst(cells, "to_baseline", m) for m in metrics))
+            )
+        row.append(" ; ".join(f"[{_fmt3(w['ci95'][0])}, {_fmt3(w['ci95'][1])}]" if w else "—" for w in w_ref))
+        if target:
+            met = sum(1 for c in cells if all(v is not False for v in c["target_met"].values()))
+            row.append(f"{met} / {len(cells)}")
+        vel = []
+        for m in ("vel_rmse_theta", "vel_rmse_psi"):
+            vals = [
+                c["velocity_rmse"][m] for c in cells if m in c["velocity_rmse"] and math.isfinite(c["velocity_rmse"][m])
+            ]
+            vel.append(f"{_fmt3(min(vals))}–{_fmt3(max(vals))}" if vals else "—")
+        row.append(" / ".join(vel))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _fmt3(value: float | None) -> str:
+    """Three significant digits, fixed notation for the ratios and RMSEs of the headline table."""
+    if value is None or not math.isfinite(value):
+        return "—"
+    return f"{value:.3g}"
+
+
+def _ratio_markdown(ratio: Mapping[str, Any]) -> list[str]:
+    metrics = ratio["metrics"]
+    ref, base = ratio["reference"], ratio.get("baseline")
+    target = ratio.get("target") or {}
+    lines = [
+        f"## Ratio to `{ref}` on the same seed",
+        "",
+        f"Per condition ({', '.join(ratio['by'])}) and method: each metric divided by `{ref}`'s on the same scenario "
+        "and seed (a pair), median over the pairs with a distribution-free 95 % interval of the median (order "
+        "statistics of Binomial(n, ½)), and the median ratio to "
+        + (f"`{base}`" if base else "—")
+        + "; velocity RMSE: the median over the runs."
+        + (
+            " Target: median ratio ≤ "
+            + " and ≤ ".join(f"{v:g} × {ref if k == 'reference' else base}" for k, v in target.items())
+            + " on every metric."
+            if target
+            else ""
+        ),
+        "",
+        "Headline (over all conditions):",
+        "",
+        ratio_headline(ratio),
+        "",
+    ]
+    head = ["condition", "method"]
+    head += [f"{RATIO_SYMBOLS.get(m, m)} ÷ {ref} median [95 %]" for m in metrics]
+    if base:
+        head += [f"{RATIO_SYMBOLS.get(m, m)} ÷ {base}" for m in metrics]
+    head += ["vel. RMSE θ̇ / ψ̇", "target"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for cell in sorted(ratio["cells"], key=lambda c: (tuple(c["condition"].values()), c["method"])):
+        row = [", ".join(f"{k}={v}" for k, v in cell["condition"].items()), cell["method"]]
+        for m in metrics:
+            v = cell["to_reference"].get(m)
+            row.append(f"{_fmt3(v['median'])} [{_fmt3(v['ci95'][0])}, {_fmt3(v['ci95'][1])}]" if v else "—")
+        if base:
+            row += [_fmt3(cell["to_baseline"][m]["median"]) if m in cell["to_baseline"] else "—" for m in metrics]
+        vr = cell["velocity_rmse"]
+        row.append(f"{_fmt3(vr.get('vel_rmse_theta'))} / {_fmt3(vr.get('vel_rmse_psi'))}")
+        met = [v for v in cell["target_met"].values() if v is not None]
+        row.append("—" if not met else ("yes" if all(met) else "no"))
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    return lines
+
+
+def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out_dir: Path) -> Path | None:
+    """Median ratio to the reference (all pairs at each value, other axes and conditions pooled) against each
+    ``against`` axis, one line per method; bars: the 95 % interval of the median."""
+    against = [a for a in ratio["against"] if rows and f"axis.{a}" in rows[0]]
+    if not against:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    method_col = _column("method", rows)
+    metrics = ratio["metrics"]
+    fig, axes = plt.subplots(
+        len(metrics), len(against), figsize=(6.0 * len(against), 3.8 * len(metrics)), squeeze=False
+    )
+    for j, axis in enumerate(against):
+        col = f"axis.{axis}"
+        results = stats.paired_ratios(rows, ratio["reference"], metrics, by=[col], method_column=method_col)
+        for i, m in enumerate(metrics):
+            ax = axes[i][j]
+            for method in sorted({r.method for r in results}):
+                pts = sorted(
+                    (float(r.key[0]), r.median, r.interval) for r in results if r.method == method and r.metric == m
+                )
+                if not pts:
+                    continue
+                x = [p[0] for p in pts]
+                y = [p[1] for p in pts]
+                lo = [p[1] - p[2][0] if math.isfinite(p[2][0]) else 0.0 for p in pts]
+                hi = [p[2][1] - p[1] if math.isfinite(p[2][1]) else 0.0 for p in pts]
+                ax.errorbar(x, y, yerr=[lo, hi], marker="o", markersize=3, capsize=2, label=method)
+            for k, v in (ratio.get("target") or {}).items():
+                if k == "reference":
+                    ax.axhline(v, color="k", linestyle="--", linewidth=0.8)
+            ax.axhline(1.0, color="k", linewidth=0.5)
+            ax.set_xlabel(axis)
+            if any(float(r.key[0]) > 0 for r in results) and all(float(r.key[0]) > 0 for r in results):
+                ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(f"{METRIC_LABELS.get(m, m)} ÷ {ratio['reference']}'s (same seed)", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=6)
+    fig.suptitle("Median ratio to the reference (bars: 95 % interval of the median); dashed: the target", fontsize=10)
+    fig.tight_layout()
+    path = out_dir / "ratio_vs_axes.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _group_name(group: Mapping[str, Any]) -> str:
@@ -266,6 +505,10 @@ def make_figures(
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
+    if numbers.get("ratio"):
+        ratio_path = _ratio_figure(numbers["ratio"], [r for r in rows if r.get("status") == "ok"], out_dir)
+        if ratio_path is not None:
+            paths.append(ratio_path)
     return paths
 
 
@@ -342,6 +585,8 @@ def _markdown(
                     f"| {_group_name(entry['group']) or 'all'} | {_fmt(p['x'])} | {p['n']} | " + " | ".join(vals) + " |"
                 )
         lines.append("")
+    if numbers.get("ratio"):
+        lines += _ratio_markdown(numbers["ratio"])
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
     if failed:
         lines += ["## Failed runs", "", "| run | backend | error |", "|---|---|---|"]

@@ -131,12 +131,25 @@ class Selector:
 
 
 @dataclass(frozen=True)
+class RatioSpec:
+    """``report.ratio``: every method's metrics as a ratio to a reference method's on the same seed."""
+
+    reference: str
+    metrics: tuple[str, ...]
+    baseline: str | None = None  # a second method every ratio is also taken against
+    against: tuple[str, ...] = ()  # axes of the ratio figure (choice labels that read as numbers)
+    target_reference: float | None = None  # the median ratio a method should stay within
+    target_baseline: float | None = None
+
+
+@dataclass(frozen=True)
 class ReportSpec:
     group_by: tuple[str, ...] | None = None
     curve: str | None = None
     compare_a: str | None = None
     compare_b: str | None = None
     metrics: tuple[str, ...] | None = None
+    ratio: RatioSpec | None = None
 
 
 @dataclass
@@ -404,10 +417,11 @@ def _metrics(value: Any, where: str) -> MetricSettings:
 
 def _report(value: Any, where: str) -> ReportSpec:
     data = _mapping(value, where, "report")
-    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics"})
+    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics", "ratio"})
     if unknown:
         raise _fail(
-            where, f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, metrics"
+            where,
+            f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: compare, curve, group_by, metrics, ratio",
         )
 
     def names(key: str) -> tuple[str, ...] | None:
@@ -429,7 +443,45 @@ def _report(value: Any, where: str) -> ReportSpec:
             "field 'report.compare' must be {a: METHOD, b: METHOD} (methods: estimator names, or "
             "'integral_reconstructor' for the comparison scheme)",
         )
-    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"))
+    ratio = _ratio(data.get("ratio"), where) if data.get("ratio") is not None else None
+    return ReportSpec(names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), ratio)
+
+
+def _ratio(value: Any, where: str) -> RatioSpec:
+    """``report.ratio: {reference: METHOD, metrics: [...], baseline: METHOD, against: [AXIS...],
+    target: {reference: R, baseline: R}}``."""
+    data = _mapping(value, where, "report.ratio")
+    known = {"reference", "metrics", "baseline", "against", "target"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise _fail(where, f"unknown field(s) {[f'report.ratio.{k}' for k in unknown]}; known: {sorted(known)}")
+    for key in ("reference", "baseline"):
+        if key in data and not isinstance(data[key], str):
+            raise _fail(where, f"field 'report.ratio.{key}' must be a method label, got {data[key]!r}")
+    if not isinstance(data.get("reference"), str):
+        raise _fail(where, "field 'report.ratio.reference' is required (a method label, e.g. truth)")
+    lists = {}
+    for key in ("metrics", "against"):
+        v = data.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise _fail(where, f"field 'report.ratio.{key}' must be a list of names, got {v!r}")
+        lists[key] = tuple(v)
+    if not lists["metrics"]:
+        raise _fail(where, "field 'report.ratio.metrics' must name at least one metric")
+    target = _mapping(data.get("target"), where, "report.ratio.target")
+    bad = sorted(set(target) - {"reference", "baseline"})
+    if bad or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in target.values()
+    ):
+        raise _fail(where, "field 'report.ratio.target' must be {reference: RATIO, baseline: RATIO}, ratios > 0")
+    return RatioSpec(
+        data["reference"],
+        lists["metrics"],
+        data.get("baseline"),
+        lists["against"],
+        None if target.get("reference") is None else float(target["reference"]),
+        None if target.get("baseline") is None else float(target["baseline"]),
+    )
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:

@@ -189,3 +189,83 @@ def curve(
             CurvePoint(xv, len(v), *(quantiles(v)[q] for q in ("median", "p5", "p95"))) for xv, v in sorted(at.items())
         ]
     return out
+
+
+def median_interval(values: Sequence[float], alpha: float = DEFAULT_ALPHA) -> tuple[float, float]:
+    """A distribution-free (1 − α) interval of the median: the order statistics x_(l), x_(u) (1-based) with
+    l the largest index such that P(X ≤ l − 1) ≤ α/2 for X ~ Binomial(n, ½), and u = n + 1 − l (the
+    interval covers the median with probability ≥ 1 − α whatever the distribution). NaN when n is too small
+    for any such interval (n < 6 at α = 0.05)."""
+    a = np.sort(np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float))
+    n = int(a.size)
+    lower = 0
+    for j in range(1, n + 1):
+        if binomial_cdf(j - 1, n, 0.5) <= alpha / 2.0:
+            lower = j
+        else:
+            break
+    if lower == 0:
+        return (math.nan, math.nan)
+    return float(a[lower - 1]), float(a[n - lower])
+
+
+@dataclass
+class RatioResult:
+    """Per group and method: the metric as a ratio to the reference method's on the same pair."""
+
+    metric: str
+    method: str
+    reference: str
+    key: tuple[Any, ...]
+    pairs: int
+    median: float
+    interval: tuple[float, float]
+    worst: float
+
+
+def paired_ratios(
+    rows: Iterable[Mapping[str, Any]],
+    reference: str,
+    metrics: Sequence[str],
+    by: Sequence[str] = (),
+    method_column: str = "method",
+    alpha: float = DEFAULT_ALPHA,
+) -> list[RatioResult]:
+    """Per group of ``by`` and per method: metric / the reference's metric on the same ``pair_id`` (same
+    scenario and seed but for the method), over the pairs where both runs succeeded: median, its
+    distribution-free (1 − α) interval (:func:`median_interval`) and the worst (largest) ratio."""
+    out = []
+    for key, members in group_rows(rows, by).items():
+        pairs: dict[str, dict[str, Mapping[str, Any]]] = defaultdict(dict)
+        for r in members:
+            if r.get("status") == STATUS_OK:
+                pairs[str(r.get("pair_id"))][str(r.get(method_column))] = r
+        methods = sorted({m for p in pairs.values() for m in p if m != reference})
+        for metric in metrics:
+            for method in methods:
+                ratios = []
+                for p in pairs.values():
+                    if method in p and reference in p:
+                        num, den = p[method].get(metric), p[reference].get(metric)
+                        if (
+                            num is not None
+                            and den is not None
+                            and math.isfinite(num)
+                            and math.isfinite(den)
+                            and den > 0
+                        ):
+                            ratios.append(float(num) / float(den))
+                q = quantiles(ratios)
+                out.append(
+                    RatioResult(
+                        metric,
+                        method,
+                        reference,
+                        key,
+                        len(ratios),
+                        q["median"],
+                        median_interval(ratios, alpha),
+                        q["worst"],
+                    )
+                )
+    return out

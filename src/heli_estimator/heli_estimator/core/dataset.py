@@ -34,7 +34,13 @@ import numpy as np
 
 from heli_common import topics
 from heli_common.record import REPLAY_REQUIRED, RunRecord
-from heli_common.sensing import SENSOR_PRESET_EXACT, SENSOR_PRESETS, SensorConfig, flatten, sensor_config
+from heli_common.sensing import (
+    SENSOR_PRESET_EXACT,
+    TRAINING_SENSOR_SETS,
+    SensorConfig,
+    flatten,
+    sensor_config,
+)
 from heli_common.timing import DEFAULT_TS_S, same_ts
 from heli_estimator.core.narx import contiguous_segments
 from heli_estimator.core.paths import default_data_dir
@@ -308,8 +314,8 @@ def dataset_from_bag(bag_dir: str | os.PathLike, *, ts_s: float | None = None) -
 
 # --- the committed open-loop sets ---------------------------------------------------------------------------
 def _check_preset(sensor_preset: str) -> str:
-    if sensor_preset not in SENSOR_PRESETS:
-        raise ValueError(f"sensor preset {sensor_preset!r} is not one of {sorted(SENSOR_PRESETS)}")
+    if sensor_preset not in TRAINING_SENSOR_SETS:
+        raise ValueError(f"sensor preset {sensor_preset!r} is not one of {sorted(TRAINING_SENSOR_SETS)}")
     return sensor_preset
 
 

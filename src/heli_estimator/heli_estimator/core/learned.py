@@ -6,10 +6,12 @@ backend ('numpy' default, fastest; 'torch' eager; 'torchscript'). Only measureme
 ignored.
 
 Checkpoint choice: one checkpoint pair per (sensor preset, Ts) — a network learns the regressor → friction
-map of angles measured by particular sensors at a particular rate. The entries ``uses_sensors``, so the run's
-sensor model arrives as ``sensors`` (:class:`~heli_common.sensing.SensorConfig`); the default checkpoints
-are those of its ``preset`` and of ``ts_s`` (:func:`default_checkpoint_path`). Committed: exact and
-realistic sensors at 10 ms and 1 ms.
+map of angles measured by particular sensors at a particular rate — plus the ``randomised`` family, trained on
+sensor models drawn per data segment. The entries ``uses_sensors``, so the run's sensor model arrives as
+``sensors`` (:class:`~heli_common.sensing.SensorConfig`); which checkpoints load, and why, is the rule of
+:mod:`heli_estimator.core.checkpoint_selection` (a preset with checkpoints of its own: those; any other sensor
+model: the randomised family), recorded as :attr:`LearnedEstimator.checkpoint_choice`. Committed: exact and
+realistic sensors and the randomised family at 10 ms and 1 ms.
 
 Factory options (``make_estimator('cnn', ts_s=..., params=..., options={...}, sensors=...)``):
 
@@ -29,10 +31,13 @@ Factory options (``make_estimator('cnn', ts_s=..., params=..., options={...}, se
   regressor of eq. 10 is sampled-data specific; train one with ``--ts``); True accepts one and, when the
   run's Ts has no default checkpoint, falls back to the 10 ms one;
 * ``allow_sensor_mismatch``: False (default) — a checkpoint trained on angles measured with another sensor
-  preset than the run's (for ``custom`` sensors: other sensor fields) is refused; True accepts one and, when
-  the run's preset has no default checkpoint, falls back to the exact-sensor one.
+  preset than the run's (for ``custom`` sensors: other sensor fields) is refused (a randomised checkpoint is
+  made for any sensors); True accepts one and, when neither the run's preset nor the randomised family has a
+  checkpoint, falls back to the exact-sensor one;
+* ``checkpoint_family``: 'auto' (default: the rule) | a preset | 'randomised' — that family's checkpoints
+  (for experiments, e.g. the preset-trained CNN on other sensors with ``allow_sensor_mismatch``).
 
-Sensors without checkpoints of their own (``noisy``, ``custom``) are a start-up error
+No checkpoint for the run (neither its preset's nor a randomised family at its Ts) is a start-up error
 (:class:`CheckpointSelectionError`, a ValueError) that names the presets and sample periods that have
 checkpoints in ``model_dir``; so is a mismatch, naming both presets or both Ts.
 
@@ -57,13 +62,20 @@ from typing import Any
 import numpy as np
 
 from heli_common.params import HeliParams
-from heli_common.sensing import PRESET_CUSTOM, SENSOR_PRESET_EXACT, SensorConfig
+from heli_common.sensing import PRESET_CUSTOM, SENSOR_FAMILY_RANDOMISED, SENSOR_PRESET_EXACT, SensorConfig
 from heli_common.signals import Estimate, Measurement, NonFiniteSignal, PlantTruth
 from heli_common.timing import DEFAULT_TS_S, same_ts
+from heli_estimator.core.checkpoint_selection import (
+    FAMILY_AUTO,
+    LEARNED_KINDS,
+    TRAIN_COMMAND,
+    CheckpointChoice,
+    CheckpointSelectionError,
+    select_checkpoints,
+)
 from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA, NarxHistory, NarxOrder
 from heli_estimator.core.paths import default_model_dir
 
-LEARNED_KINDS = ("cnn", "mlp", "dnn")
 WARMUP_ZERO = "zero"
 WARMUP_NETWORK = "network"
 WARMUP_POLICIES = (WARMUP_ZERO, WARMUP_NETWORK)
@@ -76,10 +88,11 @@ OPTION_NAMES = (
     "warmup",
     "allow_ts_mismatch",
     "allow_sensor_mismatch",
+    "checkpoint_family",
 )
-TRAIN_COMMAND = "python -m heli_estimator.train"
 
 __all__ = [
+    "LEARNED_KINDS",
     "LearnedEstimator",
     "AxisModel",
     "CheckpointSelectionError",
@@ -91,11 +104,6 @@ __all__ = [
     "make_mlp",
     "make_dnn",
 ]
-
-
-class CheckpointSelectionError(ValueError):
-    """No checkpoint fits the run's sensor preset and Ts, or the given one does not; the message names the
-    presets / Ts on both sides and what exists."""
 
 
 def default_checkpoint_path(
@@ -132,10 +140,6 @@ def available_checkpoints(kind: str, model_dir: str | os.PathLike | None = None)
     return sorted(found[AXIS_THETA] & found[AXIS_PSI], key=lambda p: (p[0] != SENSOR_PRESET_EXACT, p[0], -p[1]))
 
 
-def _describe(pairs: list[tuple[str, float]]) -> str:
-    return ", ".join(f"{preset} at Ts = {ts:g} s" for preset, ts in pairs) or "none"
-
-
 @dataclass
 class AxisModel:
     """One axis: its eq. (10) history and a per-step predictor raw row → β̂ [N·m]."""
@@ -169,6 +173,8 @@ class LearnedEstimator:
         self._b_theta, self._b_psi = params.b_theta_nms_rad, params.b_psi_nms_rad  # B̄ of eq. (7)
         self.warmup = warmup
         self.history_restarts = 0
+        # Which checkpoints and why (make_learned sets it; heli_estimator.core.checkpoint_selection).
+        self.checkpoint_choice: CheckpointChoice | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -246,8 +252,10 @@ def _load_axis(
             f"use the checkpoint of this Ts, train one ({TRAIN_COMMAND} --ts {ts_s:g}) or pass "
             f"allow_ts_mismatch=True"
         )
-    same_sensors = ckpt.sensor_preset == sensors.preset and (
-        sensors.preset != PRESET_CUSTOM or _sensor_fields(ckpt.sensors) == _sensor_fields(sensors_meta(sensors))
+    # The randomised family is made for any sensor model (docs/decisions.md#randomised-sensor-training).
+    same_sensors = ckpt.sensor_preset == SENSOR_FAMILY_RANDOMISED or (
+        ckpt.sensor_preset == sensors.preset
+        and (sensors.preset != PRESET_CUSTOM or _sensor_fields(ckpt.sensors) == _sensor_fields(sensors_meta(sensors)))
     )
     if not same_sensors and not allow_sensor_mismatch:
         trained = (
@@ -264,41 +272,6 @@ def _load_axis(
     )
 
 
-def _default_path(
-    kind: str, axis: str, model_dir: str | None, sensors: SensorConfig, ts_s: float, allow_ts: bool, allow_sensors: bool
-) -> Path:
-    """The default checkpoint of the run's (sensor preset, Ts); with the allow_* options their fall-backs
-    (the 10 ms checkpoint; the exact-sensor one); else a :class:`CheckpointSelectionError` naming what exists."""
-    candidates = [(sensors.preset, ts_s)]
-    if allow_ts:
-        candidates.append((sensors.preset, DEFAULT_TS_S))
-    if allow_sensors:
-        candidates.append((SENSOR_PRESET_EXACT, ts_s))
-    if allow_ts and allow_sensors:
-        candidates.append((SENSOR_PRESET_EXACT, DEFAULT_TS_S))
-    for preset, ts in candidates:
-        path = default_checkpoint_path(kind, axis, model_dir, sensor_preset=preset, ts_s=ts)
-        if path.is_file():
-            return path
-    wanted = default_checkpoint_path(kind, axis, model_dir, sensor_preset=sensors.preset, ts_s=ts_s)
-    have = available_checkpoints(kind, model_dir)
-    have_presets = sorted({p for p, _ in have})
-    if sensors.preset not in have_presets:
-        message = (
-            f"estimator {kind!r}: no checkpoints for the run's sensors {sensors.preset!r}; only the "
-            f"sensor presets {have_presets} have checkpoints ({_describe(have)}). Train one on data "
-            f"measured with these sensors ({TRAIN_COMMAND} --data-source BAG... --test-source BAG...), "
-            f"or pass checkpoint_theta / checkpoint_psi with allow_sensor_mismatch=True"
-        )
-    else:
-        message = (
-            f"estimator {kind!r}: no checkpoint for sensors {sensors.preset!r} at Ts = {ts_s:g} s "
-            f"(checkpoints exist for: {_describe(have)}); train one ({TRAIN_COMMAND} --sensors "
-            f"{sensors.preset} --ts {ts_s:g}) or pass allow_ts_mismatch=True"
-        )
-    raise CheckpointSelectionError(f"{message} [no {wanted}]")
-
-
 def make_learned(
     kind: str, ts_s: float, params: HeliParams, sensors: SensorConfig | None = None, **options: Any
 ) -> LearnedEstimator:
@@ -312,18 +285,25 @@ def make_learned(
     backend = str(options.get("backend", DEFAULT_BACKEND))
     allow_ts = bool(options.get("allow_ts_mismatch", False))
     allow_sensors = bool(options.get("allow_sensor_mismatch", False))
-    models = {}
-    for axis in (AXIS_THETA, AXIS_PSI):
-        given = options.get(f"checkpoint_{axis}")
-        path = (
-            Path(given)
-            if given
-            else _default_path(kind, axis, model_dir, sensors, float(ts_s), allow_ts, allow_sensors)
-        )
-        models[axis] = _load_axis(kind, axis, path, backend, float(ts_s), sensors, allow_ts, allow_sensors)
-    return LearnedEstimator(
+    choice = select_checkpoints(
+        kind,
+        sensors,
+        float(ts_s),
+        model_dir=model_dir,
+        family=str(options.get("checkpoint_family") or FAMILY_AUTO),
+        allow_ts_mismatch=allow_ts,
+        allow_sensor_mismatch=allow_sensors,
+        given={axis: options.get(f"checkpoint_{axis}") for axis in (AXIS_THETA, AXIS_PSI)},
+    )
+    models = {
+        axis: _load_axis(kind, axis, choice.path(axis), backend, float(ts_s), sensors, allow_ts, allow_sensors)
+        for axis in (AXIS_THETA, AXIS_PSI)
+    }
+    estimator = LearnedEstimator(
         kind, models[AXIS_THETA], models[AXIS_PSI], params, warmup=str(options.get("warmup", WARMUP_ZERO))
     )
+    estimator.checkpoint_choice = choice
+    return estimator
 
 
 def make_cnn(ts_s: float, params: HeliParams, sensors: SensorConfig | None = None, **options: Any) -> LearnedEstimator:

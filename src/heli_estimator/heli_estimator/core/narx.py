@@ -79,6 +79,7 @@ DEFAULT_ORDERS = {AXIS_THETA: NarxOrder(THETA_R1, THETA_R2), AXIS_PSI: NarxOrder
 # inputs, out of the training budget).
 ORDERS_BY_SENSORS_TS: dict[tuple[str, float], dict[str, NarxOrder]] = {
     ("realistic", 1.0): {AXIS_THETA: NarxOrder(40, 40), AXIS_PSI: NarxOrder(45, 25)},
+    ("randomised", 1.0): {AXIS_THETA: NarxOrder(40, 40), AXIS_PSI: NarxOrder(45, 25)},  # encoders, as realistic
 }
 
 

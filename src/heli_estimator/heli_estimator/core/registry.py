@@ -21,6 +21,7 @@ from heli_common.params import HeliParams
 from heli_common.paramspec import ParamSpec
 from heli_common.sensing import SensorConfig
 from heli_estimator.core.base import Estimator, EstimatorEntry
+from heli_estimator.core.checkpoint_selection import FAMILY_AUTO, FAMILY_CHOICES
 from heli_estimator.core.difference import make_backward_difference
 from heli_estimator.core.kalman import (
     DEFAULT_ACCEL_STDDEV_PSI_RAD_S2,
@@ -59,6 +60,12 @@ LEARNED_OPTIONS = (
     ParamSpec("warmup", WARMUP_ZERO, "what is published while the eq. (10) history fills", choices=WARMUP_POLICIES),
     ParamSpec("allow_ts_mismatch", False, "accept a checkpoint trained at another Ts"),
     ParamSpec("allow_sensor_mismatch", False, "accept a checkpoint trained on angles measured with other sensors"),
+    ParamSpec(
+        "checkpoint_family",
+        FAMILY_AUTO,
+        "checkpoints of this sensor set; auto: the run's preset if it has its own, else the randomised family",
+        choices=FAMILY_CHOICES,
+    ),
 )
 RECONSTRUCTOR_OPTIONS = (
     ParamSpec("theta_dot0_rad_s", 0.0, "constant of integration: initial pitch rate [rad/s]", -50.0, 50.0),
