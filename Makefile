@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast demo compare study bench train clean
+.PHONY: setup lint test test-core test-fast demo compare study study-sensors bench train clean
 
 setup:
 	@./tools/setup.sh
@@ -34,6 +34,12 @@ compare: setup
 study: setup
 	@$(ENV) python -m heli_sweep run sweeps/paper_robustness.yaml --out runs/study-paper_robustness
 
+# the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1600 runs, batched engine), then the
+# README's headline block regenerated from it (and sweeps/results/sensor_generalisation.json)
+study-sensors: setup
+	@$(ENV) python -m heli_sweep run sweeps/sensor_generalisation.yaml --out runs/study-sensor_generalisation \
+	  && python -m heli_sweep.readme runs/study-sensor_generalisation
+
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120
@@ -41,12 +47,13 @@ bench: setup
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
 
-# every learned estimator for every (sensor preset, Ts): 24 networks, ~15 min, reproduces the committed files.
-# Every model of a data set gets the same budget; the 10 ms sets get 12000 steps of 64 (the CNN needs them:
-# with 3000 of 256 its closed-loop velocity error was 0.085 rad/s), the ten-times larger 1 ms sets 3000 of 256.
+# every learned estimator for every (sensor preset, Ts) and the randomised family at 10 ms: 30 networks, ~20 min
+# on an idle machine, reproduces the committed files. Every model of a data set gets the same budget; the 10 ms
+# sets get 12000 steps of 64 (the CNN needs them: with 3000 of 256 its closed-loop velocity error was
+# 0.085 rad/s), the ten-times larger 1 ms sets 3000 of 256.
 train: setup
 	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.001 \
 	  --max-steps 3000 --batch-size 256 --patience 12 \
 	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress \
-	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.01 \
+	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic randomised --ts 0.01 \
 	  --data-dir src/heli_estimator/data --out src/heli_estimator/models --no-progress

@@ -62,7 +62,13 @@ def test_file_names():
 
 @pytest.mark.parametrize("kind", LEARNED_KINDS)
 def test_every_committed_combination_loads_and_is_picked_by_preset_and_ts(kind):
-    assert available_checkpoints(kind) == [("exact", 0.01), ("exact", 0.001), ("realistic", 0.01), ("realistic", 0.001)]
+    assert available_checkpoints(kind) == [
+        ("exact", 0.01),
+        ("exact", 0.001),
+        ("randomised", 0.01),
+        ("realistic", 0.01),
+        ("realistic", 0.001),
+    ]
     for preset, ts in COMBOS:
         est = _build(kind, ts, SENSOR_PRESETS[preset])
         for axis in AXES:
@@ -107,13 +113,18 @@ def test_ts_mismatch_is_a_start_up_error_naming_both_periods():
     [sensor_config({"preset": "realistic", "delay_steps": 1}), sensor_config({"preset": "noisy"})],
     ids=["custom", "noisy"],
 )
-def test_sensors_without_checkpoints_fail_clearly(sensors):
+def test_sensors_without_checkpoints_use_the_randomised_family_or_fail_clearly(sensors, tmp_path):
+    est = _build("cnn", DEFAULT_TS_S, sensors)  # the committed randomised family (selection rule)
+    assert est.theta.checkpoint_path.name == "cnn_theta_randomised.pt" and est.psi.sensor_preset == "randomised"
+    for preset in OPENLOOP_SENSOR_PRESETS:  # a model directory without a randomised family
+        for axis in AXES:
+            shutil.copy(default_checkpoint_path("cnn", axis, sensor_preset=preset), tmp_path)
     with pytest.raises(CheckpointSelectionError) as info:
-        _build("cnn", DEFAULT_TS_S, sensors)
+        _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path))
     message = str(info.value)
     assert f"run's sensors {sensors.preset!r}" in message and "['exact', 'realistic']" in message
     assert "allow_sensor_mismatch" in message
-    est = _build("cnn", DEFAULT_TS_S, sensors, allow_sensor_mismatch=True)  # the exact-sensor fall-back
+    est = _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path), allow_sensor_mismatch=True)  # fall-back
     assert est.theta.checkpoint_path.name == "cnn_theta.pt"
 
 

@@ -134,20 +134,20 @@ def select_checkpoints(
     if family not in FAMILY_CHOICES:
         raise CheckpointSelectionError(f"checkpoint_family {family!r} is not one of {list(FAMILY_CHOICES)}")
     directory = Path(model_dir) if model_dir else default_model_dir()
-    given = {a: Path(p) for a, p in (given or {}).items() if p}
+    paths: dict[str, Path] = {a: Path(p) for a, p in (given or {}).items() if p}
     ts_s = float(ts_s)
     rule_choice = (
         _by_rule(kind, sensors, ts_s, directory, family, allow_ts_mismatch, allow_sensor_mismatch)
-        if len(given) < 2
+        if len(paths) < 2
         else None
     )
-    if not given:
+    if not paths:
         assert rule_choice is not None
         return rule_choice
-    theta = given.get(AXIS_THETA) or (rule_choice.theta if rule_choice else None)
-    psi = given.get(AXIS_PSI) or (rule_choice.psi if rule_choice else None)
+    theta = paths.get(AXIS_THETA) or (rule_choice.theta if rule_choice else None)
+    psi = paths.get(AXIS_PSI) or (rule_choice.psi if rule_choice else None)
     assert theta is not None and psi is not None
-    axes = " and ".join(f"checkpoint_{a}" for a in (AXIS_THETA, AXIS_PSI) if a in given)
+    axes = " and ".join(f"checkpoint_{a}" for a in (AXIS_THETA, AXIS_PSI) if a in paths)
     return CheckpointChoice(kind, theta, psi, "", REASON_GIVEN, f"{axes} set by the estimator's options")
 
 
