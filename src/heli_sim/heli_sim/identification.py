@@ -26,6 +26,17 @@ truth). The sensor draws (noise, bias of ``noisy``) come from the set's seed. ``
 the preset and its fields; an exact set carries no such key, so that the committed exact 10 ms files
 regenerate bit for bit.
 
+Randomised sensors — a sensor model per segment
+------------------------------------------------
+``--sensors randomised`` (:func:`generate_randomised_dataset`) writes the data of the ``randomised`` checkpoint
+family: DTR = :data:`RANDOMISED_SEGMENTS` segments (10; DTE 4), each a whole run of this experiment with its
+own excitation seed (:func:`segment_seed`) and a sensor model drawn from
+:data:`heli_sim.sensor_distribution.DEFAULT_SENSOR_DISTRIBUTION` (resolution, noise, bias, delay 0–2
+samples), concatenated with a gap in ``step``. Targets: the true B·γ̇ (docs/decisions.md#randomised-sensor-training).
+
+    python -m heli_sim.identification --sensors randomised             # 10 ms (committed)
+    python -m heli_sim.identification --sensors randomised --ts 0.001  # 1 ms (34 MB, not committed)
+
 Length at 1 ms — the same 92.5 s, not the same 9250 samples
 -----------------------------------------------------------
 The first 9.25 s of the excitation (9250 samples at 1 ms) hold the initial drop and a few pitch levels:

@@ -320,6 +320,14 @@ def ratio_headline(ratio: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _natural(label: Any) -> tuple[float, str]:
+    """A sort key that puts numeric labels in numeric order ('3000' before '12000')."""
+    try:
+        return (float(label), "")
+    except (TypeError, ValueError):
+        return (math.inf, str(label))
+
+
 def _fmt3(value: float | None) -> str:
     """Three significant digits, fixed notation for the ratios and RMSEs of the headline table."""
     if value is None or not math.isfinite(value):
@@ -358,7 +366,7 @@ def _ratio_markdown(ratio: Mapping[str, Any]) -> list[str]:
         head += [f"{RATIO_SYMBOLS.get(m, m)} ÷ {base}" for m in metrics]
     head += ["vel. RMSE θ̇ / ψ̇", "target"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for cell in sorted(ratio["cells"], key=lambda c: (tuple(c["condition"].values()), c["method"])):
+    for cell in sorted(ratio["cells"], key=lambda c: (tuple(map(_natural, c["condition"].values())), c["method"])):
         row = [", ".join(f"{k}={v}" for k, v in cell["condition"].items()), cell["method"]]
         for m in metrics:
             v = cell["to_reference"].get(m)
