@@ -188,7 +188,7 @@ def test_selection_overrides_and_errors(randomised_dirs, tmp_path):
 def test_run_summary_and_bag_metadata_name_the_choice(randomised_dirs, tmp_path):
     """The bringup's plan (pure, no processes): the summary notes and the recorder's custom_data."""
     from heli_bringup.graph import scenario_plan
-    from heli_bringup.scenario import load_scenario
+    from heli_sim.scenario import load_scenario
 
     _, models = randomised_dirs
     s = load_scenario(

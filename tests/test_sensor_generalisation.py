@@ -55,7 +55,7 @@ def test_held_out_settings_are_off_the_training_support(points):
 
 
 def test_every_method_runs_on_the_batched_engine(points):
-    from heli_bringup.scenario import parse_scenario
+    from heli_sim.scenario import parse_scenario
 
     first = {}
     for p in points:
