@@ -49,7 +49,7 @@ clean:
 
 # every learned estimator for every (sensor preset, Ts), and the randomised family at 10 ms: 30 networks, ~13 min
 # on one thread for the 24 preset ones (772 s on this 2-core machine, the time column of train_summary.md), plus
-# the 6 randomised ones (their time column; 55 min niced on this machine while it was shared and loaded).
+# the 6 randomised ones (their time column: 305-943 s each, niced, on this machine while it was shared and loaded).
 # Every model of a data set gets the same budget; the 10 ms sets get
 # up to 12000 steps of 64 with a patience of 40 checks (the CNN needs them: with 3000 of 256 its closed-loop velocity
 # error was 0.085 rad/s), the ten-times larger 1 ms sets up to 3000 of 256 with a patience of 12. Deterministic on

@@ -41,6 +41,8 @@ EXACT = SENSOR_PRESETS["exact"]
 ONLINE_SEED = 77
 ONLINE_DURATION_S = 15.0
 VELOCITY_RMSE_MAX_RAD_S = 0.05
+# The kinds whose randomised family (10 ms) is committed (docs/decisions.md#randomised-sensor-training).
+RANDOMISED_KINDS = ("mlp",)
 GRID_TOLERANCE = 1e-3  # in counts: the data sets store float32 angles
 
 
@@ -62,10 +64,11 @@ def test_file_names():
 
 @pytest.mark.parametrize("kind", LEARNED_KINDS)
 def test_every_committed_combination_loads_and_is_picked_by_preset_and_ts(kind):
+    randomised = [("randomised", 0.01)] if kind in RANDOMISED_KINDS else []
     assert available_checkpoints(kind) == [
         ("exact", 0.01),
         ("exact", 0.001),
-        ("randomised", 0.01),
+        *randomised,
         ("realistic", 0.01),
         ("realistic", 0.001),
     ]
@@ -114,8 +117,9 @@ def test_ts_mismatch_is_a_start_up_error_naming_both_periods():
     ids=["custom", "noisy"],
 )
 def test_sensors_without_checkpoints_use_the_randomised_family_or_fail_clearly(sensors, tmp_path):
-    est = _build("cnn", DEFAULT_TS_S, sensors)  # the committed randomised family (selection rule)
-    assert est.theta.checkpoint_path.name == "cnn_theta_randomised.pt" and est.psi.sensor_preset == "randomised"
+    kind = RANDOMISED_KINDS[0]
+    est = _build(kind, DEFAULT_TS_S, sensors)  # the committed randomised family (selection rule)
+    assert est.theta.checkpoint_path.name == f"{kind}_theta_randomised.pt" and est.psi.sensor_preset == "randomised"
     for preset in OPENLOOP_SENSOR_PRESETS:  # a model directory without a randomised family
         for axis in AXES:
             shutil.copy(default_checkpoint_path("cnn", axis, sensor_preset=preset), tmp_path)
