@@ -287,7 +287,7 @@ def ratio_headline(ratio: Mapping[str, Any]) -> str:
     if target:
         head.append(
             "conditions meeting "
-            + " and ".join(f"≤ {v:g} × {ref if k == 'reference' else base}" for k, v in target.items())
+            + " and ".join(f"≤ {v:g} × {ref if k == 'reference' else base}" for k, v in _ordered(target))
         )
     head.append("velocity RMSE θ̇ / ψ̇ [rad/s] (range of medians)")
     lines = ["| method | " + " | ".join(head) + " |", "|" + "---|" * (len(head) + 1)]
@@ -320,6 +320,12 @@ def ratio_headline(ratio: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _ordered(target: Mapping[str, float]) -> list[tuple[str, float]]:
+    """The targets in a fixed order (reference, then baseline), whatever the order of the mapping (a JSON
+    file written with sorted keys)."""
+    return [(k, float(target[k])) for k in ("reference", "baseline") if k in target]
+
+
 def _natural(label: Any) -> tuple[float, str]:
     """A sort key that puts numeric labels in numeric order ('3000' before '12000')."""
     try:
@@ -349,7 +355,7 @@ def _ratio_markdown(ratio: Mapping[str, Any]) -> list[str]:
         + "; velocity RMSE: the median over the runs."
         + (
             " Target: median ratio ≤ "
-            + " and ≤ ".join(f"{v:g} × {ref if k == 'reference' else base}" for k, v in target.items())
+            + " and ≤ ".join(f"{v:g} × {ref if k == 'reference' else base}" for k, v in _ordered(target))
             + " on every metric."
             if target
             else ""
@@ -419,9 +425,10 @@ def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], o
                     ax.axhline(v, color="k", linestyle="--", linewidth=0.8)
             ax.axhline(1.0, color="k", linewidth=0.5)
             ax.set_xlabel(axis)
-            if any(float(r.key[0]) > 0 for r in results) and all(float(r.key[0]) > 0 for r in results):
+            if all(float(r.key[0]) > 0 for r in results):
                 ax.set_xscale("log")
-            ax.set_yscale("log")
+            if _positive(r.median for r in results if r.metric == m):
+                ax.set_yscale("log")
             ax.set_title(f"{METRIC_LABELS.get(m, m)} ÷ {ratio['reference']}'s (same seed)", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=6)
