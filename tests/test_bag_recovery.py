@@ -10,7 +10,6 @@ import random
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 
 from heli_bringup.bag_recover import (
     STATUS_COMPLETE,
+    STATUS_IN_PLACE,
     STATUS_METADATA,
     STATUS_RECOVERED,
     BagRecoveryError,
@@ -164,9 +164,15 @@ def test_complete_bag_reads_as_the_rosbags_writer_bag(tmp_path, typestore):
     old = write_bag(Writer(tmp_path / "old" / "bag", version=9, storage_plugin=StoragePlugin.MCAP), typestore, messages)
     new = write_bag(BagWriter(tmp_path / "new" / "bag"), typestore, messages)
 
-    assert (old / "metadata.yaml").read_text() == (new / "metadata.yaml").read_text()
+    # the same metadata, except the distribution: rosbag2 on Jazzy says jazzy, the rosbags writer rosbags
+    rosbags_text = (old / "metadata.yaml").read_text()
+    assert "  ros_distro: rosbags\n" in rosbags_text
+    assert (
+        rosbags_text.replace("  ros_distro: rosbags\n", "  ros_distro: jazzy\n") == (new / "metadata.yaml").read_text()
+    )
     assert sorted(p.name for p in new.iterdir()) == ["bag.mcap", "metadata.yaml"]
     meta = metadata(new)
+    assert meta["ros_distro"] == "jazzy"
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap" and meta["relative_file_paths"] == ["bag.mcap"]
     assert meta["custom_data"] == {"heli_sil.scenario": SCENARIO}
     assert metadata_counts(new) == dict.fromkeys(TOPICS, 500)
@@ -215,6 +221,7 @@ def test_provisional_metadata_marks_an_unfinished_bag(reference, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ truncation
+@pytest.mark.slow  # ~100 recoveries: ~10 s of CPU, minutes on a loaded machine
 def test_recovery_at_every_kind_of_cut(reference, tmp_path):
     messages, size = reference["messages"], reference["size"]
     max_chunk_messages = max(n for _, _, n in reference["layout"])
@@ -337,9 +344,25 @@ def test_a_snapshot_of_a_live_writer_loses_only_the_open_chunk(tmp_path, typesto
     assert not is_provisional(metadata(writer.path)) and PROVISIONAL_KEY not in (metadata(writer.path)["custom_data"])
 
 
-def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore):
+class ManualClock:
+    """The writer's monotonic clock, moved by the test: the time bound without real waits, so neither a
+    loaded machine (slow writes) nor a fast one changes what is due."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore, monkeypatch):
+    from heli_bringup import bag_writer
+
+    clock = ManualClock()
+    monkeypatch.setattr(bag_writer, "time", clock)
+    period_s = 0.05
     messages = step_messages(typestore, 3)
-    writer = BagWriter(tmp_path / "bag", flush_period_s=0.05)
+    writer = BagWriter(tmp_path / "bag", flush_period_s=period_s)
     writer.open()
     conns = {t: writer.add_connection(t, topics.MSG_TYPES[t], typestore=typestore) for t in TOPICS}
     mcap = writer.path / "bag.mcap"
@@ -347,13 +370,14 @@ def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore):
     for topic, log_time, data in messages[:4]:
         writer.write(conns[topic], log_time, data)
     assert writer.pending_messages == 4 and mcap.stat().st_size == size0
+    clock.now += 0.9 * period_s
     assert not writer.flush_if_due()  # younger than the period
-    time.sleep(0.06)
+    clock.now += 0.2 * period_s
     assert writer.flush_if_due()  # what the recorder's wall timer calls
     assert writer.pending_messages == 0 and mcap.stat().st_size > size0
     topic, log_time, data = messages[4]
     writer.write(conns[topic], log_time, data)
-    time.sleep(0.06)
+    clock.now += 1.1 * period_s
     topic, log_time, data = messages[5]
     writer.write(conns[topic], log_time, data)  # a write after the period flushes by itself
     assert writer.pending_messages == 0
@@ -380,3 +404,22 @@ def test_command_line(reference, tmp_path, capsys):
     )
     assert proc.returncode == 1 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and "nothing recoverable" in proc.stderr
+
+
+def test_recovery_in_place_needs_no_copy(reference, tmp_path):
+    """What a full disk needs: the MCAP cut after its last valid record and finished where it lies (a footer,
+    no summary), nothing copied; readers scan it; a second recovery finds it complete."""
+    messages, layout = reference["messages"], reference["layout"]
+    cuts = [layout[1][1], layout[3][1] + 1, layout[5][0] + 10, reference["size"] - 30]
+    for cut in cuts:
+        bag = killed_copy(reference, tmp_path / f"inplace{cut}" / "bag", cut)
+        n_expected = expected_prefix(reference, cut)
+        result = recover_bag(bag, in_place=True)
+        assert result.status == STATUS_IN_PLACE, cut
+        assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"], cut  # no copy kept
+        assert (bag / "bag.mcap").stat().st_size <= cut + 16 * 1024  # grew by its footer and metadata record
+        assert bag_messages(bag, deserialize=True) == messages[:n_expected], cut
+        assert metadata_counts(bag) == result.messages_by_topic and not is_provisional(metadata(bag))
+        assert result.messages == n_expected and "finished in place" in result.describe()
+        again = recover_bag(bag)
+        assert again.status == STATUS_COMPLETE and again.messages_by_topic == result.messages_by_topic

@@ -12,16 +12,15 @@ import pytest
 
 from heli_analysis import metrics as mt
 from heli_common.sensing import sensor_config
-from heli_plant.core.sensors import SensorModel
+from heli_estimator.core.learned import LEARNED_KINDS
+from heli_plant.core.sensors import NOISE_BLOCK, SensorBank, SensorModel
 from heli_sim import batched
 from heli_sim.batched import batch_key, run_batch, run_batched, unsupported_reason
 from heli_sim.batched_metrics import MetricSettings
-from heli_sim.batched_plant import NOISE_BLOCK, BatchedSensors
 from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 
 TOL = 1e-9
-LEARNED = ("cnn", "mlp", "dnn")
 ESTIMATORS = ("truth", "reconstructor", "cnn", "mlp", "dnn", "backward_difference", "levant", "kalman")
 # Mixed physics per batch: cases 1-3, seeds, true friction, initial state, gains, sensors, actuators.
 VARIANTS = (
@@ -48,7 +47,7 @@ def _scenario(method: str, variant: dict, duration_s: float = 2.0, **extra):
     if method == "integral_reconstructor":
         over = {"controller.scheme": "integral_reconstructor", "estimator": None}
     else:
-        options = {"allow_sensor_mismatch": True} if method in LEARNED else {}
+        options = {"allow_sensor_mismatch": True} if method in LEARNED_KINDS else {}
         over = {"estimator": {"name": method, "options": options}}
     return load_scenario(
         "bringup/scenarios/case2_feedforward_cnn.yaml", {**variant, **over, "duration_s": duration_s, **extra}
@@ -98,7 +97,7 @@ def test_exact_paths_are_bitwise_equal():
     arithmetic operation for operation: no difference at all."""
     scenarios = [
         _scenario(m, v, 3.0)
-        for m in ("truth", "reconstructor", "backward_difference", "levant", "integral_reconstructor")
+        for m in ("truth", "reconstructor", "backward_difference", "levant", "kalman", "integral_reconstructor")
         for v in VARIANTS
     ]
     results = run_batched([s.config for s in scenarios], trajectories=True)
@@ -106,10 +105,45 @@ def test_exact_paths_are_bitwise_equal():
         assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.name
 
 
-@pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", TOL)])
+def test_20_s_runs_across_case_2_edges_with_lag_slew_and_noisy_delayed_encoders_are_bitwise():
+    """Runs of 20 s crossing case-2 step edges (the first at 5–8 s, shortened gaps), rotor lag, slew limit,
+    noisy delayed encoders, every estimator (the learned ones through the scalar row kernel,
+    ``exact_learned``): the batched engine is the scalar loop bit for bit, shadows included."""
+    hard = {
+        "sensors": {"preset": "noisy"},
+        "actuators": {"preset": "realistic"},
+        "plant.disturbance_gap_min_s": 1.0,
+        "plant.disturbance_gap_max_s": 2.0,
+    }
+    scenarios = [
+        _scenario(m, {**hard, "plant.disturbance_case": 2, "seed": 30 + i}, 20.0)
+        for i, m in enumerate((*ESTIMATORS, "integral_reconstructor"))
+    ]
+    scenarios.append(
+        _scenario(
+            "kalman",
+            {**hard, "plant.disturbance_case": 2, "seed": 41},
+            20.0,
+            shadow_estimators=[
+                "levant",
+                "backward_difference",
+                {"name": "cnn", "options": {"allow_sensor_mismatch": True}},
+            ],
+        )
+    )
+    for s in scenarios:
+        steps = s.config.plant.simulator().disturbance.steps
+        assert any(0.0 < t < 20.0 for start, end, _ in steps for t in (start, end)), s.name
+    results = run_batched([s.config for s in scenarios], trajectories=True, exact_learned=True)
+    for s, r in zip(scenarios, results, strict=True):
+        assert r.ok, (s.name, r.error)
+        assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.config.estimator
+
+
+@pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", 0.0), ("dnn", TOL)])
 def test_a_run_does_not_depend_on_its_batch(method, tol):
-    """Bitwise for the exact paths; the learned forward pass of 5 rows rounds differently from that of 1 row
-    (BLAS blocking), within the contract."""
+    """Bitwise for every kernel looped over runs, the CNN's included; the DNN's BLAS product of 5 rows rounds
+    differently from that of 1 row (BLAS blocking), within the contract."""
     scenarios = [_scenario(method, {"plant.disturbance_case": 2, "seed": s}) for s in range(5)]
     together = run_batch([s.config for s in scenarios], trajectories=True)
     alone = run_batch([scenarios[3].config], trajectories=True)[0]
@@ -125,7 +159,7 @@ def test_batched_sensor_draws_are_the_scalar_stream():
         sensor_config({}),
     ]
     seeds = [5, 6, 7, 8]
-    batch = BatchedSensors(configs, seeds)
+    batch = SensorBank(configs, seeds)
     scalar = [SensorModel(c, s) for c, s in zip(configs, seeds, strict=True)]
     rng = np.random.default_rng(0)
     for _ in range(NOISE_BLOCK * 2 + 17):

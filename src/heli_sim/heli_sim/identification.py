@@ -92,6 +92,7 @@ from typing import Any
 
 import numpy as np
 
+from heli_common.command_line import parse_args, prog
 from heli_common.params import HeliParams, hover_pwm
 from heli_common.sensing import (
     ACTUATOR_PRESET_IDEAL,
@@ -411,7 +412,8 @@ def generate_randomised_dataset(
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m heli_sim.identification``: generate and write DTR and DTE (module docstring)."""
     ap = argparse.ArgumentParser(
-        prog="python -m heli_sim.identification", description="Generate the open-loop identification data sets DTR/DTE."
+        prog=prog("python -m heli_sim.identification"),
+        description="Generate the open-loop identification data sets DTR/DTE.",
     )
     ap.add_argument("--out", default=None, help="output directory (default: src/heli_estimator/data)")
     ap.add_argument("--n-samples", type=int, default=None, help="samples per set (default: 92.5 s at --ts)")
@@ -439,7 +441,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument(
         "--test-seed", type=int, default=None, help=f"default {TEST_SEED} ({RANDOMISED_TEST_SEED} randomised)"
     )
-    args = ap.parse_args(argv)
+    args = parse_args(ap, argv)
     randomised = args.sensors == SENSOR_FAMILY_RANDOMISED
     train_seed = (
         args.train_seed if args.train_seed is not None else (RANDOMISED_TRAIN_SEED if randomised else TRAIN_SEED)

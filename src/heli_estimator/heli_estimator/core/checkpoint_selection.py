@@ -35,6 +35,7 @@ from heli_common.sensing import (
 )
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.checkpoint import checkpoint_file_name
+from heli_estimator.core.kinds import KINDS as LEARNED_KINDS
 from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA
 from heli_estimator.core.paths import default_model_dir
 
@@ -55,7 +56,6 @@ __all__ = [
 FAMILY_AUTO = "auto"
 FAMILY_CHOICES = (FAMILY_AUTO, *TRAINING_SENSOR_SETS)
 TRAIN_COMMAND = "python -m heli_estimator.train"
-LEARNED_KINDS = ("cnn", "mlp", "dnn")
 
 REASON_EXACT_PRESET = "exact-preset"
 REASON_RANDOMISED = "randomised"
