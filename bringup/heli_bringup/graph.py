@@ -26,6 +26,9 @@ from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 from heli_sim.scenario import Scenario
 
 RECORDER = "recorder"
+VIEWER = "viewer"
+VIEWER_ENDPOINT_FILE = "viewer.json"
+REALTIME_VIEW_TICK_HZ = 50.0
 COMPOSED = "composed"
 LOG_TAIL_LINES = 25
 
@@ -105,6 +108,8 @@ def recorder_process(
             "topics": list(recorded),
             "types": list(recorded.values()),
             "expected_messages": n_steps,
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
             "scenario_yaml": source_text,
             "checkpoints_yaml": checkpoints_yaml,
         },
@@ -201,7 +206,44 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     nodes.insert(
         0, recorder_process(bag_path, recorded, s.n_steps, s.source_text, checkpoints_yaml(checkpoint_choices(s)))
     )
+    if s.view.enabled:
+        nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))
     return nodes, recorded
+
+
+def viewer_note(s: Scenario) -> str:
+    """Where the viewer listens, for the bringup's first line (the viewer's own log has it too)."""
+    if not s.view.enabled:
+        return ""
+    where = f"ws://{s.view.host}:{s.view.port}" if s.view.port else f"a free port (logs/{VIEWER_ENDPOINT_FILE})"
+    return f", viewer on {where} (Foxglove WebSocket)"
+
+
+def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, str], endpoint: Path) -> NodeProcess:
+    """The live viewer (:mod:`heli_bringup.viewer`): every recorded topic, the parameters of every node; it
+    subscribes once the gated nodes are ready, so it is not gated itself and nothing waits for it. Lockstep
+    runs are shown as the newest sample of each topic, ``view.lockstep_rate_hz`` times per wall second;
+    realtime runs at every step (forwarded in batches, ``REALTIME_VIEW_TICK_HZ`` times a second)."""
+    return NodeProcess(
+        VIEWER,
+        "heli_bringup.viewer",
+        {
+            "topics": list(recorded),
+            "types": list(recorded.values()),
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
+            "host": s.view.host,
+            "port": s.view.port,
+            "endpoint_file": str(endpoint),
+            "rate_hz": REALTIME_VIEW_TICK_HZ if s.mode == MODE_REALTIME else s.view.lockstep_rate_hz,
+            "every_step": s.mode == MODE_REALTIME,
+            "backlog": s.view.backlog,
+            "gated_nodes": [n.name for n in nodes if n.gated],
+            "parameter_nodes": [n.name for n in nodes],
+            "parameter_writes": s.view.parameter_writes,
+        },
+        gated=False,
+    )
 
 
 def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
@@ -212,7 +254,7 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
     )
     return RunPlan(
         s.name,
-        headline + f", layout={s.layout}",
+        headline + f", layout={s.layout}" + viewer_note(s),
         nodes,
         recorded,
         s.n_steps,

@@ -10,6 +10,7 @@
   <exec_depend>heli_estimator</exec_depend>
   <exec_depend>heli_sim</exec_depend>
   <exec_depend>heli_bringup</exec_depend>
+  <exec_depend>heli_analysis</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

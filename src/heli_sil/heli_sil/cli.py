@@ -9,6 +9,8 @@
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
+    heli-sil param get | set | describe NODE NAME    a node's parameters, live (ros2cli stand-in)
+    heli-sil view BAG [--port 8765]                  a bag to Foxglove / PlotJuggler (live: run --view)
 
 Each verb takes ``--help``; usage and error lines name it as typed (``heli-sil run``). Every verb is also a
 module with ``python -m`` (listed by ``heli-sil --help``). The verbs are loaded by name when called, so that
@@ -48,6 +50,8 @@ VERBS: dict[str, Verb] = {
     "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
     "bench": Verb("heli_bringup.bench", "lockstep speed against the bare transport"),
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
+    "param": Verb("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
+    "view": Verb("heli_bringup.view", "serve a recorded bag to Foxglove / PlotJuggler (Foxglove WebSocket)"),
 }
 # Verbs with verbs of their own.
 GROUPS: dict[str, tuple[str, dict[str, Verb]]] = {

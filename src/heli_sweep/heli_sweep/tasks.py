@@ -7,7 +7,8 @@ group of their own, so a run that exceeds its time-out is stopped as a whole (SI
 bag, then SIGKILL; the bringup's nodes die with it). Their environment is explicit: the worker's own
 environment with ROS discovery confined to the host, the ROS variables the sweep passes
 (:func:`graph_environment`) and one BLAS thread. The ``ROS_DOMAIN_ID`` is allocated per worker: a worker
-holds one of :data:`DOMAIN_SLOTS` slots of the host (an ``flock`` under ``/tmp/heli-sil-sweep-slots`` held for
+holds one of :data:`DOMAIN_SLOTS` slots of the host (an ``flock`` on ``sweep-slot-<i>.lock`` in the machine-wide
+lock directory of the domain leases, ``heli_bringup.domains``, shared by every user, held for
 the worker's life, released by the kernel when it dies) and uses only the ids of its slot, each checked free
 against the bringup's own leases (``/tmp/heli-sil-domains``) — so workers on one host never collide, with
 each other or with runs outside the sweep.
@@ -30,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-DOMAIN_SLOT_DIR = Path("/tmp/heli-sil-sweep-slots")
 DOMAIN_SLOTS = 10
 DOMAINS_PER_SLOT = 10  # slot i: ROS_DOMAIN_ID 1 + 10 i … 10 + 10 i
 STOP_GRACE_S = 20.0
@@ -39,6 +39,10 @@ NO_FREE_DOMAIN = "no free ROS_DOMAIN_ID"
 SCENARIO_INPUT = "scenario-input.yaml"
 RUN_SUBDIR = "run"
 LOG_FILE = "bringup.log"
+# A result with this key set: the run stopped because its filesystem is full — not the run's failure, the
+# sweep stops (runner.InfrastructureError) and the run stays pending.
+NO_SPACE_KEY = "no_space"
+NO_SPACE_TEXTS = ("No space left on device", "[Errno 28]", "Disk quota exceeded")
 
 
 def limit_threads() -> None:
@@ -204,15 +208,19 @@ class DomainSlot:
     _local = threading.local()
 
     def __init__(self) -> None:
-        DOMAIN_SLOT_DIR.mkdir(parents=True, exist_ok=True)
+        from heli_bringup.domains import lock_directory, open_lock_file
+
+        directory, _ = lock_directory()
         for slot in range(DOMAIN_SLOTS):
-            fh = open(DOMAIN_SLOT_DIR / f"slot-{slot}.lock", "w")  # held for the thread's life
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                fh.close()
+            fd = open_lock_file(directory, f"sweep-slot-{slot}")  # held for the thread's life
+            if fd < 0:
                 continue
-            self.slot, self._fh = slot, fh
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self.slot, self._fd = slot, fd
             return
         raise RuntimeError(f"all {DOMAIN_SLOTS} ROS domain slots of this host are taken by other sweep workers")
 
@@ -233,6 +241,45 @@ class DomainSlot:
         from heli_bringup.domains import domain_is_free
 
         return [domain for domain in self.domains() if domain_is_free(domain)]
+
+
+def _choice_name(item: Any) -> str:
+    return str(item.get("name") if isinstance(item, Mapping) else item)
+
+
+def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[str, str]]:
+    """A graph run's estimators built in-process exactly as their nodes build them at start-up (factory, Ts,
+    options, the run's sensor model), before any graph starts: ``(scenario, cannot_start, excluded)`` — the
+    estimator in the loop that cannot start fails the run with its message; a shadow estimator that cannot
+    start is left out of the run's scenario (``excluded``: name → message), so the other shadows still run."""
+    from heli_common.params import HeliParams
+    from heli_estimator.core.registry import estimator_entry
+
+    parsed = _parse(scenario)
+    config = parsed.config
+    sensors = config.plant.config.sensors
+
+    def problem(choice: Any) -> str:
+        if choice.external:
+            return ""
+        try:
+            estimator_entry(choice.name).build(
+                ts_s=config.ts_s, params=HeliParams(), options=dict(choice.options), sensors=sensors
+            )
+        except (ValueError, RuntimeError, OSError, KeyError, TypeError) as exc:
+            return (
+                f"estimator {choice.name!r} cannot start (sensors {sensors.preset!r}, Ts {config.ts_s:g} s): "
+                f"{_error_text(exc)}"
+            )
+        return ""
+
+    out = dict(scenario)
+    if config.estimator is not None and (message := problem(config.estimator)):
+        return out, message, {}
+    excluded = {c.name: message for c in config.shadows if (message := problem(c))}
+    if excluded:
+        out["shadow_estimators"] = [s for s in out.get("shadow_estimators") or [] if _choice_name(s) not in excluded]
+    return out, "", excluded
 
 
 def graph_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -290,12 +337,17 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     run_dir = Path(payload["run_dir"])
     timeout_s = float(payload["timeout_s"])
     keep_bag = bool(payload.get("keep_bag"))
-    base = {"run_id": point["run_id"], "batch_size": 1, "host": _host()}
+    base: dict[str, Any] = {"run_id": point["run_id"], "batch_size": 1, "host": _host()}
     if run_dir.exists():  # a run killed with its sweep: start it afresh
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
+    scenario, cannot_start, excluded = preflight(point["scenario"])
+    if cannot_start:
+        return [base | {"status": "failed", "error": cannot_start, "wall_s": 0.0}]
+    if excluded:
+        base["excluded"] = excluded
     scenario_file = run_dir / SCENARIO_INPUT
-    scenario_file.write_text(yaml.safe_dump(dict(point["scenario"]), sort_keys=False), encoding="utf-8")
+    scenario_file.write_text(yaml.safe_dump(scenario, sort_keys=False), encoding="utf-8")
     log_path = run_dir / LOG_FILE
     out_dir = run_dir / RUN_SUBDIR
     env = graph_environment(payload.get("env"))
@@ -346,6 +398,14 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
             f"stopped (process group SIGINT, then SIGKILL)",
             "exit_code": code,
         }
+    elif code != 0 and _out_of_space(code, log_path, run_dir):
+        result = base | {
+            "status": "failed",
+            NO_SPACE_KEY: True,
+            "error": f"no space left on the device of {run_dir} (graph run exited with code {code}; "
+            f"{_free_text(run_dir)})",
+            "exit_code": code,
+        }
     elif code != 0:
         result = base | {
             "status": "failed",
@@ -362,6 +422,30 @@ def run_graph_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     return [result]
 
 
+def _out_of_space(code: int | None, log_path: Path, run_dir: Path) -> bool:
+    """A graph run that failed because its filesystem is full: the bringup's exit code for it
+    (``heli_common.ros.EXIT_DISK_FULL``: too little space to start, or the recorder's disk filled), ENOSPC in
+    its last log lines, or a log that could not even be written."""
+    from heli_common.ros import EXIT_DISK_FULL  # imports rclpy: only once a graph run has failed
+
+    if code == EXIT_DISK_FULL:
+        return True
+    tail = _tail(log_path, 60)
+    if any(text in tail for text in NO_SPACE_TEXTS):
+        return True
+    try:
+        return not tail and shutil.disk_usage(run_dir).free == 0
+    except OSError:
+        return False
+
+
+def _free_text(path: Path) -> str:
+    try:
+        return f"{shutil.disk_usage(path).free / 2**20:.1f} MiB free"
+    except OSError:
+        return "free space unknown"
+
+
 def _graph_metrics(point: Mapping[str, Any], out_dir: Path, payload: Mapping[str, Any]) -> dict[str, Any]:
     from heli_common.record import RunRecord
     from heli_sim.batched_metrics import MetricSettings
@@ -373,19 +457,27 @@ def _graph_metrics(point: Mapping[str, Any], out_dir: Path, payload: Mapping[str
 
 
 TASKS = {"batch": run_batch_task, "inprocess": run_inprocess_task, "graph": run_graph_task}
-# Fault injection (tests): the first task that finds this file missing creates it and kills its own worker
-# process (os._exit), as a lost machine would; the scheduler must run the task again elsewhere.
+# Fault injection (tests): the first task that finds this file missing creates it and SIGKILLs its own worker
+# process, as a lost machine or the OOM killer would; the task must run again elsewhere. With
+# FAULT_KILL_WORKER_ENV = "always", every task does so.
 FAULT_KILL_WORKER_ONCE_ENV = "HELI_SWEEP_FAULT_KILL_WORKER_ONCE"
+FAULT_KILL_WORKER_ENV = "HELI_SWEEP_FAULT_KILL_WORKER"
 
 
-def run_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """Any task by its ``kind`` (what the executors submit)."""
+def _injected_kill() -> None:
     marker = os.environ.get(FAULT_KILL_WORKER_ONCE_ENV)
+    if os.environ.get(FAULT_KILL_WORKER_ENV) == "always":
+        os.kill(os.getpid(), signal.SIGKILL)
     if marker:
         try:
             os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
         except FileExistsError:
-            pass
-        else:
-            os._exit(17)
+            return
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def run_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Any task by its ``kind`` (what the executors submit)."""
+    if payload["kind"] != "graph":  # graph tasks of the local pool are threads of the runner itself
+        _injected_kill()
     return TASKS[payload["kind"]](payload)
