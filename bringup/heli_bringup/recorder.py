@@ -57,6 +57,7 @@ DRAIN_QUIET_S = 0.25
 DRAIN_MAX_S = 20.0
 DRAIN_SLICE_S = 0.05
 CUSTOM_DATA_SCENARIO_KEY = "heli_sil.scenario"
+CUSTOM_DATA_CHECKPOINTS_KEY = "heli_sil.checkpoints"  # the learned estimators' checkpoints and why (YAML)
 # The open chunk's count bound, in steps (x the number of topics = messages): a SIGKILL loses at most this
 # many steps of the open chunk whatever the message sizes; 25 steps = 0.25 s simulated at Ts = 10 ms.
 DEFAULT_MAX_PENDING_STEPS = 25
@@ -71,6 +72,9 @@ RECORDER_PARAMS = [
     ParamSpec("event_topics", [""], "topics recorded as they come, not counted (e.g. /parameter_events)"),
     ParamSpec("event_types", [""], "message type of each event topic"),
     ParamSpec("scenario_yaml", "", "scenario text stored in metadata.yaml custom_data"),
+    ParamSpec(
+        "checkpoints_yaml", "", "the learned estimators' checkpoint choices (YAML) stored in metadata.yaml custom_data"
+    ),
     ParamSpec(
         "chunk_size_bytes",
         DEFAULT_CHUNK_SIZE,
@@ -134,6 +138,8 @@ class Recorder(FinishableNode):
             self.writer.open()
             if self.p["scenario_yaml"]:
                 self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+            if self.p["checkpoints_yaml"]:
+                self.writer.set_custom_data(CUSTOM_DATA_CHECKPOINTS_KEY, self.p["checkpoints_yaml"])
         except OSError as exc:
             code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
             raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None

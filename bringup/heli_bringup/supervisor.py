@@ -453,7 +453,7 @@ class Runner:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
-        notes = [] if exit_code == EXIT_DISK_FULL else self._recover_bag_if_recorder_died()
+        notes = list(self.plan.notes) + ([] if exit_code == EXIT_DISK_FULL else self._recover_bag_if_recorder_died())
         if (self.bag_path / "metadata.yaml").exists():
             try:
                 (self.bag_path / "scenario.yaml").write_text(self.plan.source_text, encoding="utf-8")
