@@ -77,9 +77,9 @@ def nominal_acceleration(params: HeliParams, x: np.ndarray, u: np.ndarray) -> np
 def equilibrium_input(params: HeliParams, theta0_rad: Any) -> tuple[Any, Any]:
     """U₀ = K(0)⁻¹ (m g L cos θ₀, 0): the input that holds θ₀ at rest."""
     cos_theta0 = np.atleast_1d(np.cos(np.asarray(theta0_rad, dtype=float)))
-    gravity = model.gravity_torque_batch(params.constants, cos_theta0)
+    gravity: Any = model.gravity_torque_batch(params.constants, cos_theta0)
     if np.ndim(theta0_rad) == 0:
-        gravity = gravity[0]
+        gravity = float(gravity[0])
     return solve_nominal_inputs(params, gravity, 0.0 * gravity)
 
 
