@@ -381,7 +381,10 @@ class Runner:
                 raise RunFailed(f"run exceeded its wall-time limit of {self.plan.timeouts['run_s']} s")
             self._wait_any_exit(1.0)
         if plant.proc.returncode != 0:
-            raise self._exited(plant, "")
+            # A process killed by a signal is the cause, not the plant that failed after it (e.g. a publish that
+            # fails once a reliable reader is gone): both may have died before this loop looked.
+            killed = [n for n in self._dead() if n is not plant and n.proc.returncode < 0]
+            raise self._exited(killed[0] if killed else plant, " during the run" if killed else "")
         drain_deadline = time.monotonic() + self.plan.timeouts["drain_s"]
         while recorder.proc.poll() is None and time.monotonic() < drain_deadline:
             for n in self._dead():
