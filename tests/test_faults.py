@@ -12,7 +12,8 @@ FAULT_WORDS = ("fault", "fail_at", "stop_at", "kill_at", "nan_at")
 
 def node_parameter_tables():
     from heli_bringup.recorder import RECORDER_PARAMS
-    from heli_controller.controller_node import CONTROLLER_PARAMS
+    from heli_controller.controller_node import controller_params
+    from heli_controller.core.catalogue import BUILTIN_CONTROLLERS
     from heli_controller.scripted import COMMANDER_PARAMS
     from heli_estimator.estimator_node import ESTIMATOR_PARAMS
     from heli_plant.plant_config import PLANT_PARAMS
@@ -20,7 +21,7 @@ def node_parameter_tables():
     return {
         "plant": PLANT_PARAMS,
         "estimator": ESTIMATOR_PARAMS,
-        "controller": CONTROLLER_PARAMS,
+        **{f"controller ({name})": controller_params(entry) for name, entry in BUILTIN_CONTROLLERS.items()},
         "scripted_commander": COMMANDER_PARAMS,
         "recorder": RECORDER_PARAMS,
     }
