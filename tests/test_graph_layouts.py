@@ -37,7 +37,9 @@ def test_composed_and_separate_layouts_give_equal_bags(tmp_path):
     # make bench times a graph by the plant's own stepping time, read from either layout's logs
     for result in (separate, composed):
         steps, seconds = plant_stepping_s(result.run_dir)
-        assert steps == 800 and 0.0 < seconds < result.wall_s
+        # (no bound against the supervisor's wall_s: the two clocks start in different processes, and a
+        # loaded machine can delay the supervisor's start mark past the plant's first sample)
+        assert steps == 800 and seconds > 0.0
 
 
 def test_a_fault_in_the_composed_layout_names_the_node(tmp_path, monkeypatch):
