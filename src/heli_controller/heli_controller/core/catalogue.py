@@ -18,6 +18,7 @@ from collections.abc import Iterable, Mapping
 from importlib import metadata
 from typing import Any
 
+from heli_common.plugins import discover_entries
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_controller.core.contract import ControllerEntry, ControllerSetup, LoopController
 from heli_controller.core.gpi_schemes import gpi_option_specs, make_feedforward_estimates, make_integral_reconstructor
@@ -71,29 +72,9 @@ class ControllerPluginError(RuntimeError):
 
 def discover_plugins(entry_points: Iterable[metadata.EntryPoint] | None = None) -> dict[str, ControllerEntry]:
     """Third-party controllers of :data:`ENTRY_POINT_GROUP` (installed distributions unless given)."""
-    found: dict[str, ControllerEntry] = {}
-    points = metadata.entry_points(group=ENTRY_POINT_GROUP) if entry_points is None else entry_points
-    for point in points:
-        if point.name in BUILTIN_CONTROLLERS:
-            raise ControllerPluginError(
-                f"controller entry point {point.name!r} ({point.value}) would replace a built-in controller"
-            )
-        try:
-            loaded = point.load()
-        except (ImportError, AttributeError) as exc:
-            raise ControllerPluginError(
-                f"controller entry point {point.name!r} ({point.value}) failed to load: {exc}"
-            ) from exc
-        entry = loaded() if callable(loaded) and not isinstance(loaded, ControllerEntry) else loaded
-        if not isinstance(entry, ControllerEntry):
-            raise ControllerPluginError(
-                f"controller entry point {point.name!r} ({point.value}) is not a ControllerEntry "
-                f"(got {type(entry).__name__})"
-            )
-        if entry.name != point.name:
-            raise ControllerPluginError(f"controller entry point {point.name!r} names its entry {entry.name!r}")
-        found[entry.name] = entry
-    return found
+    return discover_entries(
+        ENTRY_POINT_GROUP, BUILTIN_CONTROLLERS, ControllerEntry, "controller", ControllerPluginError, entry_points
+    )
 
 
 def known_controllers() -> dict[str, ControllerEntry]:

@@ -19,6 +19,7 @@ from typing import Any
 
 from heli_common.params import HeliParams
 from heli_common.paramspec import ParamSpec
+from heli_common.plugins import discover_entries
 from heli_common.sensing import SensorConfig
 from heli_estimator.core.base import Estimator, EstimatorEntry
 from heli_estimator.core.checkpoint_selection import FAMILY_AUTO, FAMILY_CHOICES
@@ -154,29 +155,9 @@ class EstimatorPluginError(RuntimeError):
 def discover_plugins(entry_points: Iterable[metadata.EntryPoint] | None = None) -> dict[str, EstimatorEntry]:
     """Third-party estimators of the entry-point group :data:`ENTRY_POINT_GROUP` (installed distributions
     unless ``entry_points`` is given)."""
-    found: dict[str, EstimatorEntry] = {}
-    points = metadata.entry_points(group=ENTRY_POINT_GROUP) if entry_points is None else entry_points
-    for point in points:
-        if point.name in BUILTIN_ESTIMATORS:
-            raise EstimatorPluginError(
-                f"estimator entry point {point.name!r} ({point.value}) would replace a built-in estimator"
-            )
-        try:
-            loaded = point.load()
-        except (ImportError, AttributeError) as exc:
-            raise EstimatorPluginError(
-                f"estimator entry point {point.name!r} ({point.value}) failed to load: {exc}"
-            ) from exc
-        entry = loaded() if callable(loaded) and not isinstance(loaded, EstimatorEntry) else loaded
-        if not isinstance(entry, EstimatorEntry):
-            raise EstimatorPluginError(
-                f"estimator entry point {point.name!r} ({point.value}) is not an "
-                f"EstimatorEntry (got {type(entry).__name__})"
-            )
-        if entry.name != point.name:
-            raise EstimatorPluginError(f"estimator entry point {point.name!r} names its entry {entry.name!r}")
-        found[entry.name] = entry
-    return found
+    return discover_entries(
+        ENTRY_POINT_GROUP, BUILTIN_ESTIMATORS, EstimatorEntry, "estimator", EstimatorPluginError, entry_points
+    )
 
 
 def known_estimators() -> dict[str, EstimatorEntry]:
