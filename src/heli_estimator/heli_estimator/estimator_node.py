@@ -34,7 +34,7 @@ from heli_common.ros import (
 from heli_common.sensing import SENSOR_PARAMS, sensor_from_parameters
 from heli_common.signals import Estimate, NonFiniteSignal
 from heli_common.timing import DEFAULT_TS_S
-from heli_estimator.core.base import OPTION_PREFIX
+from heli_estimator.core.base import OPTION_PREFIX, warm_up
 from heli_estimator.core.registry import estimator_entry
 
 ESTIMATOR_PARAMS = [
@@ -74,6 +74,7 @@ class EstimatorNode(FinishableNode):
             raise ParameterValidationError(f"parameter 'estimator' = {name!r}: {exc}") from exc
         except (OSError, RuntimeError) as exc:  # missing / corrupt weights and the like
             raise RunFault(f"estimator {name!r} failed to start: {exc}") from exc
+        warm_up(self.core)  # kernels compiled/loaded before ~/ready, not in the run's first steps
         from heli_msgs.msg import Estimate as EstimateMsg
         from heli_msgs.msg import Measurement as MeasurementMsg
         from heli_msgs.msg import PlantTruth as TruthMsg

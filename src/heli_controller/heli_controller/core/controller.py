@@ -215,7 +215,16 @@ class Controller:
                     ts_s=config.ts_s, theta_dot0_rad_s=config.theta_dot0_rad_s, psi_dot0_rad_s=config.psi_dot0_rad_s
                 ),
             )
+        self._warm_up()
         self.reset()
+
+    def _warm_up(self) -> None:
+        """One throwaway step (step 0, the rig at rest at zero; undone by :meth:`reset`): the compiled kernels'
+        JIT load (1-4 s under load) happens when the controller is built, before its node reports ready, not
+        in the run's first step (where it also delays any stop by as much), like the plant node's."""
+        self.reset()
+        measurement = Measurement(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.step(measurement, Estimate(0, 0.0, 0.0, 0.0, 0.0, 0.0, "warm-up"))
 
     def reset(self) -> None:
         self.theta_gpi.reset()

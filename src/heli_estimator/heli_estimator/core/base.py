@@ -59,6 +59,21 @@ class Estimator(Protocol):
 EstimatorFactory = Callable[..., Estimator]
 
 
+WARM_UP_STEPS = 2  # steps 0 and 1: the difference, Kalman and Levant kernels run from the second sample on
+
+
+def warm_up(estimator: Estimator) -> None:
+    """Two throwaway updates (steps 0 and 1, the rig at rest at zero) and a reset: the compiled kernels' JIT
+    load (1-4 s under load) happens when the estimator is built, before its node reports ready, not inside
+    the run's first estimates (where it also delays any stop by as much). Like the plant node's throwaway
+    period and :class:`heli_estimator.core.learned.AxisModel`'s throwaway forward pass."""
+    for step in range(WARM_UP_STEPS):
+        measurement = Measurement(step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        truth = PlantTruth(step, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if estimator.needs_truth else None
+        estimator.update(measurement, truth)
+    estimator.reset()
+
+
 @dataclass(frozen=True)
 class EstimatorEntry:
     """One estimator a run can name: ``factory(ts_s=..., params=..., **options) -> Estimator``."""
