@@ -19,6 +19,7 @@ TS_S = 0.01
 CLASSICAL = ("backward_difference", "kalman", "levant")
 
 # A fresh interpreter: no kernel of this process has been called yet, so "signatures present" can only come
+# (the dispatchers the cores call directly: a callee loaded from the cache inside its caller gets none)
 # from the constructors' warm-up. The check before construction makes the test able to fail.
 _PROBE = textwrap.dedent(
     """
@@ -34,7 +35,7 @@ _PROBE = textwrap.dedent(
         ("controller", ck.feedforward_gpi_step, lambda: [Controller(ControllerConfig(scheme=s, ts_s=0.01),
                                                                    HeliParams()) for s in SCHEMES]),
         ("backward_difference", ek.backward_difference, None),
-        ("kalman", ek.kalman_step, None),
+        ("kalman", ek.kalman_run, None),
         ("levant", ek.levant_step, None),
     ]
     for name, dispatcher, build in pairs:

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@heli-sil.org">heli-sil developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>heli_common</exec_depend>
+  <exec_depend>heli_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- pip-only (no rosdep key; pinned in requirements.txt): rosbags (bags are read through heli_common.bags;

@@ -4,10 +4,12 @@ Tracking metrics of Section V (Tables 5–7), with e = γ − γ*:
 
     IE = ∫ e dt,   IAE = ∫ |e| dt,   MSE = mean(e²).
 
-Integration rule (used by every integral here): the *rectangle rule matching the sampled, zero-order-hold
-loop* — sample k stands for its interval [t_k, t_{k+1}), i.e. weight Δt_k = t_{k+1} − t_k, and the last
-sample gets the median spacing (= Ts for a uniformly sampled run). For uniform sampling IE = Ts·Σ e_k. A
-window [start, end) keeps the samples with start ≤ t_k < end and their full weights.
+Integration rule: the *rectangle rule matching the sampled, zero-order-hold loop* — sample k stands for its
+interval of length Ts (the record's median spacing), IE = Ts·Σ e_k. A window [start, end) keeps the samples
+with start ≤ t_k < end. IE/IAE/MSE and the velocity errors are the engines' own reduction
+(:mod:`heli_sim.batched_metrics`, N = 1), so a bag, an in-process run and a batched run are measured by one
+function; :func:`sample_weights_s` and :func:`cumulative_integral_error` (the curve of Fig. 10) keep the
+per-sample spacing.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from heli_common.params import DEFAULT_PWM_LIMIT
+from heli_sim.batched_metrics import kept_error_stats, kept_tracking, record_period_s
 
 DEFAULT_TRACKING_WINDOW_START_S = 45.0  # Table 3: the first reference motion starts at 45 s
 DEFAULT_VELOCITY_WARMUP_S = 1.0
@@ -64,26 +67,20 @@ def window_mask(t_s: ArrayLike, start_s: float | None = None, end_s: float | Non
 
 
 def integral_error(t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None) -> float:
-    """IE = ∫ e dt over the window [rad·s]."""
-    t, v = _pair(t_s, e)
-    mask = window_mask(t, start_s, end_s)
-    return float(np.sum(v[mask] * sample_weights_s(t)[mask]))
+    """IE = ∫ e dt over the window [rad·s] (:func:`tracking_metrics`)."""
+    return tracking_metrics(t_s, e, start_s, end_s).ie_rad_s
 
 
 def integral_absolute_error(
     t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None
 ) -> float:
-    """IAE = ∫ |e| dt over the window [rad·s]."""
-    t, v = _pair(t_s, e)
-    mask = window_mask(t, start_s, end_s)
-    return float(np.sum(np.abs(v[mask]) * sample_weights_s(t)[mask]))
+    """IAE = ∫ |e| dt over the window [rad·s] (:func:`tracking_metrics`)."""
+    return tracking_metrics(t_s, e, start_s, end_s).iae_rad_s
 
 
 def mean_squared_error(t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None) -> float:
-    """MSE = mean of e² over the window's samples [rad²] (NaN for an empty window)."""
-    t, v = _pair(t_s, e)
-    selected = v[window_mask(t, start_s, end_s)]
-    return float(np.mean(selected**2)) if selected.size else float("nan")
+    """MSE = mean of e² over the window's samples [rad²] (NaN for an empty window; :func:`tracking_metrics`)."""
+    return tracking_metrics(t_s, e, start_s, end_s).mse_rad2
 
 
 def cumulative_integral_error(t_s: ArrayLike, e: ArrayLike) -> np.ndarray:
@@ -109,12 +106,11 @@ class TrackingMetrics:
 def tracking_metrics(
     t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None
 ) -> TrackingMetrics:
-    """IE, IAE, MSE of one error signal over one window."""
-    return TrackingMetrics(
-        integral_error(t_s, e, start_s, end_s),
-        integral_absolute_error(t_s, e, start_s, end_s),
-        mean_squared_error(t_s, e, start_s, end_s),
-    )
+    """IE, IAE, MSE of one error signal over one window: every sample weighs the record's Ts (its median
+    spacing), by the engines' reduction (:func:`heli_sim.batched_metrics.kept_tracking`), so a bag, an
+    in-process run and a batched run are measured by one function."""
+    t, v = _pair(t_s, e)
+    return TrackingMetrics(*kept_tracking(v, window_mask(t, start_s, end_s), record_period_s(t)))
 
 
 @dataclass(frozen=True)
@@ -135,12 +131,8 @@ def velocity_error_stats(
     _, tru = _pair(t_s, truth_rad_s)
     if t.size == 0:
         return VelocityErrorStats(float("nan"), float("nan"), float("nan"), 0)
-    err = (est - tru)[t >= t[0] + warmup_s]
-    if err.size == 0:
-        return VelocityErrorStats(float("nan"), float("nan"), float("nan"), 0)
-    return VelocityErrorStats(
-        float(np.sqrt(np.mean(err**2))), float(np.max(np.abs(err))), float(np.mean(err)), int(err.size)
-    )
+    # the streamed metrics' reduction (heli_sim.batched_metrics): one definition for every engine and the report
+    return VelocityErrorStats(*kept_error_stats(est - tru, t >= t[0] + warmup_s))
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,13 @@ from heli_analysis import paper
 from heli_analysis.runs import bag_label, run_group
 from heli_common.record import RunRecord, Table
 from heli_common.signals import AXES
+from heli_sim.batched_metrics import (
+    MetricSettings,
+    kept_error_stats,
+    metrics_from_arrays,
+    record_period_s,
+    source_prefix,
+)
 
 AXIS_LABELS = {"theta": "Pitch", "psi": "Yaw"}
 AXIS_SYMBOLS = {"theta": "θ", "psi": "ψ"}
@@ -83,44 +90,91 @@ def estimate_sources(run: RunRecord) -> dict[str, tuple[str, Table]]:
     return sources
 
 
-def estimate_result(
-    t_s: np.ndarray, estimate: Table, truth: Table, axis: str, options: MetricOptions
-) -> VelocityResult:
-    """Velocity error, convergence time and friction error of one estimate on one axis (non-finite samples
-    of either side dropped)."""
-    est, tru = estimate[f"{axis}_dot_rad_s"], truth[f"{axis}_dot_rad_s"]
-    ok = np.isfinite(est) & np.isfinite(tru)
-    t = t_s[ok]
-    friction = None
-    beta_key, fric_key = f"beta_{axis}_nm", f"friction_{axis}_nm"
-    if beta_key in estimate and fric_key in truth:
-        b, f = estimate[beta_key], truth[fric_key]
-        okf = np.isfinite(b) & np.isfinite(f)
-        friction = mt.error_stats(t_s[okf], b[okf], f[okf], options.velocity_warmup_s)
-    return VelocityResult(
-        mt.velocity_error_stats(t, est[ok], tru[ok], options.velocity_warmup_s),
-        mt.convergence_time_s(t, est[ok], tru[ok], options.convergence_tolerance_rad_s),
-        friction,
+def _settings(options: MetricOptions) -> MetricSettings:
+    return MetricSettings(
+        options.window_start_s, options.velocity_warmup_s, options.convergence_tolerance_rad_s, options.pwm_limit
     )
 
 
+def _kept(
+    t_s: np.ndarray, est: np.ndarray, truth: np.ndarray, options: MetricOptions
+) -> tuple[float, float, float, int]:
+    err = np.asarray(est, dtype=float) - np.asarray(truth, dtype=float)
+    after = t_s >= t_s[0] + options.velocity_warmup_s if len(t_s) else np.zeros(0, dtype=bool)
+    return kept_error_stats(err, after & np.isfinite(err))
+
+
+def _results(
+    values: dict[str, float], pre: str, t_s: np.ndarray, estimate: Table, truth: Table, options: MetricOptions
+) -> dict[str, VelocityResult]:
+    out = {}
+    for axis in AXES:
+        stats = mt.VelocityErrorStats(
+            values[f"{pre}vel_rmse_{axis}"],
+            values[f"{pre}vel_maxabs_{axis}"],
+            values[f"{pre}vel_mean_{axis}"],
+            _kept(t_s, estimate[f"{axis}_dot_rad_s"], truth[f"{axis}_dot_rad_s"], options)[3],
+        )
+        friction = None
+        beta_key, fric_key = f"beta_{axis}_nm", f"friction_{axis}_nm"
+        if beta_key in estimate and fric_key in truth:
+            _, maxabs, mean, n = _kept(t_s, estimate[beta_key], truth[fric_key], options)
+            friction = mt.ErrorStats(values[f"{pre}beta_rmse_{axis}"], maxabs, mean, n)
+        out[axis] = VelocityResult(stats, values[f"{pre}vel_conv_{axis}_s"], friction)
+    return out
+
+
+def _run_values(
+    run: RunRecord, sources: dict[str, Table], truth: Table | None, options: MetricOptions
+) -> dict[str, float]:
+    """Every metric of the record through :func:`heli_sim.batched_metrics.metrics_from_arrays`, the function
+    the in-process and batched engines measure with (sources keyed ``s0``, ``s1`` …)."""
+    t = run.t_s
+    return metrics_from_arrays(record_period_s(t), run.tracking, run.command, truth, sources, _settings(options), t_s=t)
+
+
+def estimate_results(
+    t_s: np.ndarray, estimate: Table, truth: Table, options: MetricOptions
+) -> dict[str, VelocityResult]:
+    """Velocity error, convergence time and friction error of one estimate on both axes (samples where either
+    side is non-finite dropped), by :func:`heli_sim.batched_metrics.metrics_from_arrays`."""
+    t = np.asarray(t_s, dtype=float)
+    values = metrics_from_arrays(record_period_s(t), None, None, truth, {"s0": estimate}, _settings(options), t_s=t)
+    return _results(values, source_prefix("s0"), t, estimate, truth, options)
+
+
+def estimate_result(
+    t_s: np.ndarray, estimate: Table, truth: Table, axis: str, options: MetricOptions
+) -> VelocityResult:
+    """:func:`estimate_results` of one axis."""
+    return estimate_results(t_s, estimate, truth, options)[axis]
+
+
 def _velocity_results(run: RunRecord, truth: Table, options: MetricOptions) -> dict[str, dict[str, VelocityResult]]:
+    labelled = estimate_sources(run)
+    keys = {label: f"s{i}" for i, label in enumerate(labelled)}
+    values = _run_values(run, {keys[label]: table for label, (_, table) in labelled.items()}, truth, options)
     return {
-        label: {axis: estimate_result(run.t_s, table, truth, axis, options) for axis in AXES}
-        for label, (_, table) in estimate_sources(run).items()
+        label: _results(values, source_prefix(keys[label]), run.t_s, table, truth, options)
+        for label, (_, table) in labelled.items()
     }
+
+
+def _tracking(values: dict[str, float], axis: str, window: str) -> mt.TrackingMetrics:
+    return mt.TrackingMetrics(
+        values[f"ie_{axis}_{window}"], values[f"iae_{axis}_{window}"], values[f"mse_{axis}_{window}"]
+    )
 
 
 def compute_run_metrics(run: RunRecord, options: MetricOptions = MetricOptions()) -> RunMetrics:
     """Tracking metrics (whole run and from ``window_start_s``), velocity-estimate errors, PWM statistics of
-    one aligned closed-loop record (:func:`heli_analysis.runs.load_run`)."""
+    one aligned closed-loop record (:func:`heli_analysis.runs.load_run`). IE/IAE/MSE and the velocity errors
+    are :func:`heli_sim.batched_metrics.metrics_from_arrays`' (the in-process and batched engines' function)."""
     if run.tracking is None or run.command is None:
         raise ValueError(f"{run.name}: a closed-loop run needs command and tracking")
-    whole, window = {}, {}
-    for axis in AXES:
-        e = run.tracking[f"e_{axis}_rad"]
-        whole[axis] = mt.tracking_metrics(run.t_s, e)
-        window[axis] = mt.tracking_metrics(run.t_s, e, start_s=options.window_start_s)
+    values = _run_values(run, {}, run.truth, options)
+    whole = {axis: _tracking(values, axis, "whole") for axis in AXES}
+    window = {axis: _tracking(values, axis, "window") for axis in AXES}
     pwm = {axis: mt.pwm_stats(run.command[f"u_{axis}_pwm"], -options.pwm_limit, options.pwm_limit) for axis in AXES}
     if run.truth is None:
         return RunMetrics(run, whole, window, {}, pwm, {})
@@ -141,7 +195,7 @@ def compute_replay_metrics(run: RunRecord, options: MetricOptions = MetricOption
     if run.truth is not None:
         for label, (name, table) in estimate_sources(run).items():
             key = name if name not in out else label
-            out[key] = {axis: estimate_result(run.t_s, table, run.truth, axis, options) for axis in AXES}
+            out[key] = estimate_results(run.t_s, table, run.truth, options)
     return ReplayMetrics(run, out)
 
 

@@ -1,5 +1,6 @@
-"""Per-run metrics streamed from the steps of N runs (memory independent of the run length), with the
-definitions of :mod:`heli_analysis.metrics` (docs/decisions.md#metric-windows):
+"""The metrics of a run, written once over a run axis: streamed from the steps of N runs (memory independent
+of the run length), and called with N = 1 by :mod:`heli_analysis.metrics` and the report's bag path
+(docs/decisions.md#metric-windows, #one-model-many-engines):
 
 * tracking, e = γ − γ*, per axis: IE = ∫e dt, IAE = ∫|e| dt, MSE = mean(e²) over the whole run and from
   ``window_start_s`` (45 s) on (the rectangle rule of the sampled loop: each sample weighs Ts), and max |e|
@@ -24,12 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from heli_common.record import Table
 from heli_common.signals import AXES
 
 LOOP_SOURCE = "loop"
 DEFAULT_CHUNK = 256
 SATURATION_TOLERANCE_PWM = 1e-9
 OptionalArray = np.ndarray | None
+Columns = Mapping[str, np.ndarray] | Table  # a table of a record (in-process or read from a bag)
 
 
 @dataclass(frozen=True)
@@ -70,22 +73,57 @@ def metric_names(sources: Sequence[str] = (LOOP_SOURCE,)) -> list[str]:
 
 
 class _Sums:
+    """Σx, Σ|x|, Σx², max|x| and the sample count of each run over the kept samples of a (rows, N) block: the
+    one reduction of every metric (a dropped sample adds an exact 0 and does not count)."""
+
     def __init__(self, n: int) -> None:
         self.sum = np.zeros(n)
         self.abs = np.zeros(n)
         self.sq = np.zeros(n)
         self.max = np.zeros(n)
-        self.count = 0
+        self.count = np.zeros(n, dtype=np.int64)
 
-    def add(self, x: np.ndarray) -> None:
-        if x.shape[0] == 0:
-            return
-        a = np.abs(x)
-        self.sum += x.sum(axis=0)
+    def add(self, x: np.ndarray, keep: np.ndarray) -> None:
+        """``keep``: (rows, N) or (rows, 1) booleans."""
+        xk = np.where(keep, x, 0.0)
+        a = np.abs(xk)
+        self.sum += xk.sum(axis=0)
         self.abs += a.sum(axis=0)
-        self.sq += (x * x).sum(axis=0)
+        self.sq += (xk * xk).sum(axis=0)
         self.max = np.maximum(self.max, a.max(axis=0))
-        self.count += x.shape[0]
+        self.count += np.broadcast_to(keep, x.shape).sum(axis=0)
+
+
+def kept_error_stats(err: np.ndarray, keep: np.ndarray) -> tuple[float, float, float, int]:
+    """(RMSE, max |x|, mean, count) of one run's kept samples (1-D arrays) by the accumulator's reduction, in
+    its blocks (NaN if none is kept): :func:`heli_analysis.metrics.velocity_error_stats` and the report's
+    numbers that the streamed metrics do not list (the friction error's mean and max, the sample counts)."""
+    sums = _Sums(1)
+    x, k = np.asarray(err, dtype=float)[:, None], np.asarray(keep, dtype=bool)[:, None]
+    for i in range(0, len(x), DEFAULT_CHUNK):  # the accumulator's blocks: its sums, bit for bit
+        sums.add(x[i : i + DEFAULT_CHUNK], k[i : i + DEFAULT_CHUNK])
+    n = int(sums.count[0])
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    return float(np.sqrt(sums.sq[0] / n)), float(sums.max[0]), float(sums.sum[0] / n), n
+
+
+def record_period_s(t_s: np.ndarray) -> float:
+    """The weight Ts of every sample of a record given by its times: the median spacing (a lockstep record is
+    uniform up to its stamps' rounding); 0 for fewer than two samples."""
+    t = np.asarray(t_s, dtype=float)
+    return float(np.median(np.diff(t))) if t.size > 1 else 0.0
+
+
+def kept_tracking(e: np.ndarray, keep: np.ndarray, ts_s: float) -> tuple[float, float, float]:
+    """(IE, IAE, MSE) of one run's kept samples (1-D arrays) by the accumulator's reduction in its blocks:
+    IE = Ts·Σe, IAE = Ts·Σ|e|, MSE = Σe²/n (NaN if none is kept), as :meth:`MetricsAccumulator.finish`."""
+    sums = _Sums(1)
+    x, k = np.asarray(e, dtype=float)[:, None], np.asarray(keep, dtype=bool)[:, None]
+    for i in range(0, len(x), DEFAULT_CHUNK):
+        sums.add(x[i : i + DEFAULT_CHUNK], k[i : i + DEFAULT_CHUNK])
+    n = int(sums.count[0])
+    return float(sums.sum[0] * ts_s), float(sums.abs[0] * ts_s), float(sums.sq[0] / n) if n else math.nan
 
 
 class MetricsAccumulator:
@@ -106,6 +144,9 @@ class MetricsAccumulator:
         for s in self.sources:
             self._names += [f"v_{s}_theta", f"v_{s}_psi", f"b_{s}_theta", f"b_{s}_psi"]
         self._buf = {name: np.zeros((chunk, n)) for name in self._names}
+        self._t = np.zeros(chunk)  # sample times t_k of a record (add_block's ``t``); else k·Ts
+        self._explicit_t = False
+        self._t0: float | None = None
         self._row = 0
         self._step0 = 0
         self._steps = 0
@@ -160,10 +201,17 @@ class MetricsAccumulator:
         ``ft_psi``, ``v_<source>_theta``, ``b_<source>_psi`` …) to a (steps, N) array."""
         total = len(next(iter(signals.values())))
         done = 0
+        t = signals.get("t")
+        if t is not None:
+            self._explicit_t = True
+            if self._t0 is None and len(t):
+                self._t0 = float(t[0])
         while done < total:
             rows = min(self.chunk - self._row, total - done)
             for name in self._names:
                 self._buf[name][self._row : self._row + rows] = signals[name][done : done + rows]
+            if t is not None:
+                self._t[self._row : self._row + rows] = t[done : done + rows]
             self._row += rows
             self._steps += rows
             done += rows
@@ -175,26 +223,31 @@ class MetricsAccumulator:
         if rows == 0:
             return
         st = self.settings
-        t = np.arange(self._step0, self._step0 + rows) * self.ts_s
-        in_window = t >= st.window_start_s
-        after_warmup = t >= 0.0 + st.velocity_warmup_s
+        t = self._t[:rows] if self._explicit_t else np.arange(self._step0, self._step0 + rows) * self.ts_s
+        t0 = self._t0 if self._t0 is not None else 0.0
+        every = np.ones((rows, 1), dtype=bool)
+        in_window = (t >= st.window_start_s)[:, None]
+        after_warmup = (t >= t0 + st.velocity_warmup_s)[:, None]
         b = {k: v[:rows] for k, v in self._buf.items()}
         tol = SATURATION_TOLERANCE_PWM
         for a in AXES:
             e = b[f"e_{a}"]
-            self.whole[a].add(e)
-            self.window[a].add(e[in_window])
+            self.whole[a].add(e, every)
+            self.window[a].add(e, in_window)
             u = b[f"u_{a}"]
             self.u_max[a] = np.maximum(self.u_max[a], np.abs(u).max(axis=0))
             self.u_sat[a] += ((u >= st.pwm_limit - tol) | (u <= -st.pwm_limit + tol)).sum(axis=0)
             for s in self.sources:
+                # a sample where the estimate or the truth is missing (NaN in a bag) is dropped
                 err = b[f"v_{s}_{a}"] - b[f"vt_{a}"]
-                self.vel[(s, a)].add(err[after_warmup])
-                outside = ~(np.abs(err) < st.convergence_tolerance_rad_s)
+                finite = np.isfinite(err)
+                self.vel[(s, a)].add(err, after_warmup & finite)
+                outside = finite & ~(np.abs(err) < st.convergence_tolerance_rad_s)
                 any_out = outside.any(axis=0)
                 last = rows - 1 - np.argmax(outside[::-1], axis=0)
                 self.last_outside[(s, a)] = np.where(any_out, self._step0 + last, self.last_outside[(s, a)])
-                self.beta[(s, a)].add((b[f"b_{s}_{a}"] - b[f"ft_{a}"])[after_warmup])
+                beta_err = b[f"b_{s}_{a}"] - b[f"ft_{a}"]
+                self.beta[(s, a)].add(beta_err, after_warmup & np.isfinite(beta_err))
         self._step0 += rows
         self._row = 0
 
@@ -206,8 +259,9 @@ class MetricsAccumulator:
         cols: dict[str, np.ndarray] = {}
         nan = np.full(self.n, np.nan)
 
-        def mean(total: np.ndarray, count: int) -> np.ndarray:
-            return total / count if count else nan
+        def mean(total: np.ndarray, count: np.ndarray | int) -> np.ndarray:
+            count = np.broadcast_to(count, total.shape)
+            return np.where(count > 0, total / np.maximum(count, 1), nan)
 
         for a in AXES:
             w, win = self.whole[a], self.window[a]
@@ -215,7 +269,7 @@ class MetricsAccumulator:
             cols[f"mse_{a}_whole"] = mean(w.sq, w.count)
             cols[f"ie_{a}_window"], cols[f"iae_{a}_window"] = win.sum * ts, win.abs * ts
             cols[f"mse_{a}_window"] = mean(win.sq, win.count)
-            cols[f"maxabs_e_{a}_window"] = win.max if win.count else nan
+            cols[f"maxabs_e_{a}_window"] = np.where(win.count > 0, win.max, nan)
             cols[f"u_{a}_maxabs"] = self.u_max[a] if n_total else nan
             cols[f"u_{a}_sat_fraction"] = mean(self.u_sat[a], n_total)
         for s in self.sources:
@@ -223,7 +277,7 @@ class MetricsAccumulator:
             for a in AXES:
                 v, bt = self.vel[(s, a)], self.beta[(s, a)]
                 cols[f"{pre}vel_rmse_{a}"] = np.sqrt(mean(v.sq, v.count))
-                cols[f"{pre}vel_maxabs_{a}"] = v.max if v.count else nan
+                cols[f"{pre}vel_maxabs_{a}"] = np.where(v.count > 0, v.max, nan)
                 cols[f"{pre}vel_mean_{a}"] = mean(v.sum, v.count)
                 last = self.last_outside[(s, a)]
                 conv = np.where(last < 0, 0.0, (last + 1) * ts - 0.0)
@@ -234,20 +288,27 @@ class MetricsAccumulator:
 
 def metrics_from_arrays(
     ts_s: float,
-    tracking: Mapping[str, np.ndarray],
-    command: Mapping[str, np.ndarray],
-    truth: Mapping[str, np.ndarray],
-    estimates: Mapping[str, Mapping[str, np.ndarray] | None],
+    tracking: Columns | None,
+    command: Columns | None,
+    truth: Columns | None,
+    estimates: Mapping[str, Columns | None],
     settings: MetricSettings = DEFAULT_SETTINGS,
+    t_s: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The metrics of one whole run from its tables (``e_theta_rad`` …, ``u_theta_pwm`` …, truth's
     ``theta_dot_rad_s`` / ``friction_theta_nm`` …, and per source ``theta_dot_rad_s`` … and optional
-    ``beta_theta_nm`` …), through the same accumulator as a batch."""
-    n_steps = len(tracking["e_theta_rad"])
+    ``beta_theta_nm`` …; a missing table or column is NaN), through the same accumulator as a batch. ``t_s``:
+    the record's sample times t_k (a bag's stamps), for the window and the warm-up (from t_0); None: k·Ts."""
+    if t_s is not None:
+        n_steps = len(t_s)
+    elif tracking is not None:
+        n_steps = len(tracking["e_theta_rad"])
+    else:
+        raise ValueError("metrics_from_arrays needs t_s or a tracking table")
     acc = MetricsAccumulator(1, ts_s, list(estimates), settings)
     nan = np.full(n_steps, np.nan)
 
-    def col(table: Mapping[str, np.ndarray] | None, name: str) -> np.ndarray:
+    def col(table: Columns | None, name: str) -> np.ndarray:
         if table is None or name not in table:
             return nan
         return np.asarray(table[name], dtype=float)
@@ -266,7 +327,10 @@ def metrics_from_arrays(
         for axis in AXES:
             signals[f"v_{source}_{axis}"] = col(table, f"{axis}_dot_rad_s")
             signals[f"b_{source}_{axis}"] = col(table, f"beta_{axis}_nm")
-    acc.add_block({k: v[:, None] for k, v in signals.items()})
+    block = {k: v[:, None] for k, v in signals.items()}
+    if t_s is not None:
+        block["t"] = np.asarray(t_s, dtype=float)
+    acc.add_block(block)
     return acc.finish()[0]
 
 
