@@ -21,6 +21,9 @@ from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 from heli_sim.scenario import Scenario
 
 RECORDER = "recorder"
+VIEWER = "viewer"
+VIEWER_ENDPOINT_FILE = "viewer.json"
+REALTIME_VIEW_TICK_HZ = 50.0
 COMPOSED = "composed"
 LOG_TAIL_LINES = 25
 
@@ -97,6 +100,8 @@ def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, sou
             "topics": list(recorded),
             "types": list(recorded.values()),
             "expected_messages": n_steps,
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
             "scenario_yaml": source_text,
         },
         gated=False,
@@ -110,8 +115,10 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
         t: topics.MSG_TYPES[t] for t in (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK, topics.COMMAND)
     }
     estimators = config.estimators()
-    controller_uses_estimate = config.controller is not None and config.controller.needs_estimate
-    if config.controller is not None:
+    control = config.controller_choice
+    external_controller = control is not None and control.external
+    controller_uses_estimate = control is not None and control.reads_estimate and not control.external
+    if control is not None and not external_controller:
         recorded[topics.TRACKING] = topics.MSG_TYPES[topics.TRACKING]
     if s.mode == MODE_REALTIME:
         recorded[topics.TIMING] = topics.MSG_TYPES[topics.TIMING]
@@ -126,6 +133,8 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 "min_subscribers.measurement": n_measurement_readers,
                 "min_subscribers.truth": n_truth_readers,
                 "min_subscribers.clock": 1,
+                # the user's own controller: the plant waits (bounded) for its /heli/command publisher
+                "min_publishers.command": int(external_controller),
             },
         )
     ]
@@ -150,13 +159,13 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 dict(config.scripted) | {"min_subscribers.command": 2},
             )
         )
-    else:
-        assert config.controller is not None
+    elif not external_controller:  # an external controller is the user's node: recorded, waited for, not started
+        assert control is not None
         nodes.append(
             NodeProcess(
                 "controller",
                 "heli_controller.controller_node",
-                config.controller.to_parameters()
+                control.node_parameters(s.ts_s)
                 | {
                     "min_subscribers.command": 2,
                     "min_subscribers.tracking": 1,
@@ -165,7 +174,44 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             )
         )
     nodes.insert(0, recorder_process(bag_path, recorded, s.n_steps, s.source_text))
+    if s.view.enabled:
+        nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))
     return nodes, recorded
+
+
+def viewer_note(s: Scenario) -> str:
+    """Where the viewer listens, for the bringup's first line (the viewer's own log has it too)."""
+    if not s.view.enabled:
+        return ""
+    where = f"ws://{s.view.host}:{s.view.port}" if s.view.port else f"a free port (logs/{VIEWER_ENDPOINT_FILE})"
+    return f", viewer on {where} (Foxglove WebSocket)"
+
+
+def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, str], endpoint: Path) -> NodeProcess:
+    """The live viewer (:mod:`heli_bringup.viewer`): every recorded topic, the parameters of every node; it
+    subscribes once the gated nodes are ready, so it is not gated itself and nothing waits for it. Lockstep
+    runs are shown as the newest sample of each topic, ``view.lockstep_rate_hz`` times per wall second;
+    realtime runs at every step (forwarded in batches, ``REALTIME_VIEW_TICK_HZ`` times a second)."""
+    return NodeProcess(
+        VIEWER,
+        "heli_bringup.viewer",
+        {
+            "topics": list(recorded),
+            "types": list(recorded.values()),
+            "event_topics": [topics.PARAMETER_EVENTS],
+            "event_types": [topics.PARAMETER_EVENT_TYPE],
+            "host": s.view.host,
+            "port": s.view.port,
+            "endpoint_file": str(endpoint),
+            "rate_hz": REALTIME_VIEW_TICK_HZ if s.mode == MODE_REALTIME else s.view.lockstep_rate_hz,
+            "every_step": s.mode == MODE_REALTIME,
+            "backlog": s.view.backlog,
+            "gated_nodes": [n.name for n in nodes if n.gated],
+            "parameter_nodes": [n.name for n in nodes],
+            "parameter_writes": s.view.parameter_writes,
+        },
+        gated=False,
+    )
 
 
 def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
@@ -174,9 +220,12 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         f"scenario '{s.name}': {s.n_steps} steps at Ts={s.ts_s} s, {s.mode}, loop={s.loop}, "
         f"estimators={s.estimator_names() or 'none'}"
     )
+    choice = s.config.controller_choice
+    if choice is not None:
+        headline += f", controller={choice.name}{' (external node)' if choice.external else ''}"
     return RunPlan(
         s.name,
-        headline + f", layout={s.layout}",
+        headline + f", layout={s.layout}" + viewer_note(s),
         nodes,
         recorded,
         s.n_steps,

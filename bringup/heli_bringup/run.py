@@ -37,6 +37,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("scenario", type=Path, help="scenario YAML file")
     ap.add_argument("--estimator", help="estimator by name (overrides the scenario's 'estimator')")
     ap.add_argument(
+        "--controller", help="controller by catalogue name, default options (replaces the scenario's 'controller')"
+    )
+    ap.add_argument(
         "--shadow",
         action="append",
         default=None,
@@ -50,6 +53,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--layout",
         choices=LAYOUTS,
         help="override layout (separate: a process per node; composed: every node in one process)",
+    )
+    ap.add_argument(
+        "--view",
+        action="store_true",
+        help="live viewer: a Foxglove WebSocket server (ws://127.0.0.1:8765) with every topic and the parameters",
+    )
+    ap.add_argument("--view-port", type=int, help="viewer port (default 8765; 0: a free one, see logs/viewer.json)")
+    ap.add_argument(
+        "--view-writable", action="store_true", help="let viewer clients set parameters (live tuning from Foxglove)"
     )
     ap.add_argument("--out", type=Path, help="run directory (default runs/<name>-<time>)")
     ap.add_argument("--domain-id", type=int, help="use this ROS_DOMAIN_ID instead of a free one")
@@ -81,14 +93,28 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         out["mode"] = args.mode
     if args.layout:
         out["layout"] = args.layout
+    if args.view or args.view_port is not None or args.view_writable:
+        out["view.enabled"] = True
+    if args.view_port is not None:
+        out["view.port"] = args.view_port
+    if args.view_writable:
+        out["view.parameter_writes"] = True
     return out
+
+
+def replace_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Whole sections the command line replaces (a controller's options belong to that controller)."""
+    return {"controller": {"name": args.controller}} if args.controller else {}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         scenario = load_scenario(
-            args.scenario, overrides_from_args(args) | parse_set(args.set), "the command-line options"
+            args.scenario,
+            overrides_from_args(args) | parse_set(args.set),
+            "the command-line options",
+            replace=replace_from_args(args),
         )
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

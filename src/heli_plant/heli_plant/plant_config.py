@@ -139,6 +139,16 @@ PLANT_PARAMS = (
     # (`ros2 topic echo /heli/measurement` is enough); the bringup sets all three from the graph it starts.
     + min_subscriber_specs(("measurement",))
     + min_subscriber_specs(("truth", "clock"), default=0)
+    + [
+        ParamSpec(
+            "min_publishers.command",
+            0,
+            "matched /heli/command publishers required before the node reports ready (1 when the controller "
+            "is an external node the bringup does not start)",
+            0,
+            64,
+        )
+    ]
 )
 
 

@@ -100,6 +100,13 @@ class ControllerConfig:
         return _flatten(self)
 
 
+# The gains can change during a run (the controller node swaps them in at the next step); their range is what
+# the descriptor advertises and `ros2 param set` enforces: positive (a necessary condition of Hurwitz (33)),
+# at most 1e4.
+LIVE_GAIN_PREFIXES = ("theta_gains.", "psi_gains.")
+GAIN_RANGE = (1e-6, 1e4)
+
+
 def controller_param_specs() -> list[ParamSpec]:
     """One ROS parameter per :class:`ControllerConfig` setting (dotted names), defaults of Tables 1 and 3."""
     specs = []
@@ -108,6 +115,8 @@ def controller_param_specs() -> list[ParamSpec]:
             specs.append(ParamSpec(name, default, "control scheme (Sections III and V)", choices=SCHEMES))
         elif name == "ts_s":
             specs.append(ParamSpec(name, default, "control sample period Ts [s]", 1e-4, 1.0))
+        elif name.startswith(LIVE_GAIN_PREFIXES):  # GPI gains: > 0 (Hurwitz necessary), changeable live
+            specs.append(ParamSpec(name, default, f"ControllerConfig.{name} [{_unit(name)}]", *GAIN_RANGE, live=True))
         else:
             specs.append(ParamSpec(name, default, f"ControllerConfig.{name} [{_unit(name)}]"))
     return specs
@@ -235,13 +244,23 @@ class Controller:
         self.velocity_used_rad_s = (0.0, 0.0)  # (θ̇, ψ̇) that entered ê̇ at the last step, for inspection
 
     def step(self, measurement: Measurement, estimate: Estimate | None) -> tuple[Command, Tracking]:
-        """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates):
-        :func:`~heli_controller.core.kernels.feedforward_gpi_step` with this config's gains and limits (read
-        every step) and the state of the two :class:`GpiAxis`."""
+        """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates)."""
+        ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
+        command = self.step_at(measurement, estimate, ref_theta, ref_psi)
+        e_theta = measurement.theta_rad - ref_theta.pos_rad
+        e_psi = measurement.psi_rad - ref_psi.pos_rad
+        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+
+    def step_at(
+        self, measurement: Measurement, estimate: Estimate | None, ref_theta: ReferencePoint, ref_psi: ReferencePoint
+    ) -> Command:
+        """Command(k) for a reference point given by the caller (the controller contract,
+        :mod:`heli_controller.core.contract`): :func:`~heli_controller.core.kernels.feedforward_gpi_step` with
+        this config's gains and limits (read every step) and the state of the two :class:`GpiAxis`;
+        :meth:`step` is this with the configured Table 3 reference."""
         measurement.check_finite()
         self._check_sequence(measurement)
         cfg = self.config
-        ref_theta, ref_psi = evaluate_reference(cfg.reference, measurement.t_s)
         if self.reconstructor is not None:
             theta_dot, psi_dot = self.reconstructor.update(measurement)
             beta_theta = beta_psi = 0.0
@@ -291,7 +310,7 @@ class Controller:
         th.integral_rad_s, th.double_integral_rad_s2, ps.integral_rad_s, ps.double_integral_rad_s2 = integrators
         command = Command(measurement.step, measurement.t_s, u_theta, u_psi, v_theta, v_psi, u_theta_unsat, u_psi_unsat)
         command.check_finite()
-        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+        return command
 
     def _check_sequence(self, measurement: Measurement) -> None:
         if self._last_step is not None and measurement.step != self._last_step + 1:
