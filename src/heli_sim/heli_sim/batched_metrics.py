@@ -85,13 +85,17 @@ class _Sums:
 
     def add(self, x: np.ndarray, keep: np.ndarray) -> None:
         """``keep``: (rows, N) or (rows, 1) booleans."""
-        xk = np.where(keep, x, 0.0)
+        if not keep.any():
+            return
+        # where(keep, x, 0) equals x bit for bit when every sample is kept: skip the copy (most blocks)
+        every = bool(keep.all())
+        xk = x if every else np.where(keep, x, 0.0)
         a = np.abs(xk)
         self.sum += xk.sum(axis=0)
         self.abs += a.sum(axis=0)
         self.sq += (xk * xk).sum(axis=0)
         self.max = np.maximum(self.max, a.max(axis=0))
-        self.count += np.broadcast_to(keep, x.shape).sum(axis=0)
+        self.count += x.shape[0] if every else np.broadcast_to(keep, x.shape).sum(axis=0)
 
 
 def kept_error_stats(err: np.ndarray, keep: np.ndarray) -> tuple[float, float, float, int]:
