@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study study-controllers bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study study-controllers study-sensors bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -51,6 +51,12 @@ study: setup
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
+# the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1600 runs, batched engine), then the
+# README's headline block regenerated from it (and sweeps/results/sensor_generalisation.json)
+study-sensors: setup
+	@$(ENV) python -m heli_sweep run sweeps/sensor_generalisation.yaml --out runs/study-sensor_generalisation \
+	  && python -m heli_sweep.readme runs/study-sensor_generalisation
+
 # speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
@@ -61,8 +67,10 @@ bench: setup
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
 
-# every learned estimator for every (sensor preset, Ts): 24 networks, ~13 min on one thread (772 s on this 2-core
-# machine, the time column of train_summary.md). Every model of a data set gets the same budget; the 10 ms sets get
+# every learned estimator for every (sensor preset, Ts), and the randomised family at 10 ms: 30 networks, ~13 min
+# on one thread for the 24 preset ones (772 s on this 2-core machine, the time column of train_summary.md), plus
+# the 6 randomised ones (their time column: 305-943 s each, niced, on this machine while it was shared and loaded).
+# Every model of a data set gets the same budget; the 10 ms sets get
 # up to 12000 steps of 64 with a patience of 40 checks (the CNN needs them: with 3000 of 256 its closed-loop velocity
 # error was 0.085 rad/s), the ten-times larger 1 ms sets up to 3000 of 256 with a patience of 12. Deterministic on
 # one machine; bitwise equal to the committed files only where their machine fingerprint matches yours
@@ -72,7 +80,7 @@ train: setup
 	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.001 \
 	  --max-steps 3000 --batch-size 256 --patience 12 \
 	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress \
-	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.01 \
+	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic randomised --ts 0.01 \
 	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress
 
 # make train into runs/train-check, then every checkpoint against the committed one: bitwise where the machine

@@ -16,6 +16,11 @@ from typing import Any
 from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE, MODE_REALTIME
 from heli_common.sensing import SensorConfig, flatten
+from heli_estimator.core.checkpoint_selection import (
+    CheckpointChoice,
+    CheckpointSelectionError,
+    choice_for_estimator,
+)
 from heli_estimator.core.registry import estimator_entry, needs_truth
 from heli_sim.config import LOOP_SCRIPTED, EstimatorChoice
 from heli_sim.scenario import Scenario
@@ -70,6 +75,7 @@ class RunPlan:
     driver: str = "plant"
     step_topic: str = topics.MEASUREMENT  # one message per step reached
     layout: str = LAYOUT_SEPARATE
+    notes: list[str] = field(default_factory=list)  # printed in the run summary (e.g. the checkpoint choices)
 
 
 def estimator_node_name(estimator: str, shadow: bool) -> str:
@@ -91,7 +97,9 @@ def estimator_process(
     return NodeProcess(estimator_node_name(choice.name, shadow), "heli_estimator.estimator_node", params)
 
 
-def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str) -> NodeProcess:
+def recorder_process(
+    bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str, checkpoints_yaml: str = ""
+) -> NodeProcess:
     return NodeProcess(
         RECORDER,
         "heli_bringup.recorder",
@@ -103,9 +111,35 @@ def recorder_process(bag_path: Path, recorded: dict[str, str], n_steps: int, sou
             "event_topics": [topics.PARAMETER_EVENTS],
             "event_types": [topics.PARAMETER_EVENT_TYPE],
             "scenario_yaml": source_text,
+            "checkpoints_yaml": checkpoints_yaml,
         },
         gated=False,
     )
+
+
+def checkpoint_choices(s: Scenario) -> dict[str, CheckpointChoice]:
+    """{estimator node name: which checkpoints it loads and why} for the learned estimators of a run
+    (heli_estimator.core.checkpoint_selection). One whose selection fails is left out: its node fails at
+    start-up naming the cause."""
+    config = s.config
+    out: dict[str, CheckpointChoice] = {}
+    for choice, shadow in config.estimators():
+        if choice.external:
+            continue
+        try:
+            found = choice_for_estimator(choice.name, s.ts_s, config.plant.config.sensors, choice.options)
+        except CheckpointSelectionError:
+            continue
+        if found is not None:
+            out[estimator_node_name(choice.name, shadow)] = found
+    return out
+
+
+def checkpoints_yaml(choices: dict[str, CheckpointChoice]) -> str:
+    """The recorder's ``checkpoints_yaml`` (the bag's ``custom_data``): {node: choice record}; '' for none."""
+    import yaml
+
+    return yaml.safe_dump({node: c.record() for node, c in choices.items()}, sort_keys=True) if choices else ""
 
 
 def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[str, str]]:
@@ -173,7 +207,9 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 },
             )
         )
-    nodes.insert(0, recorder_process(bag_path, recorded, s.n_steps, s.source_text))
+    nodes.insert(
+        0, recorder_process(bag_path, recorded, s.n_steps, s.source_text, checkpoints_yaml(checkpoint_choices(s)))
+    )
     if s.view.enabled:
         nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))
     return nodes, recorded
@@ -234,4 +270,5 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         s.timeouts,
         s.source_text,
         layout=s.layout,
+        notes=[c.describe() for c in checkpoint_choices(s).values()],
     )
