@@ -55,7 +55,8 @@ study-controllers: setup
 # README's headline block regenerated from it (and sweeps/results/sensor_generalisation.json)
 study-sensors: setup
 	@$(ENV) python -m heli_sweep run sweeps/sensor_generalisation.yaml --out runs/study-sensor_generalisation \
-	  && python -m heli_sweep.readme runs/study-sensor_generalisation
+	  && python -m heli_sweep.readme runs/study-sensor_generalisation \
+	  && cp runs/study-sensor_generalisation/report/ratio_vs_axes.png sweeps/results/sensor_generalisation_ratio.png
 
 # speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
@@ -67,21 +68,25 @@ bench: setup
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps
 
-# every learned estimator for every (sensor preset, Ts), and the randomised family at 10 ms: 30 networks, ~13 min
-# on one thread for the 24 preset ones (772 s on this 2-core machine, the time column of train_summary.md), plus
-# the 6 randomised ones (their time column: 305-943 s each, niced, on this machine while it was shared and loaded).
-# Every model of a data set gets the same budget; the 10 ms sets get
+# every learned estimator for every (sensor preset, Ts) and the randomised families: 34 networks on one thread,
+# ~60 min on this 2-core machine (the time column of train_summary.md: 772 s for the 24 preset ones, 1340 s for
+# the six randomised 1 ms ones, 258 s for the randomised 10 ms DNN pair; the randomised 10 ms MLP pair 305 + 943 s
+# niced while the machine was loaded). The randomised 10 ms CNN pair is not trained here: it destabilises the
+# closed loop (docs/decisions.md#randomised-sensor-training), so it is not shipped and the selection rule cannot
+# pick it. Every model of a data set gets the same budget; the 10 ms sets get
 # up to 12000 steps of 64 with a patience of 40 checks (the CNN needs them: with 3000 of 256 its closed-loop velocity
 # error was 0.085 rad/s), the ten-times larger 1 ms sets up to 3000 of 256 with a patience of 12. Deterministic on
 # one machine; bitwise equal to the committed files only where their machine fingerprint matches yours
 # (docs/decisions.md#training-reproducibility). TRAIN_OUT chooses the directory (default: the committed models/).
 TRAIN_OUT ?= src/heli_estimator/models
+TRAIN_10MS := --axis both --ts 0.01 --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress
 train: setup
-	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic --ts 0.001 \
+	@$(ENV) python -m heli_estimator.train --model all --axis both --sensors exact realistic randomised --ts 0.001 \
 	  --max-steps 3000 --batch-size 256 --patience 12 \
 	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress \
-	  && python -m heli_estimator.train --model all --axis both --sensors exact realistic randomised --ts 0.01 \
-	  --data-dir src/heli_estimator/data --out $(TRAIN_OUT) --no-progress
+	  && python -m heli_estimator.train --model all --sensors exact realistic $(TRAIN_10MS) \
+	  && python -m heli_estimator.train --model mlp --sensors randomised $(TRAIN_10MS) \
+	  && python -m heli_estimator.train --model dnn --sensors randomised $(TRAIN_10MS)
 
 # make train into runs/train-check, then every checkpoint against the committed one: bitwise where the machine
 # fingerprints match, within the stated tolerance elsewhere (heli_estimator.training_reproduction)

@@ -7,11 +7,12 @@
 # so the Kalman tuning (realistic encoders, seed 4242) and the preset checkpoints never saw them either.
 # The paper's scheme fed by each estimator, cases 2 and 3, 20 seeds per cell (run seeds derived from 1818,
 # disjoint from the identification seeds 11000-11009 / 12000-12003 of the randomised DTR / DTE):
-# 4 settings x 2 cases x 10 methods x 20 seeds = 1600 runs of 120 s, batched backend.
+# 4 settings x 2 cases x 9 methods x 20 seeds = 1440 runs of 120 s, batched backend. The randomised 10 ms CNN
+# is not a method: that pair destabilises the loop and is withheld (docs/decisions.md#randomised-sensor-training).
 #   python -m heli_sweep run sweeps/sensor_generalisation.yaml --out runs/study-sensor_generalisation
 name: sensor_generalisation
 description: >
-  The paper's scheme fed by the preset-trained and the randomised CNN, MLP and DNN, the Kalman filter, Levant's
+  The paper's scheme fed by the preset-trained CNN, MLP and DNN, the randomised MLP and DNN, the Kalman filter, Levant's
   differentiator, the backward difference and the truth oracle, on a held-out grid of encoder resolutions and
   noise levels (one sample of delay), cases 2 and 3, 20 seeds per cell, 120 s at Ts = 10 ms.
 base: ../bringup/scenarios/case2_feedforward_cnn.yaml
@@ -33,7 +34,6 @@ grid:
     mlp_preset: {estimator: {name: mlp, options: {checkpoint_family: realistic, allow_sensor_mismatch: true}}}
     dnn_preset: {estimator: {name: dnn, options: {checkpoint_family: realistic, allow_sensor_mismatch: true}}}
     # no options: the selection rule picks the randomised family for sensors without checkpoints of their own
-    cnn_randomised: {estimator: cnn}
     mlp_randomised: {estimator: mlp}
     dnn_randomised: {estimator: dnn}
     kalman: {estimator: kalman}

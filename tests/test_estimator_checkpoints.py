@@ -41,8 +41,10 @@ EXACT = SENSOR_PRESETS["exact"]
 ONLINE_SEED = 77
 ONLINE_DURATION_S = 15.0
 VELOCITY_RMSE_MAX_RAD_S = 0.05
-# The kinds whose randomised family (10 ms) is committed (docs/decisions.md#randomised-sensor-training).
-RANDOMISED_KINDS = ("mlp",)
+# The (kind, Ts) whose randomised family is committed: every kind at 1 ms, the MLP and the DNN at 10 ms; the
+# 10 ms CNN pair destabilises the closed loop and is withheld (docs/decisions.md#randomised-sensor-training).
+RANDOMISED_KINDS = ("mlp", "dnn")
+RANDOMISED_COMMITTED = {(kind, 0.001) for kind in LEARNED_KINDS} | {(kind, 0.01) for kind in RANDOMISED_KINDS}
 GRID_TOLERANCE = 1e-3  # in counts: the data sets store float32 angles
 
 
@@ -64,7 +66,7 @@ def test_file_names():
 
 @pytest.mark.parametrize("kind", LEARNED_KINDS)
 def test_every_committed_combination_loads_and_is_picked_by_preset_and_ts(kind):
-    randomised = [("randomised", 0.01)] if kind in RANDOMISED_KINDS else []
+    randomised = [("randomised", ts) for ts in (0.01, 0.001) if (kind, ts) in RANDOMISED_COMMITTED]
     assert available_checkpoints(kind) == [
         ("exact", 0.01),
         ("exact", 0.001),

@@ -27,7 +27,6 @@ METHODS = {
     "cnn_preset",
     "mlp_preset",
     "dnn_preset",
-    "cnn_randomised",
     "mlp_randomised",
     "dnn_randomised",
     "kalman",

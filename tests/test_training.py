@@ -424,5 +424,6 @@ def test_report_judges_the_paper_ranking_on_every_data_set():
         "realistic/10ms",
         "realistic/1ms",
         "randomised/10ms",
+        "randomised/1ms",
     ]
     assert committed["table2"] == committed["table2_sets"][0]["table2"]

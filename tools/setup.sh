@@ -40,6 +40,9 @@ if [[ ! -f "$ROOT/ros2_ws/install/local_setup.bash" || "$(cat "$STAMPS/workspace
   start=$SECONDS
   (
     cd "$ROOT/ros2_ws"
+    # A file removed from src/ (e.g. a withdrawn checkpoint) leaves a dangling symlink in build/ and install/
+    # that colcon's symlink-install then fails to copy: drop those first.
+    find build install -xtype l -delete 2>/dev/null || true
     export PATH="$VENV/bin:$PATH"
     export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
     export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"

@@ -35,7 +35,7 @@ own excitation seed (:func:`segment_seed`) and a sensor model drawn from
 samples), concatenated with a gap in ``step``. Targets: the true B·γ̇ (docs/decisions.md#randomised-sensor-training).
 
     python -m heli_sim.identification --sensors randomised             # 10 ms (committed)
-    python -m heli_sim.identification --sensors randomised --ts 0.001  # 1 ms (34 MB, not committed)
+    python -m heli_sim.identification --sensors randomised --ts 0.001  # 1 ms (committed, 34 MB)
 
 Length at 1 ms — the same 92.5 s, not the same 9250 samples
 -----------------------------------------------------------
