@@ -175,7 +175,9 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
         "target": target,
         "killed": bool(killed),
         "exit_code": result.exit_code,
-        "named": (f"'{target}'" in result.failure) or (target == "recorder" and bool(result.notes)),
+        # the recorder's death is named by the recovery note (the notes also hold e.g. the checkpoint choice)
+        "named": (f"'{target}'" in result.failure)
+        or (target == "recorder" and any("recorder died" in note for note in result.notes)),
         "stop_s": result.stop_s,
         "lost_steps": lost,
         "lost_steps_max": lost_max,
