@@ -40,6 +40,7 @@ from heli_common.reconstructor import IntegralReconstructor, ReconstructorConfig
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR, SCHEMES
 from heli_common.signals import Command, Estimate, Measurement, NonFiniteSignal, Tracking
 from heli_common.timing import DEFAULT_TS_S
+from heli_controller.core.contract import tracking_of
 from heli_controller.core.gpi import PSI_GAINS_TABLE1, THETA_GAINS_TABLE1, GpiAxis, GpiGains
 from heli_controller.core.kernels import feedforward_gpi_step
 from heli_controller.core.reference import ReferenceConfig, ReferencePoint, evaluate_reference
@@ -247,9 +248,7 @@ class Controller:
         """Command(k) and Tracking(k) from Measurement(k) (and Estimate(k) in scheme feedforward_estimates)."""
         ref_theta, ref_psi = evaluate_reference(self.config.reference, measurement.t_s)
         command = self.step_at(measurement, estimate, ref_theta, ref_psi)
-        e_theta = measurement.theta_rad - ref_theta.pos_rad
-        e_psi = measurement.psi_rad - ref_psi.pos_rad
-        return command, self._tracking(measurement, ref_theta, ref_psi, e_theta, e_psi)
+        return command, tracking_of(measurement, (ref_theta, ref_psi))
 
     def step_at(
         self, measurement: Measurement, estimate: Estimate | None, ref_theta: ReferencePoint, ref_psi: ReferencePoint
@@ -318,20 +317,3 @@ class Controller:
                 f"controller: got step {measurement.step} after step {self._last_step} (need consecutive steps)"
             )
         self._last_step = measurement.step
-
-    @staticmethod
-    def _tracking(
-        m: Measurement, ref_theta: ReferencePoint, ref_psi: ReferencePoint, e_theta: float, e_psi: float
-    ) -> Tracking:
-        return Tracking(
-            m.step,
-            m.t_s,
-            ref_theta.pos_rad,
-            ref_theta.vel_rad_s,
-            ref_theta.acc_rad_s2,
-            ref_psi.pos_rad,
-            ref_psi.vel_rad_s,
-            ref_psi.acc_rad_s2,
-            e_theta,
-            e_psi,
-        )
