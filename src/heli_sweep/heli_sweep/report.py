@@ -166,23 +166,7 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
             [r for r in rows if r.get("method") in (a, b)],
             [c for c in group_by if c not in ("method", "scheme", "estimator")],
         )
-        comparisons = []
-        for by in ([split] if split else []) + [[]]:
-            for res in stats.paired_comparison(rows, a, b, COMPARE_METRICS, by=by, all_metrics=ALL_METRICS):
-                comparisons.append(
-                    {
-                        "a": a,
-                        "b": b,
-                        "metric": res.metric,
-                        "group": dict(zip([_label(c) for c in by], res.key, strict=True)) or "pooled",
-                        "wins": res.wins,
-                        "pairs": res.pairs,
-                        "incomplete": res.incomplete,
-                        "probability": res.probability,
-                        "ci95": list(res.interval),
-                    }
-                )
-        out["comparison"] = comparisons
+        out["comparison"] = _pair_entries(rows, a, b, split)
     if len(settings.get("pairwise") or ()) >= 2:
         out["pairwise"] = pairwise_comparisons(rows, settings["pairwise"], group_by)
     if settings["curve"]:
@@ -207,24 +191,31 @@ def pairwise_comparisons(
     four at once, per condition (the group-by columns constant within a pair) and pooled."""
     chosen = [r for r in rows if r.get("method") in methods]
     split = _pair_constant(chosen, [c for c in group_by if c not in ("method", "scheme", "estimator")])
-    out = []
-    for i, a in enumerate(methods):
-        for b in methods[i + 1 :]:
-            for by in ([split] if split else []) + [[]]:
-                for res in stats.paired_comparison(chosen, a, b, COMPARE_METRICS, by=by, all_metrics=ALL_METRICS):
-                    out.append(
-                        {
-                            "a": a,
-                            "b": b,
-                            "metric": res.metric,
-                            "group": dict(zip([_label(c) for c in by], res.key, strict=True)) or "pooled",
-                            "wins": res.wins,
-                            "pairs": res.pairs,
-                            "probability": res.probability,
-                            "ci95": list(res.interval),
-                        }
-                    )
-    return out
+    return [
+        entry for i, a in enumerate(methods) for b in methods[i + 1 :] for entry in _pair_entries(chosen, a, b, split)
+    ]
+
+
+def _pair_entries(rows: Sequence[Mapping[str, Any]], a: str, b: str, split: list[str]) -> list[dict[str, Any]]:
+    """P(A beats B on the same seed) per metric and on all four at once, per condition (``split``: the columns
+    constant within a pair; none: pooled only) and pooled, as the report's JSON entries."""
+    entries = []
+    for by in ([split] if split else []) + [[]]:
+        for res in stats.paired_comparison(rows, a, b, COMPARE_METRICS, by=by, all_metrics=ALL_METRICS):
+            entries.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "metric": res.metric,
+                    "group": dict(zip([_label(c) for c in by], res.key, strict=True)) or "pooled",
+                    "wins": res.wins,
+                    "pairs": res.pairs,
+                    "incomplete": res.incomplete,
+                    "probability": res.probability,
+                    "ci95": list(res.interval),
+                }
+            )
+    return entries
 
 
 def _pairwise_markdown(entries: Sequence[Mapping[str, Any]]) -> list[str]:
