@@ -528,7 +528,12 @@ class DaskExecutor:
             pass  # a lost scheduler: nothing left to close
         finally:
             if self.cluster is not None:
-                self.cluster.close()
+                try:
+                    self.cluster.close()
+                except AssertionError:
+                    # distributed's Nanny.kill on a worker process it is still restarting ("can only join a
+                    # started process", distributed/process.py): the workers are gone either way
+                    pass
 
 
 def make_executor(opts: SweepOptions) -> LocalExecutor | DaskExecutor:
