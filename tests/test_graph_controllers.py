@@ -96,11 +96,26 @@ def test_a_users_own_controller_node_closes_the_loop(tmp_path):
     assert abs(theta[-1] - (-0.7)) < 0.05  # the PD brought the pitch to its set point
 
 
+def test_the_recorder_waits_for_the_users_own_nodes(tmp_path):
+    """The plant matching a user's controller says nothing about the recorder having matched it too (in one CI
+    run it had not, and /heli/command went unrecorded): the recorder is gated on each external topic."""
+    external = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 1.0})
+    nodes = {n.name: n for n in Runner(external, tmp_path / "a", echo=False).plan.nodes}
+    assert nodes["recorder"].gated and nodes["recorder"].params["external_topics"] == [topics.COMMAND]
+    estimator = load_scenario(ROOT / "examples" / "external_estimator" / "case2_external.yaml", {"duration_s": 1.0})
+    nodes = {n.name: n for n in Runner(estimator, tmp_path / "b", echo=False).plan.nodes}
+    assert nodes["recorder"].gated and nodes["recorder"].params["external_topics"] == [topics.ESTIMATE]
+    own = load_scenario(CASE2_CNN, {"duration_s": 1.0})
+    nodes = {n.name: n for n in Runner(own, tmp_path / "c", echo=False).plan.nodes}
+    assert not nodes["recorder"].gated and nodes["recorder"].params["external_topics"] == [""]
+
+
 def test_without_the_external_controller_the_start_up_wait_names_it(tmp_path):
     s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
     result = Runner(s, tmp_path / "run", echo=False).run()
     assert result.exit_code == 1
     assert "command (external controller): 0/1 publishers matched" in result.failure, result.failure
+    assert "recorder (/heli/command (external node): 0/1 publishers matched)" in result.failure, result.failure
     assert "\n" not in result.failure.strip().splitlines()[0]
 
 

@@ -98,8 +98,16 @@ def estimator_process(
 
 
 def recorder_process(
-    bag_path: Path, recorded: dict[str, str], n_steps: int, source_text: str, checkpoints_yaml: str = ""
+    bag_path: Path,
+    recorded: dict[str, str],
+    n_steps: int,
+    source_text: str,
+    checkpoints_yaml: str = "",
+    external_topics: list[str] | None = None,
 ) -> NodeProcess:
+    """The recorder; with ``external_topics`` (published by a user's own node) it is gated: its ``~/ready``
+    waits until it has matched a publisher on each (:class:`heli_bringup.recorder.Recorder`)."""
+    external = list(external_topics or [])
     return NodeProcess(
         RECORDER,
         "heli_bringup.recorder",
@@ -112,8 +120,9 @@ def recorder_process(
             "event_types": [topics.PARAMETER_EVENT_TYPE],
             "scenario_yaml": source_text,
             "checkpoints_yaml": checkpoints_yaml,
+            "external_topics": external or [""],
         },
-        gated=False,
+        gated=bool(external),
     )
 
 
@@ -207,8 +216,19 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 },
             )
         )
+    external_topics = [topics.COMMAND] if external_controller else []
+    if any(choice.external for choice, _ in estimators):
+        external_topics.append(topics.ESTIMATE)
     nodes.insert(
-        0, recorder_process(bag_path, recorded, s.n_steps, s.source_text, checkpoints_yaml(checkpoint_choices(s)))
+        0,
+        recorder_process(
+            bag_path,
+            recorded,
+            s.n_steps,
+            s.source_text,
+            checkpoints_yaml(checkpoint_choices(s)),
+            external_topics,
+        ),
     )
     if s.view.enabled:
         nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))

@@ -46,6 +46,7 @@ from heli_common.ros import (
     FinishableNode,
     ParameterValidationError,
     ParamSpec,
+    ReadinessGate,
     RunFault,
     declare_parameters,
     exit_process,
@@ -68,6 +69,12 @@ RECORDER_PARAMS = [
     ParamSpec("types", [""], "message type of each topic, e.g. heli_msgs/msg/Measurement"),
     ParamSpec(
         "expected_messages", 0, "finish once every topic has this many messages (0: until stopped)", 0, 100_000_000
+    ),
+    ParamSpec(
+        "external_topics",
+        [""],
+        "recorded topics whose publisher is a node the bringup does not start (a user's own node): ~/ready "
+        "says yes only once this recorder has matched a publisher on each",
     ),
     ParamSpec("event_topics", [""], "topics recorded as they come, not counted (e.g. /parameter_events)"),
     ParamSpec("event_types", [""], "message type of each event topic"),
@@ -123,6 +130,10 @@ class Recorder(FinishableNode):
             raise ParameterValidationError("parameter 'bag_path' must name the bag directory to create")
         if not topics or topics == [""] or len(topics) != len(types):
             raise ParameterValidationError("parameters 'topics' and 'types' must be non-empty and of equal length")
+        external = [t for t in self.p["external_topics"] if t]
+        unknown = sorted(set(external) - set(topics))
+        if unknown:
+            raise ParameterValidationError(f"parameter 'external_topics': {unknown} are not among 'topics'")
         bag = Path(self.p["bag_path"])
         if bag.exists():
             raise ParameterValidationError(f"parameter 'bag_path': {bag} exists already; bags are never overwritten")
@@ -174,6 +185,15 @@ class Recorder(FinishableNode):
             self.writer.abort()
             code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
             raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
+        # A node the bringup starts waits, before ~/ready, until the recorder is among its matched readers; a
+        # user's own node cannot be asked to, so the recorder itself waits for a publisher on each such topic
+        # (else the plant could start while the recorder has not yet discovered it, and its messages be lost).
+        subscription_of = dict(zip(topics, self._subs, strict=False))
+        self.gate = ReadinessGate(
+            self,
+            {},
+            {f"{topic} (external node)": (subscription_of[topic], 1) for topic in external},
+        )
         self.expected = self.p["expected_messages"]
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.progress_timer = self.create_timer(PROGRESS_PERIOD_S, self._on_progress, clock=self._wall)

@@ -64,6 +64,8 @@ MIN_BATCH = 32
 DASK_RETRIES = 2  # a task whose worker died is rescheduled; this many more on an exception
 DASK_ALLOWED_FAILURES = 3  # distributed.scheduler.allowed-failures: worker deaths a task survives
 LOCAL_ALLOWED_FAILURES = DASK_ALLOWED_FAILURES  # local pool: worker processes lost before the sweep stops
+LOST_WORKER_WAIT_S = 5.0  # at most this long for a broken local pool's processes' exit codes
+LOST_WORKER_POLL_S = 0.05  # each wait on one of them
 WORKERS_GONE_S = 60.0  # Dask: no worker at all for this long is an infrastructure failure
 DASK_POLL_S = 2.0  # Dask: how often the runner looks at the cluster while it waits for a task
 DASK_CLOSE_S = 10.0  # Dask: bounded wait for the client to close after a failure
@@ -360,8 +362,14 @@ class LocalExecutor:
         return future
 
     def _lost_worker_codes(self) -> list[int]:
+        """The exit codes of the broken pool's processes that did not end normally. The pool's own manager
+        thread reaps them too: a ``join`` that loses that race sees no exit code yet (``waitpid`` fails, the
+        other thread has not stored the code), so each is waited for again until it has one, within
+        :data:`LOST_WORKER_WAIT_S` in all."""
+        deadline = time.monotonic() + LOST_WORKER_WAIT_S
         for p in self._known:
-            p.join(timeout=1.0)  # a broken pool's processes are ending: their exit codes
+            while p.exitcode is None and time.monotonic() < deadline:
+                p.join(timeout=min(LOST_WORKER_POLL_S, max(0.0, deadline - time.monotonic())))
         return [p.exitcode for p in self._known if p.exitcode not in (None, 0)]
 
     def run(self, task_list: Sequence[Task]) -> Iterator[TaskOutcome]:
