@@ -126,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
             if stopping and not nodes[name].finish_future.done():
                 drain(executor, nodes[name])
         wait_for_acks(
-            [p for n in nodes.values() for p in n.publishers], INTERRUPT_ACK_BUDGET_S if stopping else ACK_TIMEOUT_S
+            [p for n in nodes.values() for p in n.publishers],
+            INTERRUPT_ACK_BUDGET_S if stopping else ACK_TIMEOUT_S,
+            interrupted,
         )
         if failures:
             print(f"[ERROR] {failed_node}: {reason}", file=sys.stderr, flush=True)

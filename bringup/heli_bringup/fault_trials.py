@@ -10,8 +10,9 @@ recorder was killed (seen by a subscriber of /heli/measurement, like ``ros2 topi
 recovered from the bag: what the recorder held in memory (its open chunk and what its readers had not yet
 dispatched). The probe lags the plant a little under load, so that figure is a lower bound; the upper bound
 (``lost_steps_max``) counts against the step the plant had reached when the bringup stopped it, which adds
-the steps run between the kill and the stop. The recorder is killed when the plant reaches a random step of
-the run (10-90 %).
+the steps run between the kill and the stop. Every process, the recorder too, is killed at a seeded moment of
+:data:`KILL_WINDOW_S` after the plant started (the recorder used to be killed when the probe saw a random step
+of the run, 10-90 %: under load the probe lagged so far that 3 of 8 runs ended before it saw that step).
 """
 
 from __future__ import annotations
@@ -78,8 +79,6 @@ class StepProbe:
         from heli_msgs.msg import Measurement
 
         self.latest = -1
-        self.reached = threading.Event()
-        self.target = 2**62
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id)
         self._node = rclpy.create_node("fault_probe", context=self._context)
@@ -92,8 +91,6 @@ class StepProbe:
 
     def _on_measurement(self, msg) -> None:  # noqa: ANN001 - an rclpy callback
         self.latest = max(self.latest, msg.step)
-        if self.latest >= self.target:
-            self.reached.set()
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -121,19 +118,14 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
     runner = Runner(scenario_plan(s, run_dir / "bag"), run_dir, echo=False)
     killed: list[int] = []
     started = threading.Event()
-    # the recorder: killed when the plant reaches a random step (delay_s in KILL_WINDOW_S mapped to 10-90 %)
-    frac = 0.1 + 0.8 * (delay_s - KILL_WINDOW_S[0]) / (KILL_WINDOW_S[1] - KILL_WINDOW_S[0])
-    kill_step = int(frac * s.n_steps)
-    probe: list[StepProbe] = []
+    probe: list[StepProbe] = []  # the recorder's trial: the step the plant had published at the kill
     at_kill: list[int] = []
 
     def killer() -> None:
         started.wait(timeout=120.0)
-        if target == "recorder":
-            probe[0].reached.wait(timeout=300.0)
+        time.sleep(delay_s)  # the fault's moment (a fault injected at a time, not a synchronisation)
+        if probe:
             at_kill.append(probe[0].latest)
-        else:
-            time.sleep(delay_s)  # the fault's moment
         for proc in runner.processes:
             if proc.name == target and proc.proc is not None and proc.proc.poll() is None:
                 os.kill(proc.proc.pid, signal.SIGKILL)
@@ -144,7 +136,6 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
     def ready_then_signal(deadline: float) -> None:
         if target == "recorder":
             probe.append(StepProbe(int(os.environ["ROS_DOMAIN_ID"])))  # the run's domain, set by run()
-            probe[0].target = kill_step
         original(deadline)
         started.set()
 

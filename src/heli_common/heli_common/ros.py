@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, NoReturn, Protocol
 
 import rclpy
@@ -70,6 +70,7 @@ EXIT_BAD_PARAMETER = 2
 EXIT_DISK_FULL = 4  # the recorder's disk is full: the bag holds what reached it (readable); the run stops
 ACK_TIMEOUT_S = 2.0
 INTERRUPT_ACK_BUDGET_S = 0.25  # total, over every publisher, when told to stop (live readers ack within ms)
+ACK_SLICE_S = 0.05  # the ack wait checks for a stop signal this often
 TEARDOWN_DEADLINE_S = 2.0  # destroying the node and shutting rclpy down; past it the process exits
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 SPIN_SLICE_S = 0.1
@@ -331,7 +332,7 @@ def run_node(
             trace.mark("drain")
         # A node told to stop (or orphaned) waits a short total budget: a reader that died never acknowledges,
         # and the run must stop within a second; a node that finished by itself waits the full bound.
-        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S)
+        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S, interrupted)
         trace.mark("acks")
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
@@ -417,16 +418,29 @@ def exit_process(code: int) -> NoReturn:
     os._exit(code)
 
 
-def wait_for_acks(publishers: Iterable[Publisher], timeout_s: float = ACK_TIMEOUT_S) -> bool:
+def wait_for_acks(
+    publishers: Iterable[Publisher], timeout_s: float = ACK_TIMEOUT_S, interrupted: Sequence[int] = ()
+) -> bool:
     """Before a node exits: wait until reliable readers acknowledged everything published, at most
-    ``timeout_s`` in total over all publishers."""
+    ``timeout_s`` in total over all publishers. ``interrupted`` (the stop signals received, filled by the
+    signal handler): a signal that arrives during the wait cuts what is left of it to
+    :data:`INTERRUPT_ACK_BUDGET_S` — a node that finished by itself waits the full bound for a reader that may
+    have died, and the run's stop must not wait that out (measured: one stop of 2.17 s, 2.02 s of it here)."""
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout_s
+    cut = bool(interrupted)
     ok = True
     for publisher in publishers:
-        left = max(0.0, deadline - time.monotonic())
-        ok = publisher.wait_for_all_acked(Duration(seconds=left)) and ok
+        while True:
+            if not cut and interrupted:
+                cut = True
+                deadline = min(deadline, time.monotonic() + INTERRUPT_ACK_BUDGET_S)
+            left = max(0.0, deadline - time.monotonic())
+            acked = publisher.wait_for_all_acked(Duration(seconds=min(left, ACK_SLICE_S)))
+            if acked or left <= ACK_SLICE_S:
+                ok = acked and ok
+                break
     return ok
 
 
