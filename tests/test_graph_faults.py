@@ -144,6 +144,8 @@ def test_the_stop_bench_kills_a_node_and_times_the_stop(tmp_path):
     (trial,) = table["trials"]
     assert trial["target"] == "estimator" and trial["killed"] and trial["exit_code"] == 1 and trial["named"]
     assert trial["orphans"] == 0 and 0.0 < trial["stop_s"] < STOP_BOUND_S
+    # where the slowest process spent its stop: the executor slice the signal interrupted, the signal's wait
+    assert "last spin slice" in trial["slowest"] and "signal waited" in trial["slowest"], trial["slowest"]
     (summary,) = table["summary"]
     assert summary["trials"] == 1 and summary["stop_max_s"] == trial["stop_s"] and summary["all_named"]
 

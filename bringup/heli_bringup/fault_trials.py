@@ -187,8 +187,13 @@ def _plant_last_step(log: str) -> int:
 
 
 def slowest_stop(runner: object, run_dir: Path) -> str:
-    """'<process> <s> (<its stop trace>)': the process that took longest to exit after its SIGINT."""
+    """'<process> <s> (<its stop trace>)': the process that took longest to exit after its SIGINT; with
+    'signal waited <s>' when the trace says when the signal was handled (the time from the supervisor's SIGINT
+    to the node's handler, which the trace's own phases, counted from the handler, do not hold)."""
+    import re
+
     times: dict[str, float] = getattr(runner, "stop_times", {})
+    sent: dict[str, float] = getattr(runner, "stop_sent", {})
     if not times:
         return ""
     name = max(times, key=times.__getitem__)
@@ -196,7 +201,9 @@ def slowest_stop(runner: object, run_dir: Path) -> str:
     trace = [
         ln.split("stop trace: ", 1)[1] for ln in log.read_text(errors="replace").splitlines() if "stop trace: " in ln
     ]
-    return f"{name} {times[name]:.2f} s ({'; '.join(trace)})"
+    handled = [float(m) for t in trace for m in re.findall(r"handled at (\d+\.\d+)", t)]
+    waited = f", signal waited {handled[0] - sent[name]:.3f} s" if handled and name in sent else ""
+    return f"{name} {times[name]:.2f} s ({'; '.join(trace)}{waited})"
 
 
 def bringup_trial(delay_s: float, duration_s: float, tmp: Path) -> TrialRow:

@@ -157,6 +157,7 @@ class Runner:
         self.nodes: list[NodeProcess] = []  # the graph's nodes (names, parameters, ~/ready)
         self.processes: list[NodeProcess] = []  # what runs: one per node (separate) or one for all (composed)
         self.stop_times: dict[str, float] = {}  # process -> wall time [s] from its SIGINT to its exit
+        self.stop_sent: dict[str, float] = {}  # process -> when its SIGINT was sent (time.monotonic)
 
     def log(self, text: str) -> None:
         if self.echo:
@@ -267,6 +268,7 @@ class Runner:
         live = [n for n in nodes if n.proc is not None and n.proc.poll() is None]
         t0 = time.monotonic()
         for node in live:
+            self.stop_sent[node.name] = t0
             node.proc.send_signal(signal.SIGINT)
             if process_state(node) == "T":  # a stopped process handles SIGINT only once continued
                 node.proc.send_signal(signal.SIGCONT)

@@ -324,9 +324,12 @@ def run_node(
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,
         # and the interrupt flag is checked between slices.
+        slice_started = time.monotonic()
         while rclpy.ok() and not node.finish_future.done() and not interrupted:
+            slice_started = time.monotonic()
             executor.spin_until_future_complete(node.finish_future, timeout_sec=SPIN_SLICE_S)
         trace.mark("spin")
+        trace.slice_s = time.monotonic() - slice_started  # the last slice: past SPIN_SLICE_S, the executor overran
         if interrupted and not node.finish_future.done() and drain_on_interrupt is not None:
             drain_on_interrupt(executor, node)
             trace.mark("drain")
@@ -366,6 +369,7 @@ class StopTrace:
         self._interrupted = interrupted
         self._since = 0.0
         self._phases: list[tuple[str, float]] = []
+        self.slice_s = 0.0  # how long the executor's last spin slice took (SPIN_SLICE_S at most, but for overruns)
 
     def mark(self, phase: str) -> None:
         if not self._interrupted:
@@ -379,6 +383,10 @@ class StopTrace:
     def report(self) -> None:
         if self._phases:
             text = ", ".join(f"{name} {seconds:.3f} s" for name, seconds in self._phases)
+            # the signal's handling time on CLOCK_MONOTONIC (shared by every process): the sender's own send
+            # time against it is how long the signal waited for the interpreter (fault_trials.slowest_stop)
+            handled = f", handled at {SIGNAL_TIMES[0]:.3f}" if SIGNAL_TIMES else ""
+            text += f", last spin slice {self.slice_s:.3f} s{handled}"
             print(f"[INFO] stop trace: {text}", file=sys.stderr, flush=True)
 
 
