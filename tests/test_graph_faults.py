@@ -122,17 +122,27 @@ def test_sigkill_of_a_loop_node(tmp_path, monkeypatch, node):
     result = runner.run()
     assert result.exit_code == 1, result.summary()
     assert f"process '{node}' was killed by SIGKILL" in result.failure, result.failure
-    assert result.stop_s < STOP_BOUND_S, result.stop_s
+    assert result.stop_s < STOP_BOUND_S, f"{result.stop_s}\n{run_context(result.run_dir)}"
     assert all(n.proc.poll() is not None for n in runner.nodes)
     assert run_children(os.getpid()) == []
     counts = assert_readable(result.bag_path)
     expected = expected_counts(node, kill_step)
-    assert {t: counts.get(t, 0) for t in expected} == expected
+    got = {t: counts.get(t, 0) for t in expected}
+    assert got == expected, f"{got} != {expected}\n{run_context(result.run_dir)}"
     bag = read_bag(result.bag_path)
     for topic, n in expected.items():
         assert steps(bag, topic) == list(range(n)), topic
     assert result.steps_run == expected[topics.MEASUREMENT]
     assert f"of {s.n_steps}" in result.summary()
+
+
+def run_context(run_dir: Path, lines: int = 6) -> str:
+    """The last lines of every node's log: what a rare failure of the counts needs to be understood (it failed
+    once in about 50 runs of this test, without them)."""
+    return "\n".join(
+        f"--- {log.name}\n" + "\n".join(log.read_text(errors="replace").splitlines()[-lines:])
+        for log in sorted((run_dir / "logs").glob("*.log"))
+    )
 
 
 def test_the_stop_bench_kills_a_node_and_times_the_stop(tmp_path):
