@@ -160,6 +160,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     estimators = config.estimators()
     control = config.controller_choice
     external_controller = control is not None and control.external
+    external_topics = [topics.COMMAND] if external_controller else []  # published by a user's own node
     controller_uses_estimate = control is not None and control.reads_estimate and not control.external
     if control is not None and not external_controller:
         recorded[topics.TRACKING] = topics.MSG_TYPES[topics.TRACKING]
@@ -184,6 +185,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     for choice, shadow in estimators:
         if choice.external:  # the user's own node: recorded and waited for, not started
             recorded[topics.ESTIMATE] = topics.MSG_TYPES[topics.ESTIMATE]
+            external_topics.append(topics.ESTIMATE)
             continue
         node = estimator_process(
             choice,
@@ -216,9 +218,6 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 },
             )
         )
-    external_topics = [topics.COMMAND] if external_controller else []
-    if any(choice.external for choice, _ in estimators):
-        external_topics.append(topics.ESTIMATE)
     nodes.insert(
         0,
         recorder_process(
