@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from heli_common import topics
-from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams, input_matrix
+from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams, nominal_torques_nm
 from heli_common.signals import Estimate, Measurement
 from heli_controller.core.controller import (
     SCHEME_FEEDFORWARD_ESTIMATES,
@@ -55,10 +55,8 @@ def test_controller_limit_matches_plant_default():
 
 def test_solve_nominal_inputs_inverts_k0():
     p = HeliParams()
-    a, b, c, d = input_matrix(0.0, p)
     u_theta, u_psi = solve_nominal_inputs(p, 1.3, -0.4)
-    assert a * u_theta + b * u_psi == pytest.approx(1.3)
-    assert c * u_theta + d * u_psi == pytest.approx(-0.4)
+    assert nominal_torques_nm(u_theta, u_psi, p) == pytest.approx((1.3, -0.4))
 
 
 def test_feedforward_estimates_is_exact_linearisation_with_true_velocities():

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from heli_common.params import HeliParams, hover_pwm, input_matrix
+from heli_common.model import input_entries
+from heli_common.params import HeliParams, hover_pwm
 from heli_common.signals import NonFiniteSignal
 from heli_plant.core import PlantConfig, PlantSimulator, Saturation, heli_rhs, make_disturbance
 from heli_plant.core.disturbance import (
@@ -25,9 +26,9 @@ P = HeliParams()
 
 def rest_inputs(theta_rad: float) -> tuple[float, float]:
     """U with K(0) U = [m g L cos θ, 0]: no net torque on either axis at rest."""
-    a, b, c, d = input_matrix(0.0, P)
+    b, d = input_entries(P.constants, 0.0)  # K(0) = [[k_pp, b], [k_yp, d]], as the plant's kernels build it
     rhs = np.array([P.gravity_torque_nm(theta_rad), 0.0])
-    return tuple(np.linalg.solve(np.array([[a, b], [c, d]]), rhs))
+    return tuple(np.linalg.solve(np.array([[P.k_pp, b], [P.k_yp, d]]), rhs))
 
 
 @pytest.mark.parametrize("theta_rad", [-0.7, -0.2, 0.0, 0.5, 0.92])

@@ -14,6 +14,7 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+from numba import vectorize
 
 from heli_common import model
 
@@ -103,15 +104,6 @@ class HeliParams:
         return float(model.gravity_torque(self.constants, math.cos(theta_rad)))
 
 
-def input_matrix(phi_rad: float, p: HeliParams) -> tuple[float, float, float, float]:
-    """Row-major 2×2 input matrix of eq. (6) for tail-rotor incidence φ:
-
-    [[k_pp, k_yy sin φ + k_py cos φ], [k_yp, k_yy cos φ + k_py sin φ]] (:func:`heli_common.model.input_entries`).
-    """
-    b, d = model.input_entries(p.constants, phi_rad)
-    return (p.k_pp, b, p.k_yp, d)
-
-
 def torques_nm(u_theta_pwm: float, u_psi_pwm: float, phi_rad: float, p: HeliParams) -> tuple[float, float]:
     """τ = K(φ) U [N·m] (eq. (6))."""
     return model.torques(p.constants, u_theta_pwm, u_psi_pwm, phi_rad)
@@ -125,6 +117,15 @@ def nominal_torques_nm(u_theta_pwm: float, u_psi_pwm: float, p: HeliParams) -> t
 def hover_pwm(theta_rad: float, p: HeliParams) -> float:
     """U_θ that holds θ constant at rest with U_ψ = 0 and φ = 0: k_pp U_θ = m_h g L_cm cos θ."""
     return p.gravity_torque_nm(theta_rad) / p.k_pp
+
+
+@vectorize(cache=True)
+def clip_pwm(u: float, low: float, high: float) -> float:
+    """U clipped to [low, high]: the one PWM clamp — the controllers' output limit (the compiled kernels call it
+    per run, :meth:`PwmLimits.apply` on floats or (N,) arrays) and the plant's actuator saturation and slew
+    limit (:func:`heli_plant.core.kernels.limit_command`). A compiled ufunc: elementwise on arrays, inlined in
+    a compiled caller; NaN stays NaN."""
+    return min(max(u, low), high)
 
 
 @dataclass(frozen=True)
@@ -142,9 +143,9 @@ class PwmLimits:
         if not self.u_psi_min_pwm < self.u_psi_max_pwm:
             raise ValueError(f"{type(self).__name__}: u_psi_min_pwm must be < u_psi_max_pwm")
 
-    def apply(self, u_theta_pwm: float, u_psi_pwm: float) -> tuple[float, float]:
-        """Clip (U_θ, U_ψ) to the limits."""
+    def apply(self, u_theta_pwm: Any, u_psi_pwm: Any) -> tuple[Any, Any]:
+        """(U_θ, U_ψ) clipped to the limits (:func:`clip_pwm`); floats or arrays of shape (N,) alike."""
         return (
-            min(max(u_theta_pwm, self.u_theta_min_pwm), self.u_theta_max_pwm),
-            min(max(u_psi_pwm, self.u_psi_min_pwm), self.u_psi_max_pwm),
+            clip_pwm(u_theta_pwm, self.u_theta_min_pwm, self.u_theta_max_pwm),
+            clip_pwm(u_psi_pwm, self.u_psi_min_pwm, self.u_psi_max_pwm),
         )

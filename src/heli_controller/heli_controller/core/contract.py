@@ -154,14 +154,3 @@ def control_step(
                 f"controller {name!r} returned non-finite {f.name} = {value!r} at step {measurement.step}"
             )
     return command, tracking_of(measurement, point)
-
-
-def saturate(limits: PwmLimits, u_theta: Any, u_psi: Any) -> tuple[Any, Any]:
-    """(U_θ, U_ψ) clipped to the limits; scalars or arrays of shape (N,) alike (min/max, the order of
-    :meth:`PwmLimits.apply`)."""
-    import numpy as np
-
-    return (
-        np.minimum(np.maximum(u_theta, limits.u_theta_min_pwm), limits.u_theta_max_pwm),
-        np.minimum(np.maximum(u_psi, limits.u_psi_min_pwm), limits.u_psi_max_pwm),
-    )

@@ -17,7 +17,7 @@ default saturation), and both the saturated and the unsaturated value are report
 ``anti_windup`` is on, the integrators (I1, I2) of axis γ are not advanced at step k if U_γ(k) is
 saturated *and* their update would push U_γ further into the limit — conditional integration (clamping;
 Åström & Hägglund, *Advanced PID Control*, 2006, §3.5). "Further" is judged with ∂U_γ/∂V_γ of the
-feedforward (:func:`~heli_controller.core.feedforward.input_sensitivity`), ignoring the cross-coupling of K(0)
+feedforward (:func:`~heli_controller.core.kernels.input_sensitivity`), ignoring the cross-coupling of K(0)
 (|k_py k_yp| / |k_pp k_yy| ≈ 1.2 %). With Table 1 gains and the default limits the command stays far from
 saturation (|U| < ~25 %PWM in every case we ran), so anti-windup is a safeguard, tested with tight limits.
 

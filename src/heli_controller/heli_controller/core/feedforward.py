@@ -1,7 +1,7 @@
 """Feedforward (feedback-linearising) control, eq. (25) with φ = 0, solved as one 2×2 linear system.
 
 Eq. (25) written as rows of eq. (6) with φ = 0 (nominal input matrix K(0) = [[k_pp, k_py], [k_yp, k_yy]],
-:func:`heli_common.params.input_matrix`):
+:func:`heli_common.model.input_entries`):
 
     k_pp U_θ + k_py U_ψ = (J_p + m L²) V_θ + β̂_θ + m L² sθ cθ ψ̇̂² + m g L cθ
     k_yp U_θ + k_yy U_ψ = (J_y + m (cθ L)²) V_ψ + β̂_ψ − 2 m L² θ̇̂ sθ cθ ψ̇̂
@@ -32,7 +32,7 @@ from heli_common.params import HeliParams
 from heli_controller.core.kernels import feedforward_torques
 
 NOMINAL_PHI_RAD = 0.0  # the feedforward is designed for φ = 0 (Section III)
-__all__ = ["CORIOLIS_FACTOR", "NOMINAL_PHI_RAD", "input_sensitivity", "model_torques_nm", "solve_nominal_inputs"]
+__all__ = ["CORIOLIS_FACTOR", "NOMINAL_PHI_RAD", "model_torques_nm", "solve_nominal_inputs"]
 
 
 def model_torques_nm(
@@ -58,11 +58,3 @@ def solve_nominal_inputs(params: HeliParams, tau_theta_nm: float, tau_psi_nm: fl
     if model.nominal_determinant(params.constants) == 0.0:
         raise ZeroDivisionError("nominal input matrix K(0) is singular")
     return model.solve_nominal(params.constants, tau_theta_nm, tau_psi_nm)
-
-
-def input_sensitivity(params: HeliParams, theta_rad: float) -> tuple[float, float]:
-    """(∂U_θ/∂V_θ, ∂U_ψ/∂V_ψ) of the feedforward — the sign tells the anti-windup which way an
-    integrator update pushes each input."""
-    c = params.constants
-    det = model.nominal_determinant(c)
-    return c[model.K_YY] * model.pitch_inertia(c) / det, c[model.K_PP] * model.yaw_inertia(c, math.cos(theta_rad)) / det

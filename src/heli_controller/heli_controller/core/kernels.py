@@ -4,7 +4,9 @@ conditional-integration anti-windup.
 Structure (the pattern a new controller follows, e.g. PID or LQR):
 
 1. **Per-run functions** of plain floats (``@njit``): here :func:`gpi_output` (26), :func:`gpi_increments`
-   (the exact-ZOH integrators), :func:`feedforward_torques` (25) and :func:`feedforward_gpi_step`, the
+   (the exact-ZOH integrators), :func:`feedforward_torques` (25), :func:`integrator_update` (every
+   controller's integrators with conditional-integration anti-windup; a ufunc, so the array laws of PID and
+   LQR call it too), :func:`input_sensitivity` and :func:`feedforward_gpi_step`, the
    whole law of one run for one sample: (settings, state, measurement, reference, estimate) → (command,
    next state). The settings (gains, limits, flags) are arguments read every call, never compiled-in
    constants, so a live parameter change takes effect at the next step.
@@ -26,7 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, vectorize
 
 from heli_common.model import K_PP as _A
 from heli_common.model import K_YY as _D
@@ -39,6 +41,7 @@ from heli_common.model import (
     solve_nominal,
     yaw_inertia,
 )
+from heli_common.params import clip_pwm
 
 OUT_FIELDS = ("u_theta", "u_psi", "v_theta", "v_psi", "u_theta_unsat", "u_psi_unsat", "e_theta", "e_psi")
 
@@ -81,10 +84,25 @@ def feedforward_torques(
     return tau_th, tau_ps
 
 
+@vectorize(cache=True)
+def integrator_update(i: float, di: float, u_unsat: float, lo: float, hi: float, du: float, anti_windup: bool) -> float:
+    """I + ΔI, the integrator of the next step — or I kept (conditional-integration anti-windup) when
+    ``anti_windup`` and the update, whose effect on U is ``du``, would push a saturated U (``u_unsat`` beyond
+    [lo, hi]) further into its limit. The one update of every controller's integrators: the GPI kernel's I1 and
+    I2 (:func:`feedforward_gpi_step`), :func:`heli_controller.core.pid.pid_law`,
+    :func:`heli_controller.core.lqr.lqr_law`. A compiled ufunc: per run in a compiled caller, elementwise on
+    (N,) arrays."""
+    if anti_windup and ((u_unsat > hi and du > 0.0) or (u_unsat < lo and du < 0.0)):
+        return i
+    return i + di
+
+
 @njit(cache=True)
-def pushes_into_limit(u_unsat: float, lo: float, hi: float, du: float) -> bool:
-    """The integrator update (its effect ``du`` on U) would push a saturated U further into its limit."""
-    return (u_unsat > hi and du > 0.0) or (u_unsat < lo and du < 0.0)
+def input_sensitivity(c: np.ndarray, cos_theta: float) -> tuple[float, float]:
+    """(∂U_θ/∂V_θ, ∂U_ψ/∂V_ψ) of the feedforward (25), ignoring the cross-coupling of K(0): k_yy·J_p/det,
+    k_pp·J_y(θ)/det — the sign tells the anti-windup which way an integrator update pushes each input."""
+    det = nominal_determinant(c)
+    return c[_D] * pitch_inertia(c) / det, c[_A] * yaw_inertia(c, cos_theta) / det
 
 
 @njit(cache=True)
@@ -135,24 +153,28 @@ def feedforward_gpi_step(
         c, sin_th, cos_th, v_th, v_ps, beta_th, beta_ps, vel_th, vel_ps, velocity_terms
     )
     uu_th, uu_ps = solve_nominal(c, tau_th, tau_ps)
-    u_th = min(max(uu_th, lo_th), hi_th)
-    u_ps = min(max(uu_ps, lo_ps), hi_ps)
+    u_th = clip_pwm(uu_th, lo_th, hi_th)
+    u_ps = clip_pwm(uu_ps, lo_ps, hi_ps)
     d1_th, d2_th = gpi_increments(ts, i1_th, e_th)
     d1_ps, d2_ps = gpi_increments(ts, i1_ps, e_ps)
-    freeze_th = False
-    freeze_ps = False
-    if anti_windup:
-        # ∂U/∂V of the feedforward, ignoring the cross-coupling of K(0): d·J_p/det, a·J_y(θ)/det.
-        det = nominal_determinant(c)
-        sens_th = c[_D] * pitch_inertia(c) / det
-        sens_ps = c[_A] * yaw_inertia(c, cos_th) / det
-        freeze_th = pushes_into_limit(uu_th, lo_th, hi_th, sens_th * (-k1_th * d1_th - k0_th * d2_th))
-        freeze_ps = pushes_into_limit(uu_ps, lo_ps, hi_ps, sens_ps * (-k1_ps * d1_ps - k0_ps * d2_ps))
-    if not freeze_th:
-        i1_th, i2_th = i1_th + d1_th, i2_th + d2_th
-    if not freeze_ps:
-        i1_ps, i2_ps = i1_ps + d1_ps, i2_ps + d2_ps
-    return u_th, u_ps, v_th, v_ps, uu_th, uu_ps, e_th, e_ps, i1_th, i2_th, i1_ps, i2_ps
+    # the effect of the update on U: ∂U/∂V times the change of V, −K1 ΔI1 − K0 ΔI2 (I1 and I2 freeze together)
+    sens_th, sens_ps = input_sensitivity(c, cos_th)
+    du_th = sens_th * (-k1_th * d1_th - k0_th * d2_th)
+    du_ps = sens_ps * (-k1_ps * d1_ps - k0_ps * d2_ps)
+    return (
+        u_th,
+        u_ps,
+        v_th,
+        v_ps,
+        uu_th,
+        uu_ps,
+        e_th,
+        e_ps,
+        integrator_update(i1_th, d1_th, uu_th, lo_th, hi_th, du_th, anti_windup),
+        integrator_update(i2_th, d2_th, uu_th, lo_th, hi_th, du_th, anti_windup),
+        integrator_update(i1_ps, d1_ps, uu_ps, lo_ps, hi_ps, du_ps, anti_windup),
+        integrator_update(i2_ps, d2_ps, uu_ps, lo_ps, hi_ps, du_ps, anti_windup),
+    )
 
 
 @njit(cache=True)

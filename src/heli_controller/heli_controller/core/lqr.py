@@ -31,9 +31,10 @@ from heli_common import model
 from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm
 from heli_common.paramspec import ParamSpec
 from heli_common.signals import Command, Estimate, Measurement
-from heli_controller.core.contract import ControllerSetup, saturate
+from heli_controller.core.contract import ControllerSetup
 from heli_controller.core.controller import check_estimate
 from heli_controller.core.feedforward import solve_nominal_inputs
+from heli_controller.core.kernels import integrator_update
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "lqr"
@@ -193,21 +194,27 @@ def lqr_law(
     fb_psi = sum(gains[1, j] * x[j] for j in range(N_STATES))
     u_theta_unsat = u0_theta - fb_theta
     u_psi_unsat = u0_psi - fb_psi
-    u_theta, u_psi = saturate(limits, u_theta_unsat, u_psi_unsat)
+    u_theta, u_psi = limits.apply(u_theta_unsat, u_psi_unsat)
     e_theta, e_psi, i_theta, i_psi = x[0], x[1], x[4], x[5]
-    i_theta_next = i_theta + ts_s * e_theta
-    i_psi_next = i_psi + ts_s * e_psi
-    if anti_windup:
-        du_theta = -gains[0, 4] * ts_s * e_theta
-        du_psi = -gains[1, 5] * ts_s * e_psi
-        freeze_theta = ((u_theta_unsat > limits.u_theta_max_pwm) & (du_theta > 0.0)) | (
-            (u_theta_unsat < limits.u_theta_min_pwm) & (du_theta < 0.0)
-        )
-        freeze_psi = ((u_psi_unsat > limits.u_psi_max_pwm) & (du_psi > 0.0)) | (
-            (u_psi_unsat < limits.u_psi_min_pwm) & (du_psi < 0.0)
-        )
-        i_theta_next = np.where(freeze_theta, i_theta, i_theta_next)
-        i_psi_next = np.where(freeze_psi, i_psi, i_psi_next)
+    # the effect of the update on U: −K_(γ, Iγ) Ts e
+    i_theta_next = integrator_update(
+        i_theta,
+        ts_s * e_theta,
+        u_theta_unsat,
+        limits.u_theta_min_pwm,
+        limits.u_theta_max_pwm,
+        -gains[0, 4] * ts_s * e_theta,
+        anti_windup,
+    )
+    i_psi_next = integrator_update(
+        i_psi,
+        ts_s * e_psi,
+        u_psi_unsat,
+        limits.u_psi_min_pwm,
+        limits.u_psi_max_pwm,
+        -gains[1, 5] * ts_s * e_psi,
+        anti_windup,
+    )
     return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
 
 

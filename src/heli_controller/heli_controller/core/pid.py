@@ -21,14 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParamSpec
 from heli_common.signals import Command, Estimate, Measurement
-from heli_controller.core.contract import ControllerSetup, saturate
+from heli_controller.core.contract import ControllerSetup
 from heli_controller.core.controller import EstimateFault, check_estimate
 from heli_controller.core.feedforward import solve_nominal_inputs
+from heli_controller.core.kernels import integrator_update
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "pid"
@@ -70,10 +69,6 @@ def pid_gains_from_bandwidth(inertia_kgm2: float, friction_nms_rad: float, omega
     )
 
 
-def _pushes_into_limit(u_unsat: Any, low: float, high: float, du: Any) -> Any:
-    return ((u_unsat > high) & (du > 0.0)) | ((u_unsat < low) & (du < 0.0))
-
-
 def pid_law(
     params: HeliParams,
     limits: PwmLimits,
@@ -94,20 +89,28 @@ def pid_law(
     tau_theta = gravity_nm - (g_theta.kp * e_theta + g_theta.ki * i_theta + g_theta.kd * e_dot_theta)
     tau_psi = -(g_psi.kp * e_psi + g_psi.ki * i_psi + g_psi.kd * e_dot_psi)
     u_theta_unsat, u_psi_unsat = solve_nominal_inputs(params, tau_theta, tau_psi)
-    u_theta, u_psi = saturate(limits, u_theta_unsat, u_psi_unsat)
-    i_theta_next = i_theta + ts_s * e_theta
-    i_psi_next = i_psi + ts_s * e_psi
-    if anti_windup:
-        dudtau_theta = solve_nominal_inputs(params, 1.0, 0.0)[0]
-        dudtau_psi = solve_nominal_inputs(params, 0.0, 1.0)[1]
-        freeze_theta = _pushes_into_limit(
-            u_theta_unsat, limits.u_theta_min_pwm, limits.u_theta_max_pwm, -dudtau_theta * g_theta.ki * ts_s * e_theta
-        )
-        freeze_psi = _pushes_into_limit(
-            u_psi_unsat, limits.u_psi_min_pwm, limits.u_psi_max_pwm, -dudtau_psi * g_psi.ki * ts_s * e_psi
-        )
-        i_theta_next = np.where(freeze_theta, i_theta, i_theta_next)
-        i_psi_next = np.where(freeze_psi, i_psi, i_psi_next)
+    u_theta, u_psi = limits.apply(u_theta_unsat, u_psi_unsat)
+    # the effect of the update on U: ∂U_γ/∂τ_γ of K(0)⁻¹ times the change of τ, −Ki Ts e
+    dudtau_theta = solve_nominal_inputs(params, 1.0, 0.0)[0]
+    dudtau_psi = solve_nominal_inputs(params, 0.0, 1.0)[1]
+    i_theta_next = integrator_update(
+        i_theta,
+        ts_s * e_theta,
+        u_theta_unsat,
+        limits.u_theta_min_pwm,
+        limits.u_theta_max_pwm,
+        -dudtau_theta * g_theta.ki * ts_s * e_theta,
+        anti_windup,
+    )
+    i_psi_next = integrator_update(
+        i_psi,
+        ts_s * e_psi,
+        u_psi_unsat,
+        limits.u_psi_min_pwm,
+        limits.u_psi_max_pwm,
+        -dudtau_psi * g_psi.ki * ts_s * e_psi,
+        anti_windup,
+    )
     return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
 
 

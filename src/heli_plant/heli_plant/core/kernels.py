@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from heli_common.model import accel, input_entries, torques, torques_from_entries
+from heli_common.params import clip_pwm
 
 # Disturbance kinds of the kernel (= the case numbers of heli_plant.core.disturbance).
 PHI_NONE, PHI_STEPS, PHI_SINUSOID = 1, 2, 3
@@ -73,12 +74,12 @@ def limit_command(
 ) -> tuple[float, float]:
     """The applied PWM of a period: the command clipped to [lo, hi], then moved from the previous applied
     PWM by at most ``slew_step`` = rate·Ts per rotor (``slew_step`` 0: no slew limit)."""
-    a = min(max(u_th, lo_th), hi_th)
-    b = min(max(u_ps, lo_ps), hi_ps)
+    a = clip_pwm(u_th, lo_th, hi_th)
+    b = clip_pwm(u_ps, lo_ps, hi_ps)
     if slew_step_th > 0.0:
-        a = prev_th + min(max(a - prev_th, -slew_step_th), slew_step_th)
+        a = prev_th + clip_pwm(a - prev_th, -slew_step_th, slew_step_th)
     if slew_step_ps > 0.0:
-        b = prev_ps + min(max(b - prev_ps, -slew_step_ps), slew_step_ps)
+        b = prev_ps + clip_pwm(b - prev_ps, -slew_step_ps, slew_step_ps)
     return a, b
 
 
