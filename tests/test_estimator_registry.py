@@ -21,7 +21,6 @@ from heli_estimator.core.registry import (
     EstimatorPluginError,
     discover_plugins,
     estimator_entry,
-    known_estimators,
     make_estimator,
     needs_truth,
 )
@@ -76,7 +75,7 @@ def test_options_are_validated_and_completed():
 
 
 def test_entry_point_plugin_is_discovered_and_runs(plugin_on_path):
-    assert "example_difference" in known_estimators()
+    assert "example_difference" in discover_plugins()
     est = make_estimator("example_difference", ts_s=0.01, params=HeliParams(), options={"gain": 2.0})
     first = est.update(Measurement(0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0))
     second = est.update(Measurement(1, 0.01, 0.51, -0.02, 0.0, 0.0, 0.0, 0.0))
@@ -87,7 +86,9 @@ def test_entry_point_plugin_is_discovered_and_runs(plugin_on_path):
 
 
 def test_plugin_without_the_path_is_not_known():
-    assert "example_difference" not in known_estimators()
+    assert "example_difference" not in discover_plugins()
+    with pytest.raises(ValueError, match="unknown estimator 'example_difference'"):
+        estimator_entry("example_difference")
 
 
 def _point(name: str, value: str) -> metadata.EntryPoint:

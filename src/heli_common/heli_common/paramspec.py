@@ -7,7 +7,7 @@ named the same way whether it comes from a scenario file or from ``--ros-args -p
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,6 +54,26 @@ def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> 
     if spec.choices and value not in spec.choices:
         raise ParameterValidationError(f"{where} '{spec.name}' = {value!r} is not one of {list(spec.choices)}")
     return value
+
+
+def resolve_options(
+    specs: Iterable[ParamSpec], options: Mapping[str, Any] | None, kind: str, name: str, where: str = "options"
+) -> dict[str, Any]:
+    """Every option of the ``kind`` (controller, estimator) ``name`` of a catalogue entry validated against its
+    ``specs`` (an unknown or ill-typed one is a :class:`ParameterValidationError` naming it, the entry and the
+    known ones), defaults filled in: :meth:`heli_controller.core.contract.ControllerEntry.resolve_options` and
+    :meth:`heli_estimator.core.base.EstimatorEntry.resolve_options`."""
+    given = dict(options or {})
+    by_name = {spec.name: spec for spec in specs}
+    unknown = sorted(set(given) - set(by_name))
+    if unknown:
+        raise ParameterValidationError(
+            f"{where}: {kind} {name!r}: unknown option(s) {unknown}; known: {sorted(by_name)}"
+        )
+    return {
+        option: validate_value(spec, given.get(option, spec.default), where=f"{where}.{name}")
+        for option, spec in by_name.items()
+    }
 
 
 def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamSpec]:

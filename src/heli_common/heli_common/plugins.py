@@ -1,9 +1,10 @@
-"""Third-party catalogue entries through entry points: the one discovery both catalogues use (estimators,
-``heli_estimator.core.registry``; controllers, ``heli_controller.core.catalogue``)."""
+"""Third-party catalogue entries through entry points, and the lookup of an entry by name: the one discovery
+and lookup both catalogues use (estimators, ``heli_estimator.core.registry``; controllers,
+``heli_controller.core.catalogue``)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from importlib import metadata
 from typing import Any, Protocol, TypeVar
 
@@ -46,3 +47,15 @@ def discover_entries(
             raise error(f"{kind} entry point {point.name!r} names its entry {name!r}")
         found[name] = entry
     return found
+
+
+def lookup_entry(name: str, builtins: Mapping[str, E], discover: Callable[[], Mapping[str, E]], kind: str) -> E:
+    """The entry named ``name``: a built-in, else a third-party one (``discover()`` runs only then); an unknown
+    name is a ValueError listing the known ones."""
+    entry = builtins.get(name)
+    if entry is None:
+        plugins = discover()
+        entry = plugins.get(name)
+        if entry is None:
+            raise ValueError(f"unknown {kind} {name!r}; known: {sorted({**builtins, **plugins})}")
+    return entry

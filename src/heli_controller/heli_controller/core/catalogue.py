@@ -18,7 +18,7 @@ from collections.abc import Iterable, Mapping
 from importlib import metadata
 from typing import Any
 
-from heli_common.plugins import discover_entries
+from heli_common.plugins import discover_entries, lookup_entry
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_controller.core.contract import ControllerEntry, ControllerSetup, LoopController
 from heli_controller.core.gpi_schemes import gpi_option_specs, make_feedforward_estimates, make_integral_reconstructor
@@ -84,13 +84,7 @@ def known_controllers() -> dict[str, ControllerEntry]:
 
 def controller_entry(name: str) -> ControllerEntry:
     """The entry of a named controller; an unknown name is a ValueError listing the known ones."""
-    entry = BUILTIN_CONTROLLERS.get(name)
-    if entry is None:
-        plugins = discover_plugins()
-        entry = plugins.get(name)
-        if entry is None:
-            raise ValueError(f"unknown controller {name!r}; known: {sorted(BUILTIN_CONTROLLERS | plugins)}")
-    return entry
+    return lookup_entry(name, BUILTIN_CONTROLLERS, discover_plugins, "controller")
 
 
 def make_controller(name: str, setup: ControllerSetup, options: Mapping[str, Any] | None = None) -> LoopController:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
 from heli_common.params import HeliParams, PwmLimits
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParamSpec, resolve_options
 from heli_common.signals import Command, Estimate, Measurement, Tracking
 from heli_controller.core.reference import ReferencePoint
 from heli_controller.core.references import ReferenceSpec
@@ -87,19 +87,9 @@ class ControllerEntry:
                 raise ValueError(f"controller {self.name!r}: option {spec.name!r} reuses a common parameter name")
 
     def resolve_options(self, options: Mapping[str, Any] | None, where: str = "options") -> dict[str, Any]:
-        """Every option of this controller, validated (an unknown or ill-typed one is a
-        :class:`ParameterValidationError` naming it and the known ones), defaults filled in."""
-        given = dict(options or {})
-        by_name = {spec.name: spec for spec in self.options}
-        unknown = sorted(set(given) - set(by_name))
-        if unknown:
-            raise ParameterValidationError(
-                f"{where}: controller {self.name!r}: unknown option(s) {unknown}; known: {sorted(by_name)}"
-            )
-        return {
-            name: validate_value(spec, given.get(name, spec.default), where=f"{where}.{self.name}")
-            for name, spec in by_name.items()
-        }
+        """Every option of this controller, validated, defaults filled in
+        (:func:`heli_common.paramspec.resolve_options`)."""
+        return resolve_options(self.options, options, "controller", self.name, where)
 
     def build(self, setup: ControllerSetup, options: Mapping[str, Any] | None = None) -> LoopController:
         """The controller with resolved options."""

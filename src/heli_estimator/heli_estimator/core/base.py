@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from heli_common.params import HeliParams
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParamSpec, resolve_options
 from heli_common.sensing import SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 
@@ -86,19 +86,9 @@ class EstimatorEntry:
     uses_sensors: bool = False  # the factory also takes ``sensors=SensorConfig`` (the run's sensor data sheet)
 
     def resolve_options(self, options: Mapping[str, Any] | None, where: str = "options") -> dict[str, Any]:
-        """Every option of this estimator, validated (an unknown or ill-typed one is a
-        :class:`ParameterValidationError` naming it), defaults filled in."""
-        given = dict(options or {})
-        by_name = {spec.name: spec for spec in self.options}
-        unknown = sorted(set(given) - set(by_name))
-        if unknown:
-            raise ParameterValidationError(
-                f"{where}: estimator {self.name!r}: unknown option(s) {unknown}; known: {sorted(by_name)}"
-            )
-        return {
-            name: validate_value(spec, given.get(name, spec.default), where=f"{where}.{self.name}")
-            for name, spec in by_name.items()
-        }
+        """Every option of this estimator, validated, defaults filled in
+        (:func:`heli_common.paramspec.resolve_options`)."""
+        return resolve_options(self.options, options, "estimator", self.name, where)
 
     def build(
         self,

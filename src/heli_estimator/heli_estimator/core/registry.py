@@ -19,7 +19,7 @@ from typing import Any
 
 from heli_common.params import HeliParams
 from heli_common.paramspec import ParamSpec
-from heli_common.plugins import discover_entries
+from heli_common.plugins import discover_entries, lookup_entry
 from heli_common.sensing import SensorConfig
 from heli_estimator.core.base import Estimator, EstimatorEntry
 from heli_estimator.core.checkpoint_selection import FAMILY_AUTO, FAMILY_CHOICES
@@ -160,20 +160,9 @@ def discover_plugins(entry_points: Iterable[metadata.EntryPoint] | None = None) 
     )
 
 
-def known_estimators() -> dict[str, EstimatorEntry]:
-    """Built-in and third-party estimators by name."""
-    return BUILTIN_ESTIMATORS | discover_plugins()
-
-
 def estimator_entry(name: str) -> EstimatorEntry:
     """The entry of a named estimator; an unknown name is a ValueError listing the known ones."""
-    entry = BUILTIN_ESTIMATORS.get(name)
-    if entry is None:
-        plugins = discover_plugins()
-        entry = plugins.get(name)
-        if entry is None:
-            raise ValueError(f"unknown estimator {name!r}; known: {sorted(BUILTIN_ESTIMATORS | plugins)}")
-    return entry
+    return lookup_entry(name, BUILTIN_ESTIMATORS, discover_plugins, "estimator")
 
 
 def needs_truth(name: str) -> bool:
