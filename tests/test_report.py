@@ -8,7 +8,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from heli_analysis import metrics as mt
 from heli_analysis.report import ReportOptions, main
-from heli_analysis.run_metrics import compute_run_metrics
+from heli_analysis.run_metrics import compute_run_metrics, estimate_result
 from heli_analysis.runs import load_run, run_group
 from heli_common import topics
 from heli_common.bags import heli_typestore
@@ -188,7 +188,15 @@ def test_report_numbers_and_files(bags, tmp_path):
     ff = by_name["ff_case1"]
     vel = ff.velocity["estimate (cnn)"]["theta"]
     s = bags["ff_case1"][1]
-    assert vel.stats == mt.velocity_error_stats(s["t"], s["theta_dot"] + s["est_err"], s["theta_dot"], 1.0)
+    zeros = np.zeros(N_STEPS)
+    direct = estimate_result(
+        s["t"],
+        {"theta_dot_rad_s": s["theta_dot"] + s["est_err"], "psi_dot_rad_s": zeros},
+        {"theta_dot_rad_s": s["theta_dot"], "psi_dot_rad_s": zeros},
+        "theta",
+        ReportOptions(),
+    )
+    assert vel.stats == direct.stats  # the bag's numbers are those of the arrays written into it
     assert vel.convergence_s == pytest.approx(0.75)  # 0.2 e^(−2t) < 0.05 from t = ln 4 / 2 = 0.69 s → sample 0.75 s
     assert ff.pwm["theta"].fraction_saturated == pytest.approx(np.mean(np.abs(s["u_theta"]) >= 100.0))
     # the paper's values sit beside ours

@@ -12,7 +12,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from heli_analysis import metrics as mt
 from heli_analysis import paper
 from heli_analysis.report import ReportOptions, build_report, main
-from heli_analysis.run_metrics import compute_replay_metrics, compute_run_metrics
+from heli_analysis.run_metrics import compute_replay_metrics, compute_run_metrics, estimate_results
 from heli_analysis.runs import load_replay, load_run, run_group, split_replays
 from heli_common import topics
 from heli_common.bags import heli_typestore
@@ -58,6 +58,17 @@ def _header(store, t_s):
     return store.types["std_msgs/msg/Header"](
         stamp=store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t_s - sec) * 1e9))), frame_id=""
     )
+
+
+def _direct(est):
+    """Velocity, friction and convergence results of an estimate computed from the arrays (what the bag holds)
+    by the report's function, :func:`heli_analysis.run_metrics.estimate_results`."""
+    tr = _truth()
+    table = {f"{axis}_dot_rad_s": est[f"{axis}_dot"] for axis in ("theta", "psi")}
+    table |= {f"beta_{axis}_nm": est[f"beta_{axis}"] for axis in ("theta", "psi")}
+    truth = {f"{axis}_dot_rad_s": tr[f"{axis}_dot"] for axis in ("theta", "psi")}
+    truth |= {f"friction_{axis}_nm": tr[f"fric_{axis}"] for axis in ("theta", "psi")}
+    return estimate_results(_t(), table, truth, OPTIONS)
 
 
 def _estimate_msg(store, h, k, est, name):
@@ -178,15 +189,6 @@ def _claims(result, key, case=None):
 # ---------------------------------------------------------------- metrics and loading
 
 
-def test_error_stats_is_unit_neutral_velocity_error_stats():
-    t = _t()
-    est, tru = np.cos(t) + 0.1, np.cos(t)
-    e = mt.error_stats(t, est, tru, warmup_s=1.0)
-    v = mt.velocity_error_stats(t, est, tru, warmup_s=1.0)
-    assert (e.rmse, e.max_abs, e.mean, e.n_samples) == (v.rmse_rad_s, v.max_abs_rad_s, v.mean_rad_s, v.n_samples)
-    assert e.rmse == pytest.approx(0.1) and e.n_samples == N_STEPS - 4
-
-
 def test_lower_verdict():
     assert paper.lower_verdict(1.0, 2.0) == paper.AGREES
     assert paper.lower_verdict(2.0, 1.0) == paper.DISAGREES
@@ -301,8 +303,7 @@ def test_fig7_and_convergence_table_with_shadows(tmp_path):
     for name in ("fig7_velocity.png", "fig7_velocity_start.png"):
         assert (tmp_path / "out" / name).read_bytes()[:4] == b"\x89PNG" and f"]({name})" in md
     vel = result.run_metrics[0].velocity
-    t, tr, mlp = _t(), _truth(), _estimate(1.0, decay=0.5)
-    expected = mt.convergence_time_s(t, mlp["theta_dot"], tr["theta_dot"], 0.05)
+    expected = _direct(_estimate(1.0, decay=0.5))["theta"].convergence_s
     assert vel["shadow mlp"]["theta"].convergence_s == pytest.approx(expected)
     assert f"| 1 | cnn1 | feedforward_estimates/cnn | shadow mlp | {expected:.2f} |" in md
     assert "| 1 | cnn1 | feedforward_estimates/cnn | estimate (cnn) | 0.75 |" in md
@@ -407,15 +408,13 @@ def test_replay_section_equals_direct_computation(tmp_path):
     assert len(result.replay_metrics) == 1
     rp = result.replay_metrics[0]
     assert rp.label == "replay1" and set(rp.estimators) == {"cnn", "mlp", "dnn"}
-    t, tr = _t(), _truth()
     md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
     assert "## Estimators on the same recorded data" in md and "](replay_replay1.png)" in md
     for name, est in ests.items():
-        for axis, fric in (("theta", "fric_theta"), ("psi", "fric_psi")):
+        direct = _direct(est)
+        for axis in ("theta", "psi"):
             r = rp.estimators[name][axis]
-            vel = mt.velocity_error_stats(t, est[f"{axis}_dot"], tr[f"{axis}_dot"], 1.0)
-            fr = mt.error_stats(t, est[f"beta_{axis}"], tr[fric], 1.0)
-            conv = mt.convergence_time_s(t, est[f"{axis}_dot"], tr[f"{axis}_dot"], 0.05)
+            vel, fr, conv = direct[axis].stats, direct[axis].friction, direct[axis].convergence_s
             assert r.stats == vel and r.friction == fr
             assert (r.convergence_s == pytest.approx(conv)) if math.isfinite(conv) else math.isnan(r.convergence_s)
             sym = "θ̇" if axis == "theta" else "ψ̇"

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from heli_analysis import metrics as mt
+from heli_analysis.run_metrics import estimate_result
 from heli_common.sensing import sensor_config
 from heli_estimator.core.learned import LEARNED_KINDS
 from heli_plant.core.sensors import NOISE_BLOCK, SensorBank, SensorModel
@@ -192,23 +193,12 @@ def test_streamed_metrics_equal_heli_analysis():
             assert got[f"u_{axis}_sat_fraction"] == pwm.fraction_saturated
             if rec.estimate is not None:
                 for source, table in (("", rec.estimate), ("shadow_kalman_", rec.shadows["kalman"])):
-                    v = mt.velocity_error_stats(
-                        t, table[f"{axis}_dot_rad_s"], rec.truth[f"{axis}_dot_rad_s"], settings.velocity_warmup_s
-                    )
-                    assert math.isclose(got[f"{source}vel_rmse_{axis}"], v.rmse_rad_s, rel_tol=1e-9)
-                    assert math.isclose(got[f"{source}vel_maxabs_{axis}"], v.max_abs_rad_s, rel_tol=1e-9)
-                    conv = mt.convergence_time_s(t, table[f"{axis}_dot_rad_s"], rec.truth[f"{axis}_dot_rad_s"])
-                    assert got[f"{source}vel_conv_{axis}_s"] == pytest.approx(conv, nan_ok=True)
+                    v = estimate_result(t, table, rec.truth, axis, settings)  # the report's, from the record
+                    assert math.isclose(got[f"{source}vel_rmse_{axis}"], v.stats.rmse_rad_s, rel_tol=1e-9)
+                    assert math.isclose(got[f"{source}vel_maxabs_{axis}"], v.stats.max_abs_rad_s, rel_tol=1e-9)
+                    assert got[f"{source}vel_conv_{axis}_s"] == pytest.approx(v.convergence_s, nan_ok=True)
             else:  # the comparison scheme: its reconstructor's velocities
                 assert math.isfinite(got[f"vel_rmse_{axis}"]) and math.isnan(got[f"beta_rmse_{axis}"])
-
-
-def test_the_metric_defaults_are_heli_analysis_defaults():
-    s = MetricSettings()
-    assert s.window_start_s == mt.DEFAULT_TRACKING_WINDOW_START_S
-    assert s.velocity_warmup_s == mt.DEFAULT_VELOCITY_WARMUP_S
-    assert s.convergence_tolerance_rad_s == mt.DEFAULT_CONVERGENCE_TOLERANCE_RAD_S
-    assert s.pwm_limit == mt.DEFAULT_PWM_LIMIT
 
 
 def test_a_failing_run_is_a_result_and_the_others_finish(monkeypatch):

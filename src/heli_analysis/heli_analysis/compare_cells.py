@@ -16,14 +16,15 @@ from heli_analysis.compare_runs import CONDITIONS, ESTIMATOR_ORDER, IR_SCHEME, O
 from heli_analysis.run_metrics import AXES, MetricOptions, VelocityResult, estimate_result
 from heli_common.record import RunRecord
 from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
+from heli_sim.batched_metrics import DEFAULT_TRACKING_WINDOW_START_S, DEFAULT_VELOCITY_WARMUP_S
 
 
 @dataclass(frozen=True)
 class CompareOptions:
     """Warm-up of the velocity / friction errors and start of the closed-loop window."""
 
-    warmup_s: float = mt.DEFAULT_VELOCITY_WARMUP_S
-    window_start_s: float = mt.DEFAULT_TRACKING_WINDOW_START_S
+    warmup_s: float = DEFAULT_VELOCITY_WARMUP_S
+    window_start_s: float = DEFAULT_TRACKING_WINDOW_START_S
 
     def metric_options(self) -> MetricOptions:
         return MetricOptions(window_start_s=self.window_start_s, velocity_warmup_s=self.warmup_s)

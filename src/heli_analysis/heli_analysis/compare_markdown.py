@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from heli_analysis import metrics as mt
 from heli_analysis.compare_cells import NOT_RUN, CompareResults, Failure, FailureKey, entry_cells
 from heli_analysis.compare_format import (
     FAILED,
@@ -35,6 +34,7 @@ from heli_analysis.compare_verdicts import (
 )
 from heli_analysis.run_metrics import AXES, AXIS_SYMBOLS
 from heli_common.execution import STATUS_OK
+from heli_sim.batched_metrics import DEFAULT_TRACKING_WINDOW_START_S
 
 
 def condition_table(results: CompareResults, condition: str) -> str:
@@ -281,8 +281,8 @@ def render_markdown(results: CompareResults, figures: Sequence[Path] = ()) -> st
         f"- **Closed loop** (IAE [rad·s], MSE [rad²] of e = γ − γ*, {window}"
         + (
             ", where the reference motions of Table 3 start"
-            if o.window_start_s == mt.DEFAULT_TRACKING_WINDOW_START_S
-            else f"; the default window starts at {mt.DEFAULT_TRACKING_WINDOW_START_S:g} s"
+            if o.window_start_s == DEFAULT_TRACKING_WINDOW_START_S
+            else f"; the default window starts at {DEFAULT_TRACKING_WINDOW_START_S:g} s"
         )
         + "): one run per estimator in the loop of the paper's feedforward-GPI scheme (eqs. (25), (26)); the "
         "oracle's is the shadow run (shadows are never read by the controller, so it is the same loop). The "

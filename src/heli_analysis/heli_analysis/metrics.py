@@ -6,10 +6,10 @@ Tracking metrics of Section V (Tables 5–7), with e = γ − γ*:
 
 Integration rule: the *rectangle rule matching the sampled, zero-order-hold loop* — sample k stands for its
 interval of length Ts (the record's median spacing), IE = Ts·Σ e_k. A window [start, end) keeps the samples
-with start ≤ t_k < end. IE/IAE/MSE and the velocity errors are the engines' own reduction
-(:mod:`heli_sim.batched_metrics`, N = 1), so a bag, an in-process run and a batched run are measured by one
-function; :func:`sample_weights_s` and :func:`cumulative_integral_error` (the curve of Fig. 10) keep the
-per-sample spacing.
+with start ≤ t_k < end. IE/IAE/MSE are the engines' own reduction (:mod:`heli_sim.batched_metrics`, N = 1),
+so a bag, an in-process run and a batched run are measured by one function, as are the velocity errors and
+the convergence time (:func:`heli_analysis.run_metrics.estimate_results`); :func:`sample_weights_s` and
+:func:`cumulative_integral_error` (the curve of Fig. 10) keep the per-sample spacing.
 """
 
 from __future__ import annotations
@@ -20,12 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from heli_common.params import DEFAULT_PWM_LIMIT
-from heli_sim.batched_metrics import kept_error_stats, kept_tracking, record_period_s
-
-DEFAULT_TRACKING_WINDOW_START_S = 45.0  # Table 3: the first reference motion starts at 45 s
-DEFAULT_VELOCITY_WARMUP_S = 1.0
-DEFAULT_CONVERGENCE_TOLERANCE_RAD_S = 0.05
-SATURATION_TOLERANCE_PWM = 1e-9
+from heli_sim.batched_metrics import kept_tracking, pwm_at_limit, record_period_s
 
 
 def _as_1d(name: str, values: ArrayLike) -> np.ndarray:
@@ -66,23 +61,6 @@ def window_mask(t_s: ArrayLike, start_s: float | None = None, end_s: float | Non
     return mask
 
 
-def integral_error(t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None) -> float:
-    """IE = ∫ e dt over the window [rad·s] (:func:`tracking_metrics`)."""
-    return tracking_metrics(t_s, e, start_s, end_s).ie_rad_s
-
-
-def integral_absolute_error(
-    t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None
-) -> float:
-    """IAE = ∫ |e| dt over the window [rad·s] (:func:`tracking_metrics`)."""
-    return tracking_metrics(t_s, e, start_s, end_s).iae_rad_s
-
-
-def mean_squared_error(t_s: ArrayLike, e: ArrayLike, start_s: float | None = None, end_s: float | None = None) -> float:
-    """MSE = mean of e² over the window's samples [rad²] (NaN for an empty window; :func:`tracking_metrics`)."""
-    return tracking_metrics(t_s, e, start_s, end_s).mse_rad2
-
-
 def cumulative_integral_error(t_s: ArrayLike, e: ArrayLike) -> np.ndarray:
     """IE(t_k) = Σ_{j<k} e_j Δt_j, same rule (IE(t_0) = 0): the curve of the paper's Fig. 10."""
     t, v = _pair(t_s, e)
@@ -115,7 +93,8 @@ def tracking_metrics(
 
 @dataclass(frozen=True)
 class VelocityErrorStats:
-    """Statistics of (estimate − truth) after the warm-up [rad/s]."""
+    """Statistics of (estimate − truth) after the warm-up [rad/s]
+    (:func:`heli_analysis.run_metrics.estimate_results`)."""
 
     rmse_rad_s: float
     max_abs_rad_s: float
@@ -123,57 +102,15 @@ class VelocityErrorStats:
     n_samples: int
 
 
-def velocity_error_stats(
-    t_s: ArrayLike, estimate_rad_s: ArrayLike, truth_rad_s: ArrayLike, warmup_s: float = DEFAULT_VELOCITY_WARMUP_S
-) -> VelocityErrorStats:
-    """RMSE, max |error|, mean error of a velocity estimate for t ≥ t_0 + warmup_s (NaN if no sample)."""
-    t, est = _pair(t_s, estimate_rad_s)
-    _, tru = _pair(t_s, truth_rad_s)
-    if t.size == 0:
-        return VelocityErrorStats(float("nan"), float("nan"), float("nan"), 0)
-    # the streamed metrics' reduction (heli_sim.batched_metrics): one definition for every engine and the report
-    return VelocityErrorStats(*kept_error_stats(est - tru, t >= t[0] + warmup_s))
-
-
 @dataclass(frozen=True)
 class ErrorStats:
-    """Statistics of (estimate − truth) after the warm-up, in the signal's unit (e.g. N·m for β̂)."""
+    """Statistics of (estimate − truth) after the warm-up, in the signal's unit (N·m for the friction torque β̂,
+    :func:`heli_analysis.run_metrics.estimate_results`)."""
 
     rmse: float
     max_abs: float
     mean: float
     n_samples: int
-
-
-def error_stats(
-    t_s: ArrayLike, estimate: ArrayLike, truth: ArrayLike, warmup_s: float = DEFAULT_VELOCITY_WARMUP_S
-) -> ErrorStats:
-    """RMSE, max |error|, mean error of any estimate for t ≥ t_0 + warmup_s (NaN if no sample); the same
-    numbers as :func:`velocity_error_stats`, unit-neutral (used for the friction torque β̂ vs truth)."""
-    v = velocity_error_stats(t_s, estimate, truth, warmup_s)
-    return ErrorStats(v.rmse_rad_s, v.max_abs_rad_s, v.mean_rad_s, v.n_samples)
-
-
-def convergence_time_s(
-    t_s: ArrayLike,
-    estimate_rad_s: ArrayLike,
-    truth_rad_s: ArrayLike,
-    tolerance_rad_s: float = DEFAULT_CONVERGENCE_TOLERANCE_RAD_S,
-    start_s: float | None = None,
-) -> float:
-    """First time t_c (≥ start_s) after which |estimate − truth| < tolerance for every later sample, measured
-    from the first considered sample; NaN if the last sample is still outside the tolerance."""
-    t, est = _pair(t_s, estimate_rad_s)
-    _, tru = _pair(t_s, truth_rad_s)
-    mask = window_mask(t, start_s)
-    t, err = t[mask], np.abs(est - tru)[mask]
-    if t.size == 0:
-        return float("nan")
-    outside = np.nonzero(~(err < tolerance_rad_s))[0]
-    if outside.size == 0:
-        return 0.0
-    last = outside[-1]
-    return float("nan") if last == t.size - 1 else float(t[last + 1] - t[0])
 
 
 @dataclass(frozen=True)
@@ -193,5 +130,5 @@ def pwm_stats(
     if u.size == 0:
         nan = float("nan")
         return PwmStats(nan, nan, nan, nan, nan)
-    at_limit = (u >= u_max_pwm - SATURATION_TOLERANCE_PWM) | (u <= u_min_pwm + SATURATION_TOLERANCE_PWM)
+    at_limit = pwm_at_limit(u, u_min_pwm, u_max_pwm)
     return PwmStats(float(np.mean(u)), float(np.std(u)), float(np.min(u)), float(np.max(u)), float(np.mean(at_limit)))

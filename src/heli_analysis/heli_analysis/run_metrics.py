@@ -21,6 +21,7 @@ from heli_analysis.runs import bag_label, run_group
 from heli_common.record import RunRecord, Table
 from heli_common.signals import AXES
 from heli_sim.batched_metrics import (
+    DEFAULT_SETTINGS,
     MetricSettings,
     kept_error_stats,
     metrics_from_arrays,
@@ -28,20 +29,13 @@ from heli_sim.batched_metrics import (
     source_prefix,
 )
 
+# The metrics' parameters: the engines' own settings under the report's and the public API's name (heli_sil).
+MetricOptions = MetricSettings
+
 AXIS_LABELS = {"theta": "Pitch", "psi": "Yaw"}
 AXIS_SYMBOLS = {"theta": "θ", "psi": "ψ"}
 
 Cell = tuple[int | None, str]  # (case, group)
-
-
-@dataclass(frozen=True)
-class MetricOptions:
-    """Parameters of the metrics (defaults: :mod:`heli_analysis.metrics`)."""
-
-    window_start_s: float = mt.DEFAULT_TRACKING_WINDOW_START_S
-    velocity_warmup_s: float = mt.DEFAULT_VELOCITY_WARMUP_S
-    convergence_tolerance_rad_s: float = mt.DEFAULT_CONVERGENCE_TOLERANCE_RAD_S
-    pwm_limit: float = mt.DEFAULT_PWM_LIMIT
 
 
 @dataclass
@@ -90,12 +84,6 @@ def estimate_sources(run: RunRecord) -> dict[str, tuple[str, Table]]:
     return sources
 
 
-def _settings(options: MetricOptions) -> MetricSettings:
-    return MetricSettings(
-        options.window_start_s, options.velocity_warmup_s, options.convergence_tolerance_rad_s, options.pwm_limit
-    )
-
-
 def _kept(
     t_s: np.ndarray, est: np.ndarray, truth: np.ndarray, options: MetricOptions
 ) -> tuple[float, float, float, int]:
@@ -130,7 +118,7 @@ def _run_values(
     """Every metric of the record through :func:`heli_sim.batched_metrics.metrics_from_arrays`, the function
     the in-process and batched engines measure with (sources keyed ``s0``, ``s1`` …)."""
     t = run.t_s
-    return metrics_from_arrays(record_period_s(t), run.tracking, run.command, truth, sources, _settings(options), t_s=t)
+    return metrics_from_arrays(record_period_s(t), run.tracking, run.command, truth, sources, options, t_s=t)
 
 
 def estimate_results(
@@ -139,7 +127,7 @@ def estimate_results(
     """Velocity error, convergence time and friction error of one estimate on both axes (samples where either
     side is non-finite dropped), by :func:`heli_sim.batched_metrics.metrics_from_arrays`."""
     t = np.asarray(t_s, dtype=float)
-    values = metrics_from_arrays(record_period_s(t), None, None, truth, {"s0": estimate}, _settings(options), t_s=t)
+    values = metrics_from_arrays(record_period_s(t), None, None, truth, {"s0": estimate}, options, t_s=t)
     return _results(values, source_prefix("s0"), t, estimate, truth, options)
 
 
@@ -166,7 +154,7 @@ def _tracking(values: dict[str, float], axis: str, window: str) -> mt.TrackingMe
     )
 
 
-def compute_run_metrics(run: RunRecord, options: MetricOptions = MetricOptions()) -> RunMetrics:
+def compute_run_metrics(run: RunRecord, options: MetricOptions = DEFAULT_SETTINGS) -> RunMetrics:
     """Tracking metrics (whole run and from ``window_start_s``), velocity-estimate errors, PWM statistics of
     one aligned closed-loop record (:func:`heli_analysis.runs.load_run`). IE/IAE/MSE and the velocity errors
     are :func:`heli_sim.batched_metrics.metrics_from_arrays`' (the in-process and batched engines' function)."""
@@ -188,7 +176,7 @@ def compute_run_metrics(run: RunRecord, options: MetricOptions = MetricOptions()
     )
 
 
-def compute_replay_metrics(run: RunRecord, options: MetricOptions = MetricOptions()) -> ReplayMetrics:
+def compute_replay_metrics(run: RunRecord, options: MetricOptions = DEFAULT_SETTINGS) -> ReplayMetrics:
     """Every estimator of a replay bag against the copied plant truth (estimator name → axis → result; a
     name seen twice keeps its source label)."""
     out: dict[str, dict[str, VelocityResult]] = {}

@@ -14,7 +14,8 @@ of the run length), and called with N = 1 by :mod:`heli_analysis.metrics` and th
 :class:`MetricsAccumulator` buffers ``chunk`` steps of every signal as (chunk, N) arrays and reduces each
 chunk, so a sweep keeps a few megabytes per batch whatever its length. :func:`metrics_from_arrays` feeds
 whole trajectories (a run record, a bag) through the same accumulator, so a batched run, an in-process run and
-a graph run are measured by the same code. Names of the metrics: :func:`metric_names`.
+a graph run are measured by the same code. Names of the metrics: :func:`metric_names`; their parameters and
+defaults: :class:`MetricSettings` (the report's and the public API's ``MetricOptions``).
 """
 
 from __future__ import annotations
@@ -25,24 +26,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from heli_common.params import DEFAULT_PWM_LIMIT
 from heli_common.record import Table
 from heli_common.signals import AXES
 
 LOOP_SOURCE = "loop"
 DEFAULT_CHUNK = 256
 SATURATION_TOLERANCE_PWM = 1e-9
+DEFAULT_TRACKING_WINDOW_START_S = 45.0  # Table 3: the first reference motion starts at 45 s
+DEFAULT_VELOCITY_WARMUP_S = 1.0
+DEFAULT_CONVERGENCE_TOLERANCE_RAD_S = 0.05
 OptionalArray = np.ndarray | None
 Columns = Mapping[str, np.ndarray] | Table  # a table of a record (in-process or read from a bag)
 
 
 @dataclass(frozen=True)
 class MetricSettings:
-    """The metrics' parameters (defaults: :mod:`heli_analysis.metrics`, checked equal by the tests)."""
+    """The metrics' parameters, for every engine and the report (which names this class ``MetricOptions``,
+    :mod:`heli_analysis.run_metrics`)."""
 
-    window_start_s: float = 45.0
-    velocity_warmup_s: float = 1.0
-    convergence_tolerance_rad_s: float = 0.05
-    pwm_limit: float = 100.0
+    window_start_s: float = DEFAULT_TRACKING_WINDOW_START_S
+    velocity_warmup_s: float = DEFAULT_VELOCITY_WARMUP_S
+    convergence_tolerance_rad_s: float = DEFAULT_CONVERGENCE_TOLERANCE_RAD_S
+    pwm_limit: float = DEFAULT_PWM_LIMIT
 
 
 DEFAULT_SETTINGS = MetricSettings()
@@ -98,14 +104,27 @@ class _Sums:
         self.count += x.shape[0] if every else np.broadcast_to(keep, x.shape).sum(axis=0)
 
 
+def pwm_at_limit(u: np.ndarray, low: float, high: float) -> np.ndarray:
+    """The samples of U at or beyond a limit (within :data:`SATURATION_TOLERANCE_PWM`): what the PWM-at-limit
+    fraction counts, streamed (:class:`MetricsAccumulator`) and in the report's PWM statistics
+    (:func:`heli_analysis.metrics.pwm_stats`)."""
+    return (u >= high - SATURATION_TOLERANCE_PWM) | (u <= low + SATURATION_TOLERANCE_PWM)
+
+
+def _kept_sums(values: np.ndarray, keep: np.ndarray) -> _Sums:
+    """The accumulator's sums of one run's kept samples (1-D arrays), in its blocks: its numbers, bit for bit."""
+    sums = _Sums(1)
+    x, k = np.asarray(values, dtype=float)[:, None], np.asarray(keep, dtype=bool)[:, None]
+    for i in range(0, len(x), DEFAULT_CHUNK):
+        sums.add(x[i : i + DEFAULT_CHUNK], k[i : i + DEFAULT_CHUNK])
+    return sums
+
+
 def kept_error_stats(err: np.ndarray, keep: np.ndarray) -> tuple[float, float, float, int]:
     """(RMSE, max |x|, mean, count) of one run's kept samples (1-D arrays) by the accumulator's reduction, in
-    its blocks (NaN if none is kept): :func:`heli_analysis.metrics.velocity_error_stats` and the report's
-    numbers that the streamed metrics do not list (the friction error's mean and max, the sample counts)."""
-    sums = _Sums(1)
-    x, k = np.asarray(err, dtype=float)[:, None], np.asarray(keep, dtype=bool)[:, None]
-    for i in range(0, len(x), DEFAULT_CHUNK):  # the accumulator's blocks: its sums, bit for bit
-        sums.add(x[i : i + DEFAULT_CHUNK], k[i : i + DEFAULT_CHUNK])
+    its blocks (NaN if none is kept): the report's numbers that the streamed metrics do not list (the friction
+    error's mean and max, the sample counts; :mod:`heli_analysis.run_metrics`)."""
+    sums = _kept_sums(err, keep)
     n = int(sums.count[0])
     if n == 0:
         return math.nan, math.nan, math.nan, 0
@@ -122,10 +141,7 @@ def record_period_s(t_s: np.ndarray) -> float:
 def kept_tracking(e: np.ndarray, keep: np.ndarray, ts_s: float) -> tuple[float, float, float]:
     """(IE, IAE, MSE) of one run's kept samples (1-D arrays) by the accumulator's reduction in its blocks:
     IE = Ts·Σe, IAE = Ts·Σ|e|, MSE = Σe²/n (NaN if none is kept), as :meth:`MetricsAccumulator.finish`."""
-    sums = _Sums(1)
-    x, k = np.asarray(e, dtype=float)[:, None], np.asarray(keep, dtype=bool)[:, None]
-    for i in range(0, len(x), DEFAULT_CHUNK):
-        sums.add(x[i : i + DEFAULT_CHUNK], k[i : i + DEFAULT_CHUNK])
+    sums = _kept_sums(e, keep)
     n = int(sums.count[0])
     return float(sums.sum[0] * ts_s), float(sums.abs[0] * ts_s), float(sums.sq[0] / n) if n else math.nan
 
@@ -233,14 +249,13 @@ class MetricsAccumulator:
         in_window = (t >= st.window_start_s)[:, None]
         after_warmup = (t >= t0 + st.velocity_warmup_s)[:, None]
         b = {k: v[:rows] for k, v in self._buf.items()}
-        tol = SATURATION_TOLERANCE_PWM
         for a in AXES:
             e = b[f"e_{a}"]
             self.whole[a].add(e, every)
             self.window[a].add(e, in_window)
             u = b[f"u_{a}"]
             self.u_max[a] = np.maximum(self.u_max[a], np.abs(u).max(axis=0))
-            self.u_sat[a] += ((u >= st.pwm_limit - tol) | (u <= -st.pwm_limit + tol)).sum(axis=0)
+            self.u_sat[a] += pwm_at_limit(u, -st.pwm_limit, st.pwm_limit).sum(axis=0)
             for s in self.sources:
                 # a sample where the estimate or the truth is missing (NaN in a bag) is dropped
                 err = b[f"v_{s}_{a}"] - b[f"vt_{a}"]
