@@ -10,7 +10,8 @@ import pytest
 from heli_common.params import HeliParams
 from heli_common.sensing import AxisSensor, SensorConfig
 from heli_common.signals import Measurement
-from heli_estimator.core.kalman import AxisKalman, process_noise, zoh_matrices
+from heli_estimator.core.kalman import AxisKalman, process_noise
+from heli_estimator.core.kernels import zoh_entries
 from heli_estimator.core.levant import AxisDifferentiator
 from heli_estimator.core.registry import make_estimator
 
@@ -71,7 +72,8 @@ def test_kalman_steady_state_error_is_within_its_predicted_covariance():
     rng = np.random.default_rng(3)
     sigma_a, sigma_z, b = 4.0, 1e-3, 0.5
     kf = AxisKalman(TS_S, sigma_a, sigma_z**2)
-    phi, gamma = zoh_matrices(b, TS_S)
+    g, e, gam0, gam1 = zoh_entries(b, TS_S)  # the filter's own model (kalman_step)
+    phi, gamma = np.array([[1.0, g], [0.0, e]]), np.array([gam0, gam1])
     q = process_noise(sigma_a, TS_S)
     x = np.array([0.0, 0.0])
     kf.start(0.0)

@@ -327,16 +327,6 @@ def forward_row(program: np.ndarray, weights: np.ndarray, x: np.ndarray) -> floa
     return forward_row_into(program, weights, x, np.empty(size), np.empty(size), np.empty(size))
 
 
-@njit(cache=True)
-def forward_batch(program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """:func:`forward_row_into` of every row of ``x`` (N, d) into ``out`` (N,): the batched engine's forward
-    pass, bitwise the single-row one (one set of scratch buffers for the whole batch)."""
-    size = buffer_size(program, x.shape[1])
-    a, b, acc = np.empty(size), np.empty(size), np.empty(size)
-    for r in range(x.shape[0]):
-        out[r] = forward_row_into(program, weights, x[r], a, b, acc)
-
-
 def float64_copy(net: NarxNet) -> NarxNet:
     """An eval-mode float64 copy (the per-step torch paths run in float64: float32 rounding of the raw
     angles, amplified by the 1/σ of the small 'delta' columns, alone is ~1e-6 N·m)."""

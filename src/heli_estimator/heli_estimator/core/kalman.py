@@ -30,7 +30,7 @@ from heli_common.params import HeliParams
 from heli_common.sensing import AxisSensor, SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
-from heli_estimator.core.kernels import kalman_run, kalman_start, kalman_step, zoh_entries
+from heli_estimator.core.kernels import kalman_run, kalman_start, kalman_step
 
 NAME = "kalman"
 # σ_a is the square root of a spectral density [rad/s²/√Hz], not an acceleration amplitude: Q = σ_a²·[[Ts³/3,
@@ -40,13 +40,6 @@ DEFAULT_ACCEL_STDDEV_THETA_RAD_S2 = 0.07
 DEFAULT_ACCEL_STDDEV_PSI_RAD_S2 = 0.02
 DEFAULT_MIN_MEASUREMENT_STDDEV_RAD = 1e-5  # exact sensors: a floor keeps R positive
 INITIAL_VELOCITY_STDDEV_RAD_S = 1.0
-
-
-def zoh_matrices(damping_per_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Φ and Γ of ẋ = [[0, 1], [0, −b]] x + [0, 1]ᵀ a, a held over Ts (b → 0: the double integrator), from
-    :func:`~heli_estimator.core.kernels.zoh_entries`."""
-    g, e, gam0, gam1 = zoh_entries(damping_per_s, ts_s)
-    return np.array([[1.0, g], [0.0, e]]), np.array([gam0, gam1])
 
 
 def process_noise(accel_stddev: float, ts_s: float) -> np.ndarray:
