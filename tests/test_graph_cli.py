@@ -10,25 +10,19 @@ import pytest
 
 from graph_util import SCENARIO_DIR
 from heli_bringup.domains import DomainLease
+from heli_sil.cli import GROUPS, VERBS
 
 CLI = [sys.executable, "-m", "heli_sil"]
 
 
-@pytest.mark.parametrize(
-    "verb",
-    [
-        ["run"],
-        ["replay"],
-        ["report"],
-        ["train"],
-        ["data"],
-        ["bench"],
-        ["sweep"],
-        ["topic"],
-        ["bag", "info"],
-        ["bag", "recover"],
-    ],
-)
+# Every verb of the command, and every verb of a group, from the dispatcher's own tables (a new verb is covered
+# without editing this list); none needs a running graph to answer --help.
+EVERY_VERB = [[verb] for verb in VERBS]
+for group, (_, group_verbs) in GROUPS.items():
+    EVERY_VERB += [[group]] + [[group, verb] for verb in group_verbs]
+
+
+@pytest.mark.parametrize("verb", EVERY_VERB, ids=" ".join)
 def test_every_verb_has_help(verb):
     proc = subprocess.run(CLI + verb + ["--help"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
