@@ -26,6 +26,7 @@ e_θ, e_ψ.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, vectorize
@@ -41,7 +42,7 @@ from heli_common.model import (
     solve_nominal,
     yaw_inertia,
 )
-from heli_common.params import clip_pwm
+from heli_common.params import PwmLimits, clip_pwm
 
 OUT_FIELDS = ("u_theta", "u_psi", "v_theta", "v_psi", "u_theta_unsat", "u_psi_unsat", "e_theta", "e_psi")
 
@@ -95,6 +96,27 @@ def integrator_update(i: float, di: float, u_unsat: float, lo: float, hi: float,
     if anti_windup and ((u_unsat > hi and du > 0.0) or (u_unsat < lo and du < 0.0)):
         return i
     return i + di
+
+
+def error_integrals_next(
+    limits: PwmLimits,
+    ts_s: float,
+    e: tuple[Any, Any],
+    integrals: tuple[Any, Any],
+    u_unsat: tuple[Any, Any],
+    gains: tuple[Any, Any],
+    anti_windup: bool,
+) -> tuple[Any, Any]:
+    """(I_θ, I_ψ) of the next step of a law with error integrals I_{k+1} = I_k + Ts e_k whose command moves
+    by −gain·I (PID: ∂U/∂τ·Ki, LQR: the integral's gain): :func:`integrator_update` of each axis, the
+    update's effect on U being −gain·Ts·e; every argument per axis a float or an (N,) array (the PID and LQR
+    laws, plain Python)."""
+    bounds = ((limits.u_theta_min_pwm, limits.u_theta_max_pwm), (limits.u_psi_min_pwm, limits.u_psi_max_pwm))
+    i_theta, i_psi = (
+        integrator_update(i, ts_s * err, u, lo, hi, -k * ts_s * err, anti_windup)
+        for i, err, u, (lo, hi), k in zip(integrals, e, u_unsat, bounds, gains, strict=True)
+    )
+    return i_theta, i_psi
 
 
 @njit(cache=True)

@@ -34,7 +34,7 @@ from heli_common.signals import Command, Estimate, Measurement
 from heli_controller.core.contract import ControllerSetup
 from heli_controller.core.controller import check_estimate
 from heli_controller.core.feedforward import solve_nominal_inputs
-from heli_controller.core.kernels import integrator_update
+from heli_controller.core.kernels import error_integrals_next
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "lqr"
@@ -196,24 +196,9 @@ def lqr_law(
     u_psi_unsat = u0_psi - fb_psi
     u_theta, u_psi = limits.apply(u_theta_unsat, u_psi_unsat)
     e_theta, e_psi, i_theta, i_psi = x[0], x[1], x[4], x[5]
-    # the effect of the update on U: −K_(γ, Iγ) Ts e
-    i_theta_next = integrator_update(
-        i_theta,
-        ts_s * e_theta,
-        u_theta_unsat,
-        limits.u_theta_min_pwm,
-        limits.u_theta_max_pwm,
-        -gains[0, 4] * ts_s * e_theta,
-        anti_windup,
-    )
-    i_psi_next = integrator_update(
-        i_psi,
-        ts_s * e_psi,
-        u_psi_unsat,
-        limits.u_psi_min_pwm,
-        limits.u_psi_max_pwm,
-        -gains[1, 5] * ts_s * e_psi,
-        anti_windup,
+    k_int = (gains[0, 4], gains[1, 5])  # the gains of the integrals on U
+    i_theta_next, i_psi_next = error_integrals_next(
+        limits, ts_s, (e_theta, e_psi), (i_theta, i_psi), (u_theta_unsat, u_psi_unsat), k_int, anti_windup
     )
     return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
 

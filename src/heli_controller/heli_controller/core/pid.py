@@ -27,7 +27,7 @@ from heli_common.signals import Command, Estimate, Measurement
 from heli_controller.core.contract import ControllerSetup
 from heli_controller.core.controller import EstimateFault, check_estimate
 from heli_controller.core.feedforward import solve_nominal_inputs
-from heli_controller.core.kernels import integrator_update
+from heli_controller.core.kernels import error_integrals_next
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "pid"
@@ -90,26 +90,12 @@ def pid_law(
     tau_psi = -(g_psi.kp * e_psi + g_psi.ki * i_psi + g_psi.kd * e_dot_psi)
     u_theta_unsat, u_psi_unsat = solve_nominal_inputs(params, tau_theta, tau_psi)
     u_theta, u_psi = limits.apply(u_theta_unsat, u_psi_unsat)
-    # the effect of the update on U: ∂U_γ/∂τ_γ of K(0)⁻¹ times the change of τ, −Ki Ts e
+    # an integrator moves U by −∂U_γ/∂τ_γ·Ki·I (∂U_γ/∂τ_γ of K(0)⁻¹, the cross-coupling ignored)
     dudtau_theta = solve_nominal_inputs(params, 1.0, 0.0)[0]
     dudtau_psi = solve_nominal_inputs(params, 0.0, 1.0)[1]
-    i_theta_next = integrator_update(
-        i_theta,
-        ts_s * e_theta,
-        u_theta_unsat,
-        limits.u_theta_min_pwm,
-        limits.u_theta_max_pwm,
-        -dudtau_theta * g_theta.ki * ts_s * e_theta,
-        anti_windup,
-    )
-    i_psi_next = integrator_update(
-        i_psi,
-        ts_s * e_psi,
-        u_psi_unsat,
-        limits.u_psi_min_pwm,
-        limits.u_psi_max_pwm,
-        -dudtau_psi * g_psi.ki * ts_s * e_psi,
-        anti_windup,
+    k_int = (dudtau_theta * g_theta.ki, dudtau_psi * g_psi.ki)
+    i_theta_next, i_psi_next = error_integrals_next(
+        limits, ts_s, (e_theta, e_psi), (i_theta, i_psi), (u_theta_unsat, u_psi_unsat), k_int, anti_windup
     )
     return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
 
