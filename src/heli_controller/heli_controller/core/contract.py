@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
 from heli_common.params import HeliParams, PwmLimits
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParamSpec, resolve_options
 from heli_common.signals import Command, Estimate, Measurement, Tracking
 from heli_controller.core.reference import ReferencePoint
 from heli_controller.core.references import ReferenceSpec
@@ -87,19 +87,9 @@ class ControllerEntry:
                 raise ValueError(f"controller {self.name!r}: option {spec.name!r} reuses a common parameter name")
 
     def resolve_options(self, options: Mapping[str, Any] | None, where: str = "options") -> dict[str, Any]:
-        """Every option of this controller, validated (an unknown or ill-typed one is a
-        :class:`ParameterValidationError` naming it and the known ones), defaults filled in."""
-        given = dict(options or {})
-        by_name = {spec.name: spec for spec in self.options}
-        unknown = sorted(set(given) - set(by_name))
-        if unknown:
-            raise ParameterValidationError(
-                f"{where}: controller {self.name!r}: unknown option(s) {unknown}; known: {sorted(by_name)}"
-            )
-        return {
-            name: validate_value(spec, given.get(name, spec.default), where=f"{where}.{self.name}")
-            for name, spec in by_name.items()
-        }
+        """Every option of this controller, validated, defaults filled in
+        (:func:`heli_common.paramspec.resolve_options`)."""
+        return resolve_options(self.options, options, "controller", self.name, where)
 
     def build(self, setup: ControllerSetup, options: Mapping[str, Any] | None = None) -> LoopController:
         """The controller with resolved options."""
@@ -154,14 +144,3 @@ def control_step(
                 f"controller {name!r} returned non-finite {f.name} = {value!r} at step {measurement.step}"
             )
     return command, tracking_of(measurement, point)
-
-
-def saturate(limits: PwmLimits, u_theta: Any, u_psi: Any) -> tuple[Any, Any]:
-    """(U_θ, U_ψ) clipped to the limits; scalars or arrays of shape (N,) alike (min/max, the order of
-    :meth:`PwmLimits.apply`)."""
-    import numpy as np
-
-    return (
-        np.minimum(np.maximum(u_theta, limits.u_theta_min_pwm), limits.u_theta_max_pwm),
-        np.minimum(np.maximum(u_psi, limits.u_psi_min_pwm), limits.u_psi_max_pwm),
-    )
