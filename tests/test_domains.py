@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from heli_bringup.domains import LOCK_DIR_ENV, SHARED_DIR_MODE, DomainLease
+from heli_common.domains import LOCK_DIR_ENV, SHARED_DIR_MODE, DomainLease
 
 NOBODY = 65534
 
@@ -134,3 +134,20 @@ def test_a_second_users_sweep_worker_gets_another_slot(machine_tmp, monkeypatch)
     code, text = as_other_user(shared, lambda: str(DomainSlot().slot))
     assert code == 0, text
     assert int(text) != mine.slot
+
+
+def test_one_lease_loop_takes_the_first_free_name_and_none_when_all_are_taken(tmp_path):
+    """``lease_first``, the loop behind DomainLease, domain_is_free and the sweep's slots: the first name not
+    held, its descriptor holding it; None once every name is held; closing the descriptor frees the name."""
+    from heli_common.domains import lease_first
+
+    first = lease_first(tmp_path, ["a", "b"])
+    assert first is not None and first[0] == 0
+    second = lease_first(tmp_path, ["a", "b"])
+    assert second is not None and second[0] == 1
+    assert lease_first(tmp_path, ["a", "b"]) is None
+    os.close(first[1])
+    again = lease_first(tmp_path, ["a", "b"])
+    assert again is not None and again[0] == 0
+    for held in (second, again):
+        os.close(held[1])

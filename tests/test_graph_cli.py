@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from graph_util import SCENARIO_DIR
-from heli_bringup.domains import DomainLease
+from heli_common.domains import DomainLease
 
 CLI = [sys.executable, "-m", "heli_sil"]
 

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from graph_util import assert_readable, max_abs_diff
-from heli_bringup.domains import DomainLease
 from heli_bringup.run import main as run_main
 from heli_bringup.supervisor import Runner, run_scenario
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_common.domains import DomainLease
 from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from heli_bringup.domains import DomainLease
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
+from heli_common.domains import DomainLease
 from heli_sim.scenario import load_scenario
 
 pytestmark = pytest.mark.graph

@@ -226,7 +226,7 @@ def test_a_stalled_node_is_detected_by_the_command_timeout_and_named(tmp_path):
 
 def test_two_runs_started_at_once_never_share_a_domain():
     code = (
-        "import sys; from heli_bringup.domains import DomainLease; l = DomainLease(); "
+        "import sys; from heli_common.domains import DomainLease; l = DomainLease(); "
         "print(l.domain_id, flush=True); sys.stdin.read(); l.release()"
     )
     procs = [

@@ -11,8 +11,8 @@ import threading
 
 import pytest
 
-from heli_bringup.domains import DomainLease
 from heli_common import topics
+from heli_common.domains import DomainLease
 
 pytestmark = pytest.mark.graph
 N_STEPS = 100

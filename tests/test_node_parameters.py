@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from heli_bringup.domains import DomainLease
+from heli_common.domains import DomainLease
 
 pytestmark = pytest.mark.graph
 START_TIMEOUT_S = 60

@@ -39,7 +39,7 @@ UPDATE_CALLS = 5000
 
 def bare_chain_us(layout: str, steps: int) -> float:
     from heli_bringup.dds import dds_environment
-    from heli_bringup.domains import DomainLease
+    from heli_common.domains import DomainLease
 
     lease = DomainLease()
     try:

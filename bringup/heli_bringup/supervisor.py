@@ -1,7 +1,7 @@
 """The supervisor of a run: start each node of a run plan (:mod:`heli_bringup.graph`) as its own process,
 wait until the graph is connected, start the plant, supervise, stop everything cleanly, and summarise the run.
 
-* Isolation: a private ``ROS_DOMAIN_ID`` per run (:mod:`heli_bringup.domains`) and
+* Isolation: a private ``ROS_DOMAIN_ID`` per run (:mod:`heli_common.domains`) and
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
 * Connection: every node with publishers answers ``~/ready`` once its publishers have matched the number of
   subscriptions the scenario implies (recorder included); only then is ``/plant/start`` called. All waits
@@ -33,9 +33,9 @@ import yaml
 
 from heli_bringup.composed import read_status
 from heli_bringup.dds import dds_environment
-from heli_bringup.domains import DomainLease
 from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess, RunPlan, scenario_plan
 from heli_common import topics
+from heli_common.domains import DomainLease
 from heli_common.execution import PARENT_PID_ENV
 from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a full disk (run.py)
 from heli_sim.scenario import Scenario

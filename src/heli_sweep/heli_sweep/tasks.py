@@ -8,7 +8,7 @@ bag, then SIGKILL; the bringup's nodes die with it). Their environment is explic
 environment with ROS discovery confined to the host, the ROS variables the sweep passes
 (:func:`graph_environment`) and one BLAS thread. The ``ROS_DOMAIN_ID`` is allocated per worker: a worker
 holds one of :data:`DOMAIN_SLOTS` slots of the host (an ``flock`` on ``sweep-slot-<i>.lock`` in the machine-wide
-lock directory of the domain leases, ``heli_bringup.domains``, shared by every user, held for
+lock directory of the domain leases, ``heli_common.domains``, shared by every user, held for
 the worker's life, released by the kernel when it dies) and uses only the ids of its slot, each checked free
 against the bringup's own leases (``/tmp/heli-sil-domains``) — so workers on one host never collide, with
 each other or with runs outside the sweep.
@@ -16,7 +16,6 @@ each other or with runs outside the sweep.
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 import signal
@@ -208,21 +207,13 @@ class DomainSlot:
     _local = threading.local()
 
     def __init__(self) -> None:
-        from heli_bringup.domains import lock_directory, open_lock_file
+        from heli_common.domains import lease_first, lock_directory
 
         directory, _ = lock_directory()
-        for slot in range(DOMAIN_SLOTS):
-            fd = open_lock_file(directory, f"sweep-slot-{slot}")  # held for the thread's life
-            if fd < 0:
-                continue
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            self.slot, self._fd = slot, fd
-            return
-        raise RuntimeError(f"all {DOMAIN_SLOTS} ROS domain slots of this host are taken by other sweep workers")
+        held = lease_first(directory, [f"sweep-slot-{slot}" for slot in range(DOMAIN_SLOTS)])
+        if held is None:
+            raise RuntimeError(f"all {DOMAIN_SLOTS} ROS domain slots of this host are taken by other sweep workers")
+        self.slot, self._fd = held  # the descriptor holds the slot for the thread's life
 
     @classmethod
     def mine(cls) -> DomainSlot:
@@ -237,8 +228,8 @@ class DomainSlot:
 
     def free_domains(self) -> list[int]:
         """This slot's ids not leased by a running bringup right now (checked against its lock files, shared
-        by every user of the host: heli_bringup.domains)."""
-        from heli_bringup.domains import domain_is_free
+        by every user of the host: heli_common.domains)."""
+        from heli_common.domains import domain_is_free
 
         return [domain for domain in self.domains() if domain_is_free(domain)]
 

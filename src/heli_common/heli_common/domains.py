@@ -1,7 +1,10 @@
 """Run isolation: an exclusive ``ROS_DOMAIN_ID`` per run, so parallel runs on one machine never share one.
+Standard library only, below every package that starts graphs: the bringup's runs (:class:`DomainLease`) and
+the sweep workers' slots of domain ids (``heli_sweep.graph_tasks.DomainSlot``) take their leases here.
 
-A lease is an ``flock`` on ``<lock dir>/<id>.lock``: held while the run lives, released by the kernel if the
-bringup dies, so a crashed run never leaks its domain.
+A lease is an ``flock`` on ``<lock dir>/<name>.lock`` (``<id>.lock`` for a domain): held while its process
+lives, released by the kernel if the process dies, so a crashed run never leaks its domain. Every lease is
+taken by one loop, :func:`lease_first`.
 
 A domain is a resource of the machine, not of a user (DDS discovery on localhost crosses users), so the lock
 directory is shared by every user: ``/tmp/heli-sil-domains`` (``$HELI_SIL_DOMAIN_LOCK_DIR`` overrides it),
@@ -18,11 +21,13 @@ from __future__ import annotations
 import fcntl
 import os
 import stat
+from collections.abc import Sequence
 from pathlib import Path
 
 DOMAIN_ID_RANGE = range(1, 102)  # 0 is the machine default; 101 is the Linux maximum
 LOCK_DIR_ENV = "HELI_SIL_DOMAIN_LOCK_DIR"
 SHARED_LOCK_DIR = Path("/tmp/heli-sil-domains")
+NO_FREE_DOMAIN = "no free ROS_DOMAIN_ID"  # how a failed lease starts (the sweep's graph runs look for it)
 SHARED_DIR_MODE = 0o1777  # everyone may create lock files; only the owner may remove them (sticky)
 LOCK_FILE_MODE = 0o644  # readable by all: enough for another user's flock
 
@@ -71,7 +76,7 @@ def lock_directory() -> tuple[Path, str]:
 def open_lock_file(directory: Path, name: int | str) -> int:
     """A read-only descriptor of ``<directory>/<name>.lock`` (created readable by all if missing; -1 where
     another user's file cannot be read). ``name`` is a domain id, or another machine-wide lock's name (the
-    sweep workers' slots, ``heli_sweep.tasks.DomainSlot``)."""
+    sweep workers' slots, ``heli_sweep.graph_tasks.DomainSlot``)."""
     path = directory / f"{name}.lock"
     try:
         fd = os.open(path, os.O_RDONLY | os.O_CREAT, LOCK_FILE_MODE)
@@ -82,18 +87,30 @@ def open_lock_file(directory: Path, name: int | str) -> int:
     return fd
 
 
+def lease_first(directory: Path, names: Sequence[int | str]) -> tuple[int, int] | None:
+    """The first of ``names`` whose lock file in ``directory`` this process can ``flock`` exclusively, without
+    waiting: ``(its index in names, the descriptor holding the lease)``, or None when every one is taken (or
+    unreadable). Closing the descriptor releases the lease."""
+    for index, name in enumerate(names):
+        fd = open_lock_file(directory, name)
+        if fd < 0:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        return index, fd
+    return None
+
+
 def domain_is_free(domain: int) -> bool:
     """No bringup holds a lease on ``domain`` right now (what a sweep worker checks before using one)."""
     directory, _ = lock_directory()
-    fd = open_lock_file(directory, domain)
-    if fd < 0:
+    held = lease_first(directory, [domain])
+    if held is None:
         return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return False
-    finally:
-        os.close(fd)
+    os.close(held[1])
     return True
 
 
@@ -104,18 +121,11 @@ class DomainLease:
         directory, self.note = lock_directory()
         candidates = [preferred] if preferred is not None else list(DOMAIN_ID_RANGE)
         start = os.getpid() % len(candidates)
-        for domain in candidates[start:] + candidates[:start]:
-            fd = open_lock_file(directory, domain)
-            if fd < 0:
-                continue
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            self.domain_id, self._fd, self.directory = domain, fd, directory
-            return
-        raise RuntimeError(f"no free ROS_DOMAIN_ID in {candidates[0]}..{candidates[-1]} (leases in {directory})")
+        order = candidates[start:] + candidates[:start]
+        held = lease_first(directory, order)
+        if held is None:
+            raise RuntimeError(f"{NO_FREE_DOMAIN} in {candidates[0]}..{candidates[-1]} (leases in {directory})")
+        self.domain_id, self._fd, self.directory = order[held[0]], held[1], directory
 
     def release(self) -> None:
         if self._fd >= 0:
