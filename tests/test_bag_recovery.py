@@ -30,7 +30,8 @@ from heli_bringup.bag_recover import (
     recover_bag,
 )
 from heli_bringup.bag_recover import main as recover_main
-from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, PROVISIONAL_KEY, BagWriter, is_provisional
+from heli_bringup.bag_storage import DEFAULT_CHUNK_SIZE, PROVISIONAL_KEY, is_provisional
+from heli_bringup.bag_writer import BagWriter
 from heli_common import topics
 from heli_common.bags import heli_typestore, read_bag
 
@@ -356,10 +357,10 @@ class ManualClock:
 
 
 def test_time_bound_flushes_a_chunk_that_is_not_full(tmp_path, typestore, monkeypatch):
-    from heli_bringup import bag_writer
+    from heli_bringup import bag_storage
 
     clock = ManualClock()
-    monkeypatch.setattr(bag_writer, "time", clock)
+    monkeypatch.setattr(bag_storage, "time", clock)
     period_s = 0.05
     messages = step_messages(typestore, 3)
     writer = BagWriter(tmp_path / "bag", flush_period_s=period_s)

@@ -14,7 +14,8 @@ import pytest
 
 from graph_util import SCENARIO_DIR, assert_readable
 from heli_bringup.bag_recover import STATUS_COMPLETE, recover_bag
-from heli_bringup.bag_writer import RESERVE_NAME, BagWriter, DiskFullError, free_bytes
+from heli_bringup.bag_storage import RESERVE_NAME, free_bytes
+from heli_bringup.bag_writer import BagWriter, DiskFullError
 from heli_common import topics
 from heli_common.bags import heli_typestore, read_bag
 from heli_common.ros import EXIT_DISK_FULL

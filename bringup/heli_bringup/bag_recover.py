@@ -9,7 +9,7 @@ How (the approach of the MCAP CLI's ``recover``): the MCAP is read linearly with
 :class:`~mcap.stream_reader.StreamReader`, record by record, until the cut (a record that does not fit in the
 file, a bad CRC, garbage). Every record before the cut is valid: the schemas and channels, every message of
 every complete chunk (CRC-checked; the partial chunk at the cut is dropped whole), in file order and
-unchanged. They are written into a new MCAP with the recorder's own writer (:mod:`heli_bringup.bag_writer`),
+unchanged. They are written into a new MCAP with the recorder's own storage (:mod:`heli_bringup.bag_storage`),
 which writes fresh indexes, statistics and summary. metadata.yaml is rebuilt from the provisional one the
 recorder wrote at start (topics, types, type hashes, QoS, custom_data with the scenario) with the recovered
 counts and times; without one, from the MCAP channels and schemas.
@@ -39,7 +39,7 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from heli_bringup.bag_writer import (
+from heli_bringup.bag_storage import (
     DEFAULT_CHUNK_SIZE,
     MCAP_METADATA_KEY,
     MCAP_METADATA_NAME,

@@ -18,7 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from heli_bringup.bag_writer import DEFAULT_CHUNK_SIZE, BagWriter
+from heli_bringup.bag_storage import DEFAULT_CHUNK_SIZE
+from heli_bringup.bag_writer import BagWriter
 from heli_bringup.recorder import DEFAULT_MAX_PENDING_STEPS
 from heli_common import topics
 from heli_common.bags import heli_typestore

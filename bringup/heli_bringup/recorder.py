@@ -28,9 +28,8 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import qos_profile_parameter_events
 
+from heli_bringup.bag_storage import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S
 from heli_bringup.bag_writer import (
-    DEFAULT_CHUNK_SIZE,
-    DEFAULT_FLUSH_PERIOD_S,
     DEFAULT_RESERVE_BYTES,
     BagConnection,
     BagWriter,

@@ -135,7 +135,7 @@ def estimate_bag_bytes(plan: RunPlan) -> int:
 
 def space_problem(plan: RunPlan, run_dir: Path) -> str:
     """One line when the filesystem of ``run_dir`` has less free space than the run's bag needs, else ''."""
-    from heli_bringup.bag_writer import free_bytes
+    from heli_bringup.bag_storage import free_bytes
 
     need, free = estimate_bag_bytes(plan), free_bytes(run_dir)
     if free >= need:
@@ -488,7 +488,7 @@ class Runner:
         )
 
     def _disk_full_line(self, steps_recorded: int) -> str:
-        from heli_bringup.bag_writer import free_bytes
+        from heli_bringup.bag_storage import free_bytes
 
         head = f"disk full: {self.run_dir} ({free_bytes(self.run_dir)} bytes free); the run stopped"
         if not steps_recorded:
