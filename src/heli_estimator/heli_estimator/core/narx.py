@@ -21,17 +21,22 @@ estimator's policy (see :mod:`heli_estimator.core.learned`); training uses only 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numba import njit
 
 from heli_common.signals import AXES, AXIS_PSI, AXIS_THETA
 
-if TYPE_CHECKING:  # dataset.py imports this module (contiguous_segments); the type only, for the hints
-    from heli_estimator.core.dataset import NarxDataset
+
+class StepColumns(Protocol):
+    """What :func:`axis_dataset` reads of a data set: its per-step columns (``step``, the torques, the angles,
+    the friction targets), as :class:`heli_estimator.core.dataset.NarxDataset` holds them."""
+
+    @property
+    def arrays(self) -> Mapping[str, np.ndarray]: ...
 
 
 # Section IV-A: regression orders (r₁ torques, r₂ angles).
@@ -134,7 +139,7 @@ def contiguous_segments(step: np.ndarray) -> list[slice]:
 
 
 def axis_dataset(
-    datasets: Sequence[NarxDataset], axis: str, order: NarxOrder | None = None
+    datasets: Sequence[StepColumns], axis: str, order: NarxOrder | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stack eq. (10) regressors X (n, r₁+r₂+2) and targets y = β(k) (n,) of ``axis`` over data sets, only
     full rows (k ≥ max(r₁, r₂)) of contiguous segments. float64."""
