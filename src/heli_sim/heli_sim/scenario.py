@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -158,6 +158,26 @@ def mapping_field(
         if not isinstance(key, str):
             raise fail(where, f"field '{field_name}': keys must be strings, got {key!r}")
     return dict(value)
+
+
+def document_header(
+    data: Mapping[str, Any], where: str, known: Iterable[str], fail: Callable[[str, str], Exception] = _fail
+) -> tuple[str, str]:
+    """The top level of a document (a scenario file here, a sweep file in ``heli_sweep.spec``), already a
+    mapping (:func:`mapping_field`): only ``known`` fields, a ``name`` (letters, digits, '_', '-', '.') and an
+    optional string ``description``; returns ``(name, description)``. A mistake raises ``fail(where, message)``
+    naming the field."""
+    known = set(known)
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise fail(where, f"unknown field(s) {unknown}; known: {sorted(known)}")
+    name = data.get("name")
+    if not isinstance(name, str) or not NAME_PATTERN.match(name):
+        raise fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise fail(where, "field 'description' must be a string")
+    return name, description
 
 
 def _check_keys(value: Any, where: str, path: str, depth: int = 0) -> None:
@@ -370,15 +390,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     the field."""
     data = mapping_field(data, where, "<document>")
     _check_keys(data, where, "")
-    unknown = sorted(set(data) - TOP_LEVEL_KEYS)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {unknown}; known: {sorted(TOP_LEVEL_KEYS)}")
-    name = data.get("name")
-    if not isinstance(name, str) or not NAME_PATTERN.match(name):
-        raise _fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise _fail(where, "field 'description' must be a string")
+    name, description = document_header(data, where, TOP_LEVEL_KEYS)
     top: dict[str, Any] = {}
     for key, spec in TOP_SPECS.items():
         try:

@@ -55,9 +55,9 @@ import numpy as np
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_sim.batched_metrics import MetricSettings
 from heli_sim.scenario import (
-    NAME_PATTERN,
     Scenario,
     ScenarioError,
+    document_header,
     load_yaml,
     mapping_field,
     merge_overrides,
@@ -501,15 +501,7 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
     """Validate a loaded sweep document (the base scenario is read and checked here; the points are
     checked by :func:`expand`)."""
     data = _mapping(data, where, "<document>")
-    unknown = sorted(set(data) - TOP_LEVEL)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {unknown}; known: {sorted(TOP_LEVEL)}")
-    name = data.get("name")
-    if not isinstance(name, str) or not NAME_PATTERN.match(name):
-        raise _fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise _fail(where, "field 'description' must be a string")
+    name, description = document_header(data, where, TOP_LEVEL, _fail)
     base_value = data.get("base")
     base_source = None
     if isinstance(base_value, str):
