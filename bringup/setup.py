@@ -28,5 +28,9 @@ setup(
             "player = heli_bringup.player:main",
             "replay = heli_bringup.replay:main",
         ],
+        # the sweeps' graph backend (heli_sweep.graph_tasks finds it here; the sweep does not import the bringup)
+        "heli_sil.sweep_backends": [
+            "graph = heli_bringup.sweep_backend:GRAPH",
+        ],
     },
 )

@@ -394,8 +394,8 @@ def _write_bag(bag_dir: Path, rec: RunRecord) -> None:
 def test_report_from_a_sweep_directory(tmp_path):
     """The comparison's report from a sweep directory (plan, results table, kept bags; what `make compare`
     writes) equals the in-memory numbers; a failed row's message fills its cells."""
+    from heli_sweep.directory import PLAN_FILE, SWEEP_FILE
     from heli_sweep.report import write_report
-    from heli_sweep.runner import PLAN_FILE, SWEEP_FILE
     from heli_sweep.table import ResultsTable, now_utc
 
     n = 500  # 50 s
@@ -485,8 +485,8 @@ def test_the_comparison_sweep_narrowed_and_its_runs_preflighted(compare_script):
     """bringup/compare.py narrows sweeps/compare.yaml; every run is a validated scenario named by its labels;
     the graph task's preflight leaves a shadow estimator that cannot start out of its run and fails a loop run
     whose estimator cannot start, before any graph starts."""
+    from heli_sweep.graph_tasks import preflight
     from heli_sweep.spec import expand, load_sweep, parse_sweep
-    from heli_sweep.tasks import preflight
 
     whole = expand(load_sweep(ROOT / "sweeps" / "compare.yaml"))
     assert len(whole) == 2 * 3 * 9 and {p.labels["condition"] for p in whole} == set(cmp.CONDITIONS)

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from heli_sweep.report import _pairwise_markdown, pairwise_comparisons
-from heli_sweep.runner import method_of
+from heli_sweep.directory import method_of
+from heli_sweep.report_markdown import _pairwise_markdown
+from heli_sweep.report_numbers import pairwise_comparisons
 from heli_sweep.spec import expand, load_sweep
 from heli_sweep.stats import clopper_pearson
 

@@ -126,7 +126,7 @@ def test_a_lock_directory_the_user_cannot_write_falls_back_to_a_per_user_one(mac
 def test_a_second_users_sweep_worker_gets_another_slot(machine_tmp, monkeypatch):
     """Sweep workers' domain slots live in the same machine-wide directory: another user's worker neither
     fails (PermissionError) nor takes a slot this user's worker holds."""
-    from heli_sweep.tasks import DomainSlot
+    from heli_sweep.graph_tasks import DomainSlot
 
     shared = machine_tmp / "domains"
     monkeypatch.setenv(LOCK_DIR_ENV, str(shared))

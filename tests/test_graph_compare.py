@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from heli_sweep.runner import read_plan
+from heli_sweep.directory import read_plan
 from heli_sweep.table import ResultsTable
 
 pytestmark = pytest.mark.graph

@@ -16,7 +16,8 @@ from heli_sim.batched import unsupported_reason
 from heli_sim.sensor_distribution import DEFAULT_SENSOR_DISTRIBUTION
 from heli_sweep import stats
 from heli_sweep.readme import read_block, render_block, replace_block
-from heli_sweep.report import analyse_ratios, ratio_headline
+from heli_sweep.report_markdown import ratio_headline
+from heli_sweep.report_numbers import analyse_ratios
 from heli_sweep.spec import expand, load_sweep
 
 REPO = Path(__file__).resolve().parents[1]

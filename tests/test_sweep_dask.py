@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from heli_sweep.runner import EXIT_INFRASTRUCTURE, SweepOptions, run_sweep
+from heli_sweep.failures import EXIT_INFRASTRUCTURE
+from heli_sweep.runner import SweepOptions, run_sweep
 from heli_sweep.table import ResultsTable
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,7 +162,7 @@ def test_a_lost_scheduler_stops_the_sweep_and_a_rerun_completes_it(tmp_path):
 def test_a_local_pool_worker_killed_once_is_retried(tmp_path, monkeypatch):
     """A worker process of the local pool SIGKILLed (as by the OOM killer) in its first task: the pool is
     rebuilt, the tasks it held run again, every row is ok."""
-    from heli_sweep.tasks import FAULT_KILL_WORKER_ONCE_ENV
+    from heli_sweep.executors import FAULT_KILL_WORKER_ONCE_ENV
 
     path = write_sweep(tmp_path, name="pool", repeats=1, duration_s=0.5)
     marker = tmp_path / "killed-once"
@@ -176,8 +177,7 @@ def test_a_local_pool_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeyp
     """Every task kills its worker process: after LOCAL_ALLOWED_FAILURES rebuilt pools the sweep stops with
     one line and exit 75, no run has a row, and the same command (the fault gone) completes the sweep."""
     from heli_sweep.cli import main as cli_main
-    from heli_sweep.runner import LOCAL_ALLOWED_FAILURES
-    from heli_sweep.tasks import FAULT_KILL_WORKER_ENV
+    from heli_sweep.executors import FAULT_KILL_WORKER_ENV, LOCAL_ALLOWED_FAILURES
 
     path = write_sweep(tmp_path, name="oom", repeats=1, duration_s=0.5)
     out = tmp_path / "oom"
@@ -200,7 +200,7 @@ def test_a_local_pool_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeyp
 def test_a_task_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeypatch):
     """Every task kills its Dask worker: once a task has killed more than allowed-failures workers
     (KilledWorker) the sweep stops as an infrastructure failure, with no row for any run."""
-    from heli_sweep.tasks import FAULT_KILL_WORKER_ENV
+    from heli_sweep.executors import FAULT_KILL_WORKER_ENV
 
     monkeypatch.setenv(FAULT_KILL_WORKER_ENV, "always")  # before the LocalCluster's workers start
     path = write_sweep(tmp_path, name="killed", repeats=1, duration_s=0.5)
@@ -211,7 +211,7 @@ def test_a_task_whose_workers_keep_dying_stops_the_sweep(tmp_path, monkeypatch):
 
 
 def test_batches_are_split_across_workers_only_while_they_stay_large():
-    from heli_sweep.runner import MIN_BATCH, batch_count
+    from heli_sweep.planning import MIN_BATCH, batch_count
 
     assert batch_count(56, 250, 2) == 1  # fewer than 2 x 32 runs: one batch, the engine's per-step cost shared
     assert batch_count(2 * MIN_BATCH, 250, 2) == 2

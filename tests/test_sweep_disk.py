@@ -16,7 +16,8 @@ import pytest
 import yaml
 
 from heli_sweep.cli import main as cli_main
-from heli_sweep.runner import EXIT_NO_SPACE, PLAN_FILE, SWEEP_FILE
+from heli_sweep.directory import PLAN_FILE, SWEEP_FILE
+from heli_sweep.failures import EXIT_NO_SPACE
 from heli_sweep.table import ResultsTable
 
 ROOT = Path(__file__).resolve().parents[1]

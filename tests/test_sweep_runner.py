@@ -15,9 +15,10 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from heli_sweep import tasks
+from heli_sweep import executors, tasks
 from heli_sweep.cli import main as cli_main
-from heli_sweep.runner import PLAN_FILE, SWEEP_FILE, SweepOptions, read_plan, run_sweep
+from heli_sweep.directory import PLAN_FILE, SWEEP_FILE, read_plan
+from heli_sweep.runner import SweepOptions, run_sweep
 from heli_sweep.spec import SweepError
 from heli_sweep.table import ResultsTable
 
@@ -100,15 +101,15 @@ def test_a_failed_run_is_a_row_and_can_be_retried(tmp_path, monkeypatch):
         results[0] = results[0] | {"status": "failed", "error": "RuntimeError: injected", "metrics": {}}
         return results
 
-    monkeypatch.setattr(tasks, "TASKS", tasks.TASKS | {"batch": flaky})
+    monkeypatch.setattr(executors, "TASKS", executors.TASKS | {"batch": flaky})
     monkeypatch.setattr(
-        "heli_sweep.runner.LocalExecutor.submit", lambda self, task: _immediate(tasks.run_task, task.payload)
+        "heli_sweep.executors.LocalExecutor.submit", lambda self, task: _immediate(executors.run_task, task.payload)
     )
     outcome = run_sweep(path, opts(out, report=False))
     assert outcome.failed >= 1
     failed = [r for r in ResultsTable(out).rows() if r["status"] == "failed"]
     assert failed and failed[0]["error"] == "RuntimeError: injected"
-    monkeypatch.setattr(tasks, "TASKS", tasks.TASKS | {"batch": real})
+    monkeypatch.setattr(executors, "TASKS", executors.TASKS | {"batch": real})
     assert run_sweep(path, opts(out, report=False)).ran == 0  # failed rows are finished runs
     again = run_sweep(path, opts(out, report=False, retry_failed=True))
     assert again.ran == len(failed)
@@ -225,11 +226,47 @@ def test_cli_bad_file_and_dry_run(tmp_path, capsys):
 
 def test_the_sweep_package_loads_no_rclpy():
     code = (
-        "import sys, heli_sweep.cli, heli_sweep.runner, heli_sweep.report, heli_sweep.tasks, heli_sim.batched; "
+        "import sys, heli_sweep.cli, heli_sweep.runner, heli_sweep.report, heli_sweep.executors, heli_sim.batched; "
         "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy']; print(bad); sys.exit(1 if bad else 0)"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_the_graph_backend_is_the_entry_point_the_bringup_declares():
+    """The sweep finds its graph runs' command through the entry point heli_sil.sweep_backends: graph (the
+    bringup's heli_bringup.sweep_backend, loaded without rclpy), not by importing the bringup."""
+    code = (
+        "import sys; from heli_sweep.graph_tasks import graph_runner; r = graph_runner(); "
+        "print(type(r).__module__, r.command('s.yaml', 'd', 7), r.bag_dir('d')); "
+        "sys.exit(1 if [m for m in sys.modules if m.split('.')[0] == 'rclpy'] else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.split(" ", 1)[0] == "heli_bringup.sweep_backend", done.stdout
+    assert "'-m', 'heli_bringup.run', 's.yaml', '--out', 'd', '--domain-id', '7']" in done.stdout, done.stdout
+    assert done.stdout.rstrip().endswith(" d/bag"), done.stdout
+
+
+def test_a_graph_sweep_without_a_graph_backend_is_one_line(tmp_path, monkeypatch, capsys):
+    """No entry point heli_sil.sweep_backends: graph installed: the sweep stops before it writes anything, one
+    line naming the entry point, exit 3; a worker without it makes the run a failed row with that line."""
+    from heli_sweep import graph_tasks
+
+    monkeypatch.setattr(graph_tasks.metadata, "entry_points", lambda **_: [])
+    graph_tasks.graph_runner.cache_clear()
+    try:
+        out = tmp_path / "out"
+        assert cli_main(["run", str(write_sweep(tmp_path)), "--backend", "graph", "--out", str(out)]) == 3
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "backend 'graph'" in err, err
+        assert "entry point 'graph' of group 'heli_sil.sweep_backends'" in err, err
+        assert not out.exists()
+        payload = {"point": {"run_id": "x", "scenario": {}}, "run_dir": str(tmp_path / "r"), "timeout_s": 1.0}
+        [row] = graph_tasks.run_graph_task(payload)
+        assert row["status"] == "failed" and "heli_sil.sweep_backends" in row["error"], row
+    finally:
+        graph_tasks.graph_runner.cache_clear()
 
 
 def test_a_sweep_varies_the_disturbance_shape(tmp_path):

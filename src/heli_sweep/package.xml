@@ -9,7 +9,7 @@
   <exec_depend>heli_common</exec_depend>
   <exec_depend>heli_estimator</exec_depend>
   <exec_depend>heli_sim</exec_depend>
-  <exec_depend>heli_bringup</exec_depend>
+  <!-- the graph backend is not a dependency: heli_bringup declares it (entry point heli_sil.sweep_backends) -->
   <exec_depend>heli_analysis</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -7,7 +7,7 @@
     python -m heli_sweep report DIR [--out DIR/report]        (also: python -m heli_sweep sweep-report DIR)
 
 ``run`` validates the sweep file and every one of its runs before anything starts (a mistake is one line
-naming the file and the field, exit 3), writes the directory (runner module docstring), skips every run that
+naming the file and the field, exit 3), writes the directory (:mod:`heli_sweep.directory`), skips every run that
 already has a row (re-run the same command after Ctrl-C or a crash to resume; ``--retry-failed`` re-runs the
 failed ones), shows a progress bar (runs done, failed, ETA) and ends with the report. ``--set KEY=VALUE``
 overrides a field of the base scenario, under the file's ``set`` and axes (a field the sweep sets or sweeps
@@ -41,7 +41,8 @@ def _env_pair(text: str) -> tuple[str, str]:
 def run_main(argv: Sequence[str] | None = None) -> int:
     from heli_common.command_line import add_set_option, parse_args, prog
     from heli_sim.scenario import ScenarioError, parse_set
-    from heli_sweep.runner import DEFAULT_BATCH, SweepOptions, run_sweep
+    from heli_sweep.planning import DEFAULT_BATCH
+    from heli_sweep.runner import SweepOptions, run_sweep
     from heli_sweep.spec import BACKENDS, SweepError, expand, load_sweep, with_base_overrides
 
     ap = argparse.ArgumentParser(prog=prog("python -m heli_sweep run"), description="Run a sweep file.")

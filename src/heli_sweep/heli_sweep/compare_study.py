@@ -8,7 +8,7 @@ The sweep's axes say what each run is: ``plant.disturbance_case``, ``condition``
 other estimator in shadow), ``integral_reconstructor`` (the comparison scheme) or ``loop_<estimator>`` (the
 paper's scheme fed by it). A run is named ``case<N>_<condition>_<run>``. A planned run without a row has
 "not run" cells; a failed row's cells carry its error; a shadow estimator left out of its run (it could not
-start, :func:`heli_sweep.tasks.preflight`) has its message in its velocity cells.
+start, :func:`heli_sweep.graph_tasks.preflight`) has its message in its velocity cells.
 """
 
 from __future__ import annotations
@@ -22,8 +22,7 @@ from heli_analysis.compare_cells import CompareOptions, compute_compare
 from heli_analysis.compare_report import CompareReport, write_report
 from heli_analysis.compare_runs import ORACLE, STATUS_OK, RunEntry, condition_of, entry_from_record
 from heli_common.record import RunLoadError, RunRecord
-from heli_sweep.report import REPORT_DIR, load_rows
-from heli_sweep.runner import read_plan
+from heli_sweep.directory import REPORT_DIR, load_rows, read_plan
 
 CASE_AXIS = "plant.disturbance_case"
 CONDITION_AXIS = "condition"

@@ -5,7 +5,7 @@
 reads the ratio analysis of ``DIR/report/summary.json`` (``report.ratio`` of the sweep file; ``heli-sil sweep
 report DIR`` writes it), stores it as ``sweeps/results/<sweep name>.json`` (committed: the data the README
 shows) and rewrites the README's block between ``<!-- sweep:<name>:begin -->`` and
-``<!-- sweep:<name>:end -->`` with :func:`heli_sweep.report.ratio_headline` of it. ``--check`` changes nothing
+``<!-- sweep:<name>:end -->`` with :func:`heli_sweep.report_markdown.ratio_headline` of it. ``--check`` changes nothing
 and exits 1 when the README's block is not what the committed results give (``tests/test_sensor_generalisation.py``
 runs the same check).
 """
@@ -19,7 +19,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from heli_sweep.report import REPORT_DIR, SUMMARY_FILE, ratio_headline
+from heli_sweep.directory import REPORT_DIR, SUMMARY_FILE, SWEEP_FILE
+from heli_sweep.report_markdown import ratio_headline
 
 __all__ = ["block_markers", "main", "read_block", "render_block", "replace_block", "results_path"]
 
@@ -71,7 +72,7 @@ def results_from_summary(directory: Path) -> dict[str, Any]:
         raise ValueError(f"{directory}: the report has no ratio analysis (report.ratio of the sweep file)")
     import yaml
 
-    doc = yaml.safe_load((directory / "sweep.yaml").read_text(encoding="utf-8")) or {}
+    doc = yaml.safe_load((directory / SWEEP_FILE).read_text(encoding="utf-8")) or {}
     return {"name": str(doc.get("name", directory.name)), "runs": summary.get("runs", {}), "ratio": summary["ratio"]}
 
 

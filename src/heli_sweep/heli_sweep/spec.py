@@ -64,6 +64,7 @@ from heli_sim.scenario import (
     parse_scenario,
     read_text,
 )
+from heli_sweep.report_settings import ReportSpec, parse_report
 
 BACKENDS = ("batched", "inprocess", "graph")
 DEFAULT_BACKEND = "batched"
@@ -130,33 +131,6 @@ class Selector:
         if self.first is not None:
             chosen = chosen[: self.first]
         return {p.run_id for p in chosen}
-
-
-REPORT_KINDS = ("study", "compare")  # heli_sweep.report | heli_sweep.compare_study (heli_analysis.compare)
-
-
-@dataclass(frozen=True)
-class RatioSpec:
-    """``report.ratio``: every method's metrics as a ratio to a reference method's on the same seed."""
-
-    reference: str
-    metrics: tuple[str, ...]
-    baseline: str | None = None  # a second method every ratio is also taken against
-    against: tuple[str, ...] = ()  # axes of the ratio figure (choice labels that read as numbers)
-    target_reference: float | None = None  # the median ratio a method should stay within
-    target_baseline: float | None = None
-
-
-@dataclass(frozen=True)
-class ReportSpec:
-    group_by: tuple[str, ...] | None = None
-    curve: str | None = None
-    compare_a: str | None = None
-    compare_b: str | None = None
-    metrics: tuple[str, ...] | None = None
-    kind: str = "study"
-    pairwise: tuple[str, ...] | None = None  # methods compared pair by pair on the same seed (report)
-    ratio: RatioSpec | None = None
 
 
 @dataclass
@@ -415,81 +389,6 @@ def _metrics(value: Any, where: str) -> MetricSettings:
     return MetricSettings(**values)
 
 
-def _report(value: Any, where: str) -> ReportSpec:
-    data = _mapping(value, where, "report")
-    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics", "kind", "pairwise", "ratio"})
-    if unknown:
-        raise _fail(
-            where,
-            f"unknown field(s) {[f'report.{k}' for k in unknown]}; "
-            "known: compare, curve, group_by, kind, metrics, pairwise, ratio",
-        )
-    kind = data.get("kind", REPORT_KINDS[0])
-    if kind not in REPORT_KINDS:
-        raise _fail(where, f"field 'report.kind' must be one of {list(REPORT_KINDS)}, got {kind!r}")
-
-    def names(key: str) -> tuple[str, ...] | None:
-        if key not in data:
-            return None
-        v = data[key]
-        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-            raise _fail(where, f"field 'report.{key}' must be a list of names, got {v!r}")
-        return tuple(v)
-
-    curve = data.get("curve")
-    if curve is not None and not isinstance(curve, str):
-        raise _fail(where, f"field 'report.curve' must be a column name, got {curve!r}")
-    compare = _mapping(data.get("compare"), where, "report.compare")
-    bad = sorted(set(compare) - {"a", "b"})
-    if bad or (compare and not all(isinstance(compare.get(k), str) for k in ("a", "b"))):
-        raise _fail(
-            where,
-            "field 'report.compare' must be {a: METHOD, b: METHOD} (methods: estimator names, or "
-            "'integral_reconstructor' for the comparison scheme)",
-        )
-    ratio = _ratio(data.get("ratio"), where) if data.get("ratio") is not None else None
-    return ReportSpec(
-        names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), kind, names("pairwise"), ratio
-    )
-
-
-def _ratio(value: Any, where: str) -> RatioSpec:
-    """``report.ratio: {reference: METHOD, metrics: [...], baseline: METHOD, against: [AXIS...],
-    target: {reference: R, baseline: R}}``."""
-    data = _mapping(value, where, "report.ratio")
-    known = {"reference", "metrics", "baseline", "against", "target"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'report.ratio.{k}' for k in unknown]}; known: {sorted(known)}")
-    for key in ("reference", "baseline"):
-        if key in data and not isinstance(data[key], str):
-            raise _fail(where, f"field 'report.ratio.{key}' must be a method label, got {data[key]!r}")
-    if not isinstance(data.get("reference"), str):
-        raise _fail(where, "field 'report.ratio.reference' is required (a method label, e.g. truth)")
-    lists = {}
-    for key in ("metrics", "against"):
-        v = data.get(key, [])
-        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-            raise _fail(where, f"field 'report.ratio.{key}' must be a list of names, got {v!r}")
-        lists[key] = tuple(v)
-    if not lists["metrics"]:
-        raise _fail(where, "field 'report.ratio.metrics' must name at least one metric")
-    target = _mapping(data.get("target"), where, "report.ratio.target")
-    bad = sorted(set(target) - {"reference", "baseline"})
-    if bad or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in target.values()
-    ):
-        raise _fail(where, "field 'report.ratio.target' must be {reference: RATIO, baseline: RATIO}, ratios > 0")
-    return RatioSpec(
-        data["reference"],
-        lists["metrics"],
-        data.get("baseline"),
-        lists["against"],
-        None if target.get("reference") is None else float(target["reference"]),
-        None if target.get("baseline") is None else float(target["baseline"]),
-    )
-
-
 def derive_seed(sweep_seed: int, repeat: int) -> int:
     """The run seed of repeat r (0 ≤ seed < 2³¹, the scenario field's range): the same for every point, so
     runs that differ only in their axes see the same disturbance schedule and sensor draws."""
@@ -570,7 +469,7 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         _selector(keep.get("trajectories"), where, "keep.trajectories"),
         _selector(keep.get("bags"), where, "keep.bags"),
         _metrics(data.get("metrics"), where),
-        _report(data.get("report"), where),
+        parse_report(data.get("report"), where, _fail),
         backend,
         source=copy.deepcopy(data),
         exact_learned=exact_learned,

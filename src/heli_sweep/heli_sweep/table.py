@@ -6,7 +6,8 @@ moves on; a crash or Ctrl-C loses at most the tasks still running. :meth:`Result
 parts into ``results.parquet`` (atomically, then deletes the merged parts) at the end of a sweep.
 :meth:`ResultsTable.rows` reads ``results.parquet`` and every part and keeps ONE row per ``run_id``, the
 latest by ``finished_at`` (a row of a part that was merged but not yet deleted, or a failed run that was
-re-run, appears once). ``results.csv`` is an export of the same rows.
+re-run, appears once). ``results.csv`` is an export of the same rows. A sweep axis is the column
+``axis.<name>`` (:func:`column`, :func:`label`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ CSV_FILE = "results.csv"
 PARTS_DIR = "results"
 KEY = "run_id"
 STAMP = "finished_at"
+AXIS_PREFIX = "axis."  # the column of a sweep axis: axis.<name>
 
 _sequence = count()
 
@@ -77,6 +79,18 @@ def write_atomically(table: pa.Table, path: Path) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def column(name: str, rows: Sequence[Mapping[str, Any]]) -> str:
+    """A report name as a table column: an axis (``axis.<name>``) or a derived column."""
+    if rows and AXIS_PREFIX + name in rows[0]:
+        return AXIS_PREFIX + name
+    return name
+
+
+def label(column: str) -> str:
+    """A column's name as the report shows it (an axis without its prefix)."""
+    return column.removeprefix(AXIS_PREFIX)
 
 
 class ResultsTable:
