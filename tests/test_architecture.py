@@ -1,16 +1,16 @@
 """The package dependency rule, read from the code's own imports (every import statement, including those
-inside functions; relative imports resolved; ``importlib.import_module("...")`` and any string that names a
-module of the project, such as the ``heli-sil`` dispatcher's verb table):
+inside functions and under ``TYPE_CHECKING``; relative imports resolved; ``importlib.import_module("...")`` and
+any string that names a module of the project, such as the ``heli-sil`` dispatcher's verb table).
 
-    heli_common  ←  heli_plant, heli_estimator, heli_controller  ←  heli_sim  ←  heli_analysis, heli_bringup
-                 ←  heli_sweep  ←  heli_sil
-
-Arrows point one way: a package imports only packages of lower layers (heli_msgs, the interfaces, from any
-layer); the three cores never import each other; the pure layers never import rclpy, so the in-process
-simulation and the analysis run without ROS. Each ``package.xml`` declares exactly the project packages its
-code imports. The scripts beside the packages (``bringup/*.py``) sit at the top; the examples use what a
-third party would: a plug-in estimator the cores, the external node only the interfaces, the bringup script
-only the public API (``heli_sil``).
+The layer order is :data:`LAYER` below, the one table; the README draws it in "Layout" and
+:func:`test_the_readme_draws_the_layer_table` keeps the two equal. Arrows point one way: a package imports only
+packages of lower layers (heli_msgs, the interfaces, from any layer); packages of one layer never import each
+other (the three cores; the bringup and the sweeps, which meet only through the sweeps' graph-backend entry
+point); the pure layers never import rclpy, so the in-process simulation and the analysis run without ROS.
+No module imports itself back through others (:func:`test_no_module_imports_itself_back`). Each
+``package.xml`` declares exactly the project packages its code imports. The scripts beside the packages
+(``bringup/*.py``) sit at the top; the examples use what a third party would: a plug-in estimator the cores,
+the external node only the interfaces, the bringup script only the public API (``heli_sil``).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import re
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -32,8 +33,9 @@ LAYER = {
     "heli_controller": 1,
     "heli_sim": 2,
     "heli_analysis": 3,
-    "heli_bringup": 3,
-    # The sweeps validate points with heli_sim.scenario and run graphs through heli_bringup.
+    # Side by side: the ROS graph of a run, and the studies (the sweeps validate points with heli_sim.scenario,
+    # report with heli_analysis, and run graphs through the entry point heli_bringup declares).
+    "heli_bringup": 4,
     "heli_sweep": 4,
     # The `heli-sil` dispatcher and the public API: above every layer, so they may import everything.
     "heli_sil": 5,
@@ -82,10 +84,11 @@ def _docstrings(tree: ast.AST) -> set[int]:
     return out
 
 
-def imported_modules(path: Path, module: str = "") -> set[str]:
+def imported_modules(path: Path, module: str = "", is_module: Callable[[str], bool] = is_project_module) -> set[str]:
     """Absolute module names a file imports anywhere: import statements (relative ones resolved against
-    ``module``, the file's own dotted name), ``import_module("x")`` / ``__import__("x")`` calls, and string
-    constants naming a module of the project (outside docstrings)."""
+    ``module``, the file's own dotted name; ``from package import module`` names the module too),
+    ``import_module("x")`` / ``__import__("x")`` calls, and string constants naming a module of the project
+    (outside docstrings); ``is_module`` says which dotted names are modules (the project's)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     is_package = path.name == "__init__.py"
     out: set[str] = set()
@@ -96,6 +99,9 @@ def imported_modules(path: Path, module: str = "") -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             if node.level == 0:
                 out.add(node.module or "")
+                out.update(
+                    f"{node.module}.{alias.name}" for alias in node.names if is_module(f"{node.module}.{alias.name}")
+                )
                 continue
             parts = module.split(".") if module else []
             keep = len(parts) - node.level + (1 if is_package else 0)
@@ -104,15 +110,16 @@ def imported_modules(path: Path, module: str = "") -> set[str]:
                 continue
             base = ".".join(parts[:keep] + ([node.module] if node.module else []))
             out.add(base)
-            if not node.module:
-                out.update(f"{base}.{alias.name}" for alias in node.names)
+            out.update(
+                f"{base}.{alias.name}" for alias in node.names if not node.module or is_module(f"{base}.{alias.name}")
+            )
         elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
             if name in ("import_module", "__import__") and isinstance(node.args[0].value, str):
                 out.add(node.args[0].value)
         elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
-            if MODULE_STRING.match(node.value) and "." in node.value and is_project_module(node.value):
+            if MODULE_STRING.match(node.value) and "." in node.value and is_module(node.value):
                 out.add(node.value)
     return out
 
@@ -188,8 +195,9 @@ def test_pure_modules_never_import_rclpy():
     assert not violations, "\n".join(violations)
 
 
-def declared_dependencies(package: str) -> set[str]:
-    root = ET.parse(PACKAGE_ROOTS[package] / "package.xml").getroot()
+def declared_dependencies(package: str, manifest: Path | None = None) -> set[str]:
+    """The project packages a ``package.xml`` (the package's own unless ``manifest``) declares."""
+    root = ET.parse(manifest or PACKAGE_ROOTS[package] / "package.xml").getroot()
     tags = ("depend", "exec_depend", "build_depend", "build_export_depend")
     return {e.text.strip() for tag in tags for e in root.iter(tag) if e.text and e.text.strip() in PROJECT}
 
@@ -215,13 +223,20 @@ def imported_packages(package: str) -> set[str]:
     return used & PROJECT - {package}
 
 
-@pytest.mark.parametrize("package", sorted(LAYER))
-def test_package_xml_declares_the_project_packages_it_imports(package):
-    declared, imported = declared_dependencies(package), imported_packages(package)
-    assert declared == imported, (
+def manifest_problem(package: str, manifest: Path | None = None) -> str:
+    """What a package's manifest gets wrong against its code's imports ('' when they agree)."""
+    declared, imported = declared_dependencies(package, manifest), imported_packages(package)
+    if declared == imported:
+        return ""
+    return (
         f"{package}/package.xml: missing {sorted(imported - declared)}, declared but not imported "
         f"{sorted(declared - imported)}"
     )
+
+
+@pytest.mark.parametrize("package", sorted(LAYER))
+def test_package_xml_declares_the_project_packages_it_imports(package):
+    assert manifest_problem(package) == ""
 
 
 @pytest.mark.parametrize(
@@ -275,8 +290,133 @@ def test_a_violation_is_detected(tmp_path):
     assert script_violations(example, None) == []
 
 
-def test_a_wrong_manifest_is_detected():
-    """The manifest check compares sets: one more or one fewer project dependency than imported fails."""
+def test_a_wrong_manifest_is_detected(tmp_path):
+    """A heli_sim manifest with one project dependency its code imports taken out and one it does not import
+    put in: the manifest check names both."""
     imported = imported_packages("heli_sim")
     assert imported == {"heli_common", "heli_plant", "heli_estimator", "heli_controller"}
-    assert declared_dependencies("heli_sim") | {"heli_analysis"} != imported
+    text = (PACKAGE_ROOTS["heli_sim"] / "package.xml").read_text(encoding="utf-8")
+    dropped = "<exec_depend>heli_plant</exec_depend>"
+    assert dropped in text
+    wrong = tmp_path / "package.xml"
+    wrong.write_text(text.replace(dropped, "<exec_depend>heli_analysis</exec_depend>"), encoding="utf-8")
+    assert manifest_problem("heli_sim", wrong) == (
+        "heli_sim/package.xml: missing ['heli_plant'], declared but not imported ['heli_analysis']"
+    )
+    assert manifest_problem("heli_sim") == ""
+
+
+def test_the_readme_draws_the_layer_table():
+    """The README's layer picture (the line ``heli_common <- ... <- heli_sil`` of "Layout") is :data:`LAYER`."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    lines = [line for line in text.splitlines() if line.startswith("heli_common <- ")]
+    assert len(lines) == 1, f"README.md: expected one layer line starting 'heli_common <- ', found {lines}"
+    drawn = {name.strip(): i for i, group in enumerate(lines[0].split("<-")) for name in group.split(",")}
+    assert drawn == LAYER, f"README.md draws {drawn}, tests/test_architecture.py has {LAYER}"
+
+
+# ------------------------------------------------------------------------------------------------ cycles
+# The one cycle this test knows of. broken on branch startup: heli_estimator.core.learned imports
+# checkpoint_selection, which imports learned back (available_checkpoints); the lead removes this exception
+# when that branch merges.
+KNOWN_CYCLES = [["heli_estimator.core.checkpoint_selection", "heli_estimator.core.learned"]]
+
+
+def module_graph(modules: list[tuple[str, Path]]) -> dict[str, set[str]]:
+    """Module -> the modules of ``modules`` it imports (:func:`imported_modules`: statements anywhere, type-only
+    ones too, ``import_module`` and module-name strings), each name taken to the module it is in."""
+    names = {name for name, _ in modules}
+    graph: dict[str, set[str]] = {}
+    for name, path in modules:
+        edges = set()
+        for imported in imported_modules(path, name, names.__contains__):
+            parts = imported.split(".")
+            while parts and ".".join(parts) not in names:
+                parts.pop()
+            if parts and ".".join(parts) != name:
+                edges.add(".".join(parts))
+        graph[name] = edges
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every set of modules that import one another round a cycle (the strongly connected components of more
+    than one module, Tarjan's algorithm without recursion), each sorted, in sorted order."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, edges = work[-1]
+            step = next(edges, None)
+            if step is not None:
+                if step not in graph:
+                    continue
+                if step not in index:
+                    index[step] = low[step] = len(index)
+                    stack.append(step)
+                    on_stack.add(step)
+                    work.append((step, iter(sorted(graph[step]))))
+                elif step in on_stack:
+                    low[node] = min(low[node], index[step])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    cycles.append(sorted(component))
+    return sorted(cycles)
+
+
+def project_graph() -> dict[str, set[str]]:
+    return module_graph([(module, path) for _, module, path in all_modules()])
+
+
+def test_no_module_imports_itself_back():
+    found = import_cycles(project_graph())
+    gone = [c for c in KNOWN_CYCLES if c not in found]
+    assert not gone, f"known cycles that are gone: remove them from KNOWN_CYCLES: {gone}"
+    cycles = [c for c in found if c not in KNOWN_CYCLES]
+    assert not cycles, "import cycles (each: modules that import one another round a loop):\n" + "\n".join(
+        " <-> ".join(c) for c in cycles
+    )
+
+
+def test_a_planted_cycle_is_detected(tmp_path):
+    """Cycles of two and three modules, one through a type-only import, one through a function-level import
+    and one through ``import_module``, are found; a chain and a self-import are not cycles; a real module of the
+    project made to import its importer closes a cycle the test then finds."""
+    files = {
+        "p.a": "from p import b\n",
+        "p.b": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from p.a import X\n",
+        "p.c": "def f():\n    from p.d import y\n",
+        "p.d": "import importlib\nM = importlib.import_module('p.e')\n",
+        "p.e": "import p.c\n",
+        "p.f": "import p.a\nimport p.f\n",
+    }
+    modules = []
+    for name, text in files.items():
+        path = tmp_path / f"{name.replace('.', '_')}.py"
+        path.write_text(text, encoding="utf-8")
+        modules.append((name, path))
+    assert import_cycles(module_graph(modules)) == [["p.a", "p.b"], ["p.c", "p.d", "p.e"]]
+    graph = project_graph()
+    assert "heli_common.domains" in graph["heli_sweep.graph_tasks"]
+    graph["heli_common.domains"] = graph["heli_common.domains"] | {"heli_sweep.graph_tasks"}
+    assert ["heli_common.domains", "heli_sweep.graph_tasks"] in import_cycles(graph)
