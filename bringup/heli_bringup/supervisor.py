@@ -1,7 +1,7 @@
 """The supervisor of a run: start each node of a run plan (:mod:`heli_bringup.graph`) as its own process,
 wait until the graph is connected, start the plant, supervise, stop everything cleanly, and summarise the run.
 
-* Isolation: a private ``ROS_DOMAIN_ID`` per run (:mod:`heli_bringup.domains`) and
+* Isolation: a private ``ROS_DOMAIN_ID`` per run (:mod:`heli_common.domains`) and
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
 * Connection: every node with publishers answers ``~/ready`` once its publishers have matched the number of
   subscriptions the scenario implies (recorder included); only then is ``/plant/start`` called. All waits
@@ -33,9 +33,9 @@ import yaml
 
 from heli_bringup.composed import read_status
 from heli_bringup.dds import dds_environment
-from heli_bringup.domains import DomainLease
 from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess, RunPlan, scenario_plan
 from heli_common import topics
+from heli_common.domains import DomainLease
 from heli_common.execution import PARENT_PID_ENV
 from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a full disk (run.py)
 from heli_sim.scenario import Scenario
@@ -135,7 +135,7 @@ def estimate_bag_bytes(plan: RunPlan) -> int:
 
 def space_problem(plan: RunPlan, run_dir: Path) -> str:
     """One line when the filesystem of ``run_dir`` has less free space than the run's bag needs, else ''."""
-    from heli_bringup.bag_writer import free_bytes
+    from heli_bringup.bag_storage import free_bytes
 
     need, free = estimate_bag_bytes(plan), free_bytes(run_dir)
     if free >= need:
@@ -488,7 +488,7 @@ class Runner:
         )
 
     def _disk_full_line(self, steps_recorded: int) -> str:
-        from heli_bringup.bag_writer import free_bytes
+        from heli_bringup.bag_storage import free_bytes
 
         head = f"disk full: {self.run_dir} ({free_bytes(self.run_dir)} bytes free); the run stopped"
         if not steps_recorded:
