@@ -142,8 +142,11 @@ def _shadow_names(scenario: Mapping[str, Any]) -> list[str]:
 
 def _loop_name(scenario: Mapping[str, Any]) -> str | None:
     """Estimator in the loop (IR_SCHEME for the comparison scheme) named by a scenario mapping."""
-    controller = scenario.get("controller")
-    scheme = controller.get("scheme") if isinstance(controller, Mapping) else scenario.get("scheme")
+    controller = scenario.get("controller")  # {name: ...} or a name; {scheme: ...} in bags of the legacy form
+    if isinstance(controller, Mapping):
+        scheme = controller.get("name", controller.get("scheme"))
+    else:
+        scheme = controller if isinstance(controller, str) else scenario.get("scheme")
     if scheme == SCHEME_INTEGRAL_RECONSTRUCTOR:
         return IR_SCHEME
     estimator = scenario.get("estimator")

@@ -271,9 +271,12 @@ class RunRecord:
 
     @property
     def scheme(self) -> str | None:
-        scheme = _lookup(self.scenario, "scheme", ("controller", "scheme"))
+        scheme = _lookup(self.scenario, "scheme", ("controller", "scheme"))  # the legacy controller form
         if scheme:
             return str(scheme)
+        named = _lookup(self.scenario, "controller")  # controller: {name: ...} or controller: NAME
+        if named in SCHEMES:
+            return str(named)
         source = _most_common(self.command.get("source")) if self.command is not None else None
         return source if source in SCHEMES else None
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import re
+import sys
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +24,7 @@ import yaml
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
+from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
 from heli_common.view_config import ViewConfig, view_config
@@ -236,6 +239,134 @@ def estimator_choice(
 
 CONTROLLER_KEYS = ("name", "options", "external", "pwm_limits")
 EXTERNAL_CONTROLLER_NAME = "external"
+DEFAULT_CONTROLLER = SCHEME_FEEDFORWARD_ESTIMATES  # a scenario with loop: controller and no controller section
+LEGACY_NAME_KEY = "scheme"
+# The settings the legacy form ``controller: {scheme, ...}`` held beside the scheme (ControllerConfig's fields):
+# the GPI options, the PWM limits (kept), the reference (moved to the top) and Ts (set by the bringup).
+LEGACY_OPTION_KEYS = ("theta_gains", "psi_gains", "anti_windup", "theta_dot0_rad_s", "psi_dot0_rad_s")
+LEGACY_RECONSTRUCTOR_ONLY = ("theta_dot0_rad_s", "psi_dot0_rad_s")
+
+
+class ScenarioDeprecationWarning(FutureWarning):
+    """A scenario (or an override) uses a form that still works but is going: the legacy controller form
+    ``controller: {scheme: ...}`` (docs/decisions.md#naming-a-controller). Shown once per file (or per calling line)."""
+
+
+_FILE_WARNING_REGISTRIES: dict[str, dict[Any, Any]] = {}
+
+
+def _deprecated(message: str, where: str, source_text: str = "") -> None:
+    """One :class:`ScenarioDeprecationWarning`. For a file (``where``, with its ``source_text``): attributed to
+    ``scenario <file>`` at its ``controller:`` line, once per file — one line on stderr
+    (``scenario x.yaml:7: ScenarioDeprecationWarning: ...``: the label is no source file the warnings module
+    would quote a line of). Else: to the first calling line outside the testbed's packages (``heli_*``), once per
+    line, the message prefixed by ``scenario <where>:`` when ``where`` is given."""
+    if source_text and Path(where).is_file():
+        match = re.search(r"^controller\s*:", source_text, re.M)
+        lineno = source_text.count("\n", 0, match.start()) + 1 if match else 1
+        registry = _FILE_WARNING_REGISTRIES.setdefault(str(Path(where).resolve()), {})
+        warnings.warn_explicit(message, ScenarioDeprecationWarning, f"scenario {where}", lineno, registry=registry)
+        return
+    message = f"scenario {where}: {message}" if where else message
+    frame = sys._getframe(1)
+    while frame.f_back is not None and str(frame.f_globals.get("__name__", "")).startswith("heli_"):
+        frame = frame.f_back
+    warnings.warn_explicit(
+        message,
+        ScenarioDeprecationWarning,
+        frame.f_code.co_filename,
+        frame.f_lineno,
+        registry=frame.f_globals.setdefault("__warningregistry__", {}),
+    )
+
+
+def is_legacy_controller(section: Any) -> bool:
+    """The legacy form: a non-empty ``controller`` mapping naming none of ``name``, ``options``, ``external``
+    (``{scheme: integral_reconstructor, theta_gains: {...}}``, or only GPI settings: the paper's scheme)."""
+    return (
+        isinstance(section, Mapping)
+        and bool(section)
+        and all(isinstance(k, str) for k in section)  # else not a form at all: the parser names the key
+        and not any(k in section for k in ("name", "options", "external"))
+    )
+
+
+def _legacy_validated(section: Mapping[str, Any], where: str) -> ControllerConfig:
+    """The legacy section checked as it always was (:class:`ControllerConfig` and the node's ranges), so that a
+    mistake names the field as written (``controller.theta_gains.k3``), not its new place."""
+    if "ts_s" in section:
+        raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
+    try:
+        values = copy.deepcopy(dict(section)) | {"ts_s": DEFAULT_TS_S}  # from_mapping may write into nested ones
+        legacy = ControllerConfig.from_mapping(values, where="field 'controller'")
+        values = legacy.to_parameters()
+        for spec in controller_param_specs():  # the node's descriptor ranges (e.g. the gains')
+            try:
+                validate_value(spec, values[spec.name], where="field")
+            except ParameterValidationError as exc:
+                raise ValueError(str(exc).replace("field '", "field 'controller.", 1)) from exc
+    except ValueError as exc:
+        raise _fail(where, str(exc)) from exc
+    return legacy
+
+
+def _upgraded(data: Mapping[str, Any], where: str) -> tuple[dict[str, Any], str]:
+    """:func:`upgrade_controller` without the warning: the document and the warning's text ("" for a document
+    not in the legacy form)."""
+    out = dict(data)
+    section = out.get("controller")
+    if not is_legacy_controller(section):
+        return out, ""
+    assert isinstance(section, Mapping)
+    legacy = _legacy_validated(section, where)
+    converted: dict[str, Any] = {"name": legacy.scheme}
+    options: dict[str, Any] = {}
+    reference: dict[str, Any] = {}
+    for key, value in section.items():
+        head, _, rest = key.partition(".")
+        target = reference if head == "reference" else converted if head == "pwm_limits" else options
+        if head == LEGACY_NAME_KEY or (
+            legacy.scheme != SCHEME_INTEGRAL_RECONSTRUCTOR and head in LEGACY_RECONSTRUCTOR_ONLY
+        ):
+            continue
+        if target is options:
+            options[key] = copy.deepcopy(value)
+        elif rest:  # a dotted key of the legacy form: nested in its new place
+            _set_path(target, ([] if target is reference else [head]) + rest.split("."), value)
+        elif target is reference:
+            reference = _merged(reference, mapping_field(value, where, "controller.reference"))
+        else:
+            target[head] = _merged(target.get(head) or {}, mapping_field(value, where, "controller.pwm_limits"))
+    if options:
+        converted["options"] = options
+    if reference:
+        if out.get("reference") is not None:
+            raise _fail(where, "field 'reference': give the reference once ('reference' or 'controller.reference')")
+        out["reference"] = reference
+    out["controller"] = converted
+    written = "".join(f", {k}: {{...}}" for k in ("options", "pwm_limits") if k in converted)
+    hint = f" (heli-sil run {where} --print-scenario prints it converted)" if Path(where).is_file() else ""
+    note = (
+        f"the legacy controller form 'controller: {{{LEGACY_NAME_KEY}: {legacy.scheme}, ...}}' is deprecated: "
+        f"write 'controller: {{name: {legacy.scheme}{written}}}'"
+        + (" and the reference as the top-level 'reference'" if reference else "")
+        + hint
+    )
+    return out, note
+
+
+def upgrade_controller(data: Mapping[str, Any], where: str = "<memory>", source_text: str = "") -> dict[str, Any]:
+    """The document with a legacy ``controller: {scheme: S, <GPI settings>, pwm_limits, reference}`` in the
+    ``{name, options}`` form, meaning the same run (docs/decisions.md#naming-a-controller): ``name: S``
+    (default the paper's scheme), the GPI settings as written under ``options`` (``theta_dot0_rad_s`` /
+    ``psi_dot0_rad_s`` dropped for ``feedforward_estimates``, which never read them), ``pwm_limits`` kept,
+    ``reference`` moved to the top-level ``reference`` (a Bezier reference there). Validated first as the
+    legacy form was, a mistake naming the field as written; one :class:`ScenarioDeprecationWarning` naming
+    ``where``. Any other document: a shallow copy."""
+    out, note = _upgraded(data, where)
+    if note:
+        _deprecated(note, where, source_text)
+    return out
 
 
 def _pwm_limits(value: Any, where: str) -> PwmLimits:
@@ -247,59 +378,64 @@ def _pwm_limits(value: Any, where: str) -> PwmLimits:
         raise _fail(where, str(exc)) from exc
 
 
-def _controller_choice(data: Mapping[str, Any], where: str, ts_s: float) -> ControllerChoice:
-    """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry),
-    ``controller: {external: true, name}`` (a node the user starts) or the legacy form
-    ``controller: {scheme, theta_gains, reference, ...}`` (one of the paper's schemes, validated by
-    :class:`ControllerConfig`); plus the top-level ``reference``."""
+def _controller_options(value: Any, where: str) -> dict[str, Any]:
+    """``controller.options`` with nested mappings as dotted names: ``{theta_gains: {k3: 11}}`` is
+    ``{"theta_gains.k3": 11}`` (what ``--set controller.options.theta_gains.k3=11`` builds); a name given both
+    ways is a mistake naming it."""
+    out: dict[str, Any] = {}
+
+    def walk(mapping: Mapping[str, Any], prefix: str) -> None:
+        for key, item in mapping.items():
+            name = f"{prefix}{key}"
+            if isinstance(item, Mapping):
+                walk(item, f"{name}.")
+            elif name in out:
+                raise _fail(where, f"field 'controller.options.{name}' is given twice (nested and dotted)")
+            else:
+                out[name] = item
+
+    walk(mapping_field(value, where, "controller.options"), "")
+    return out
+
+
+def _controller_choice(data: Mapping[str, Any], where: str) -> ControllerChoice:
+    """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry; no section: the
+    paper's scheme, :data:`DEFAULT_CONTROLLER`), or ``controller: {external: true, name}`` (a node the user
+    starts); the legacy form is converted before (:func:`upgrade_controller`). Plus the top-level ``reference``."""
     raw = data.get("controller")
     controller = {"name": raw} if isinstance(raw, str) else mapping_field(raw, where, "controller")
+    if not controller:
+        controller = {"name": DEFAULT_CONTROLLER}
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
-    if any(key in controller for key in ("name", "options", "external")):
-        unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
-        if unknown:
-            raise _fail(
-                where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
-            )
-        external = controller.get("external", False)
-        if not isinstance(external, bool):
-            raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")
-        name = controller.get("name", EXTERNAL_CONTROLLER_NAME if external else None)
-        if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
-            raise _fail(where, f"field 'controller.name' must be a controller name like 'lqr', got {name!r}")
-        limits = _pwm_limits(controller.get("pwm_limits"), where)
-        if external:
-            if controller.get("options"):
-                raise _fail(where, "field 'controller.options': an external controller takes its options itself")
-            choice = ControllerChoice(name, {}, external=True, reads_estimate=False, pwm_limits=limits)
-        else:
-            try:
-                entry = controller_entry(name)
-            except (ValueError, ControllerPluginError) as exc:
-                raise _fail(where, f"field 'controller.name': {exc}") from exc
-            try:
-                options = entry.resolve_options(
-                    mapping_field(controller.get("options"), where, "controller.options"),
-                    where="field 'controller.options'",
-                )
-            except ParameterValidationError as exc:
-                raise _fail(where, str(exc)) from exc
-            choice = ControllerChoice(name, options, reads_estimate=entry.reads_estimate, pwm_limits=limits)
+    unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
+    if unknown:
+        raise _fail(
+            where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
+        )
+    external = controller.get("external", False)
+    if not isinstance(external, bool):
+        raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")
+    name = controller.get("name", EXTERNAL_CONTROLLER_NAME if external else None)
+    if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
+        raise _fail(where, f"field 'controller.name' must be a controller name like 'lqr', got {name!r}")
+    limits = _pwm_limits(controller.get("pwm_limits"), where)
+    if external:
+        if controller.get("options"):
+            raise _fail(where, "field 'controller.options': an external controller takes its options itself")
+        choice = ControllerChoice(name, {}, external=True, reads_estimate=False, pwm_limits=limits)
     else:
         try:
-            legacy = ControllerConfig.from_mapping(controller | {"ts_s": ts_s}, where="field 'controller'")
-            values = legacy.to_parameters()
-            for spec in controller_param_specs():  # the node's descriptor ranges (e.g. the gains')
-                try:
-                    validate_value(spec, values[spec.name], where="field")
-                except ParameterValidationError as exc:
-                    raise ValueError(str(exc).replace("field '", "field 'controller.", 1)) from exc
-        except ValueError as exc:
+            entry = controller_entry(name)
+        except (ValueError, ControllerPluginError) as exc:
+            raise _fail(where, f"field 'controller.name': {exc}") from exc
+        try:
+            options = entry.resolve_options(
+                _controller_options(controller.get("options"), where), where="field 'controller.options'"
+            )
+        except ParameterValidationError as exc:
             raise _fail(where, str(exc)) from exc
-        choice = ControllerChoice.from_gpi_config(legacy)
-        if "reference" in controller and data.get("reference") is not None:
-            raise _fail(where, "field 'reference': give the reference once ('reference' or 'controller.reference')")
+        choice = ControllerChoice(name, options, reads_estimate=entry.reads_estimate, pwm_limits=limits)
     if data.get("reference") is not None:
         base_dir = Path(where).parent if Path(where).is_file() else None
         try:
@@ -370,6 +506,10 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     the field."""
     data = mapping_field(data, where, "<document>")
     _check_keys(data, where, "")
+    data, note = _upgraded(data, where)  # the legacy controller form, noted once the scenario is valid
+    written_text = source_text
+    if note and source_text:
+        source_text = yaml.safe_dump(data, sort_keys=False)
     unknown = sorted(set(data) - TOP_LEVEL_KEYS)
     if unknown:
         raise _fail(where, f"unknown field(s) {unknown}; known: {sorted(TOP_LEVEL_KEYS)}")
@@ -435,7 +575,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     scripted_full.update(scripted, ts_s=top["ts_s"])
     controller = None
     if loop == LOOP_CONTROLLER:
-        controller = _controller_choice(data, where, top["ts_s"])
+        controller = _controller_choice(data, where)
     else:
         for key in ("controller", "reference"):
             if key in data:
@@ -471,6 +611,8 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         estimator=estimator,
         shadows=shadows,
     )
+    if note:
+        _deprecated(note, where, written_text)
     return Scenario(
         name,
         description,
@@ -530,28 +672,98 @@ def load_yaml(text: str, where: str) -> Any:
 
 
 def merge_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``data`` with ``overrides`` deep-merged: nested mappings merge key by key, and a dotted key
-    (``"plant.b_theta_nms_rad"``) sets one nested field; anything else replaces the value. An estimator
-    written by name (``estimator: cnn``) is its mapping ``{name: cnn}`` here, so that ``estimator.options.x``
-    keeps the name."""
+    """``data`` with ``overrides`` applied in order: nested mappings merge key by key, and a dotted key
+    (``"plant.b_theta_nms_rad"``) sets one nested field (or the key of that dotted name where the data holds
+    one, as ``controller.options`` may); anything else replaces the value. An estimator written by name
+    (``estimator: cnn``) is its mapping ``{name: cnn}`` here, so that ``estimator.options.x`` keeps the name.
+
+    The controller section (docs/decisions.md#naming-a-controller): an override that names a controller other
+    than the current one — ``controller: lqr``, ``controller.name: lqr``, or a mapping ``controller: {name:
+    lqr, ...}`` — replaces the whole section (the old one's options and PWM limits belong to it), as
+    ``--controller`` does; one that names the current controller, or none (``controller.options.X``,
+    ``controller.pwm_limits.X``, ``controller: {options: ...}``), merges into it as above. The legacy keys
+    still work, each with one :class:`ScenarioDeprecationWarning`: ``controller.scheme`` is
+    ``controller.name``, a GPI setting (``controller.theta_gains.k3``) is ``controller.options.theta_gains.k3``,
+    ``controller.reference`` is the top-level ``reference``; a legacy section in ``data`` is converted first
+    (:func:`upgrade_controller`)."""
     out = copy.deepcopy(dict(data))
     for key, value in overrides.items():
         path = str(key).split(".")
-        node = out
-        for part in path[:-1]:
-            if part == "estimator" and isinstance(node.get(part), str):
-                node[part] = {"name": node[part]}
-            if not isinstance(node.get(part), dict):
-                node[part] = {}
-            node = node[part]
-        leaf = path[-1]
-        if leaf == "estimator" and isinstance(value, Mapping) and isinstance(node.get(leaf), str):
-            node[leaf] = {"name": node[leaf]}
-        if isinstance(value, Mapping) and isinstance(node.get(leaf), dict):
-            node[leaf] = merge_overrides(node[leaf], value)
+        if path[0] == "controller":
+            _override_controller(out, path[1:], value)
         else:
-            node[leaf] = copy.deepcopy(value)
+            _set_path(out, path, value)
     return out
+
+
+def _merged(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``data`` deep-merged with ``overrides`` (dotted keys nest), no section treated apart."""
+    out = copy.deepcopy(dict(data))
+    for key, value in overrides.items():
+        _set_path(out, str(key).split("."), value)
+    return out
+
+
+def _set_path(node: dict[str, Any], path: list[str], value: Any) -> None:
+    i = 0
+    while i < len(path) - 1 and ".".join(path[i:]) not in node:
+        part = path[i]
+        if part == "estimator" and isinstance(node.get(part), str):
+            node[part] = {"name": node[part]}
+        if not isinstance(node.get(part), dict):
+            node[part] = {}
+        node = node[part]
+        i += 1
+    leaf = ".".join(path[i:])
+    if leaf == "estimator" and isinstance(value, Mapping) and isinstance(node.get(leaf), str):
+        node[leaf] = {"name": node[leaf]}
+    if isinstance(value, Mapping) and isinstance(node.get(leaf), dict):
+        node[leaf] = _merged(node[leaf], value)
+    else:
+        node[leaf] = copy.deepcopy(value)
+
+
+def _controller_name(section: Any) -> str | None:
+    """The name a (new-form) controller section gives: ``None`` for no section."""
+    if isinstance(section, str):
+        return section
+    if isinstance(section, Mapping) and section:
+        name = section.get("name", EXTERNAL_CONTROLLER_NAME if section.get("external") else DEFAULT_CONTROLLER)
+        return name if isinstance(name, str) else None
+    return None
+
+
+def _override_controller(out: dict[str, Any], path: list[str], value: Any) -> None:
+    """Apply one override of the controller section (``path`` below ``controller``): see :func:`merge_overrides`."""
+    if is_legacy_controller(out.get("controller")):
+        out.update(upgrade_controller(out))
+    section = out.get("controller")
+    current = _controller_name(section)
+    if not path and not isinstance(value, Mapping):  # a name, null, or a mistake the parser names
+        if not (isinstance(value, str) and value == current):
+            out["controller"] = copy.deepcopy(value)
+        return
+    items = [(str(k).split("."), v) for k, v in value.items()] if not path else [(path, value)]
+    changes: list[tuple[list[str], Any]] = []
+    for keys, item in items:
+        if keys[0] == "reference":  # the reference is the run's, not the controller's
+            _deprecated(f"override 'controller.{'.'.join(keys)}' is deprecated: write '{'.'.join(keys)}'", "")
+            _set_path(out, keys, item)
+            continue
+        new = ["name", *keys[1:]] if keys[0] == LEGACY_NAME_KEY else keys
+        new = ["options", *keys] if keys[0] in LEGACY_OPTION_KEYS else new
+        if new != keys:
+            _deprecated(f"override 'controller.{'.'.join(keys)}' is deprecated: write 'controller.{'.'.join(new)}'", "")
+        changes.append((new, item))
+    names = [item for keys, item in changes if keys == ["name"]]
+    if names and names[-1] != current:  # another controller: the section is the override's alone
+        out["controller"] = {}
+    elif isinstance(section, str) or not section:
+        out["controller"] = {"name": current or DEFAULT_CONTROLLER}
+    elif not isinstance(section, dict):  # not a mapping: the file's own mistake, reported as the file's
+        out["controller"] = {}
+    for keys, item in changes:
+        _set_path(out["controller"], keys, item)
 
 
 SET_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -581,10 +793,15 @@ def scenario_from_mapping(
     data: Mapping[str, Any], overrides: Mapping[str, Any] | None = None, where: str = "<memory>"
 ) -> Scenario:
     """A scenario built in code: ``data`` (what a file would hold, e.g. ``{"name": "x", "plant":
-    {"disturbance_case": 2}}``) with ``overrides`` deep-merged (dotted keys too), validated exactly like a file;
-    the source text recorded in the bag is the merged mapping as YAML."""
-    merged = merge_overrides(data, overrides or {})
-    return parse_scenario(merged, where=where, source_text=yaml.safe_dump(merged, sort_keys=False))
+    {"disturbance_case": 2}}``) with ``overrides`` applied (:func:`merge_overrides`: deep-merged, dotted keys,
+    a controller of another name replacing the section), validated exactly like a file; the source text
+    recorded in the bag is the merged mapping as YAML."""
+    base, note = _upgraded(data, where)
+    merged = merge_overrides(base, overrides or {})
+    scenario = parse_scenario(merged, where=where, source_text=yaml.safe_dump(merged, sort_keys=False))
+    if note:  # once the scenario is valid: a mistake stays one line
+        _deprecated(note, where)
+    return scenario
 
 
 def load_scenario(
@@ -593,26 +810,31 @@ def load_scenario(
     overrides_from: str = "overrides",
     replace: Mapping[str, Any] | None = None,
 ) -> Scenario:
-    """Read and validate a scenario file; ``overrides`` win over the file's values, deep-merged
-    (:func:`merge_overrides`: nested mappings and dotted keys such as ``"plant.b_theta_nms_rad"``). A mistake
-    the overrides bring in names them (``scenario x.yaml with --set: field ...``), one of the file's the file.
-    ``replace`` sets whole top-level sections first (``--controller`` replaces ``controller``)."""
+    """Read and validate a scenario file; ``overrides`` win over the file's values (:func:`merge_overrides`:
+    deep-merged, dotted keys such as ``"plant.b_theta_nms_rad"``, a controller of another name replacing the
+    section). ``replace`` sets whole top-level sections first (``--controller`` replaces ``controller``). A
+    legacy controller section is converted (:func:`upgrade_controller`: one deprecation warning naming the
+    file), and the source text recorded is then the converted file. A mistake the overrides or ``replace``
+    bring in names them (``scenario x.yaml with --set: field ...``), one of the file's the file."""
     path = Path(path)
     text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
-    if replace:
-        if data is not None and not isinstance(data, Mapping):
-            raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
-        data = dict(data or {}) | copy.deepcopy(dict(replace))
-        text = yaml.safe_dump(data, sort_keys=False)
-    if not overrides:
-        return parse_scenario(data, where=str(path), source_text=text)
     if data is not None and not isinstance(data, Mapping):
         raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
-    merged = merge_overrides(data or {}, overrides)
-    try:
-        return parse_scenario(merged, where=str(path), source_text=yaml.safe_dump(merged, sort_keys=False))
-    except ScenarioError as exc:
-        parse_scenario(data, where=str(path), source_text=text)  # the file's own mistake, if it has one
-        prefix = f"scenario {path}: "
-        raise ScenarioError(f"scenario {path} with {overrides_from}: {str(exc).removeprefix(prefix)}") from exc
+    written, note = text, ""
+    if data is not None:
+        data, note = _upgraded(data, str(path))
+        text = yaml.safe_dump(data, sort_keys=False) if note else text
+    if not overrides and not replace:
+        scenario = parse_scenario(data, where=str(path), source_text=text)
+    else:
+        merged = merge_overrides(dict(data or {}) | copy.deepcopy(dict(replace or {})), overrides or {})
+        try:
+            scenario = parse_scenario(merged, where=str(path), source_text=yaml.safe_dump(merged, sort_keys=False))
+        except ScenarioError as exc:
+            parse_scenario(data, where=str(path), source_text=text)  # the file's own mistake, if it has one
+            prefix = f"scenario {path}: "
+            raise ScenarioError(f"scenario {path} with {overrides_from}: {str(exc).removeprefix(prefix)}") from exc
+    if note:  # once the scenario is valid: a mistake stays one line
+        _deprecated(note, str(path), written)
+    return scenario
