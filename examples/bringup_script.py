@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
             duration_s=args.duration,
             seed=2007,
             plant={"disturbance_case": 2},  # random tail-rotor steps (Section IV-B)
-            controller={"scheme": "feedforward_estimates"},  # feedforward (25) + GPI (26) with estimates
+            controller={"name": "feedforward_estimates"},  # feedforward (25) + GPI (26) with estimates
             estimator="cnn",
             overrides=heli_sil.parse_set(args.set),  # "KEY=VALUE" texts -> dotted overrides, as heli-sil run --set
         )
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     variants = {
         "cnn": {},
         "kalman": {"estimator": "kalman"},
-        "integral_reconstructor": {"controller.scheme": "integral_reconstructor", "estimator": None},
+        "integral_reconstructor": {"controller.name": "integral_reconstructor", "estimator": None},
     }
     runs = {}
     for label, overrides in variants.items():

@@ -24,7 +24,7 @@ grid:
     shadows:
       estimator: truth
       shadow_estimators: [reconstructor, cnn, mlp, dnn, backward_difference, levant, kalman]
-    integral_reconstructor: {controller.scheme: integral_reconstructor, estimator: null, shadow_estimators: []}
+    integral_reconstructor: {controller: integral_reconstructor, estimator: null, shadow_estimators: []}
     loop_reconstructor: {estimator: reconstructor, shadow_estimators: []}
     loop_cnn: {estimator: cnn, shadow_estimators: []}
     loop_mlp: {estimator: mlp, shadow_estimators: []}

@@ -21,7 +21,7 @@ grid:
     levant: {estimator: levant}
     backward_difference: {estimator: backward_difference}
     reconstructor: {estimator: reconstructor}
-    integral_reconstructor: {controller.scheme: integral_reconstructor, estimator: null}
+    integral_reconstructor: {controller: integral_reconstructor, estimator: null}
 repeats: 20
 seed: 7
 report:

@@ -16,8 +16,8 @@ grid:
   plant.disturbance_case: [2, 3]
   friction_scale: {range: [0.7, 1.3, 0.1]}
   method:
-    cnn: {controller.scheme: feedforward_estimates, estimator: cnn}
-    integral_reconstructor: {controller.scheme: integral_reconstructor, estimator: null}
+    cnn: {controller: feedforward_estimates, estimator: cnn}
+    integral_reconstructor: {controller: integral_reconstructor, estimator: null}
 repeats: 100
 seed: 2022
 keep:

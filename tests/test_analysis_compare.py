@@ -65,7 +65,7 @@ def _scenario(name, case, condition, scheme, estimator=None, shadows=(), n=N_STE
         "ts_s": TS_S,
         "plant": {"disturbance_case": case},
         "loop": "controller",
-        "controller": {"scheme": scheme},
+        "controller": {"name": scheme},
     }
     s |= cmp.CONDITIONS[condition].overrides() if condition != "noise_free" else {}
     if estimator is not None:

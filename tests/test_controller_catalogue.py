@@ -77,8 +77,13 @@ def test_unknown_controller_and_option_are_named_with_the_known_ones():
         load_scenario(CASE2_TRUTH, replace={"controller": {"name": "pid", "options": {"omega_theta_rad_s": -1.0}}})
 
 
-def test_legacy_scheme_field_is_the_catalogue_entry():
-    legacy = load_scenario(CASE2_TRUTH)
+def test_legacy_scheme_field_is_the_catalogue_entry(tmp_path):
+    legacy_file = tmp_path / "legacy.yaml"  # the shipped file as it was written before the name form
+    legacy_file.write_text(
+        CASE2_TRUTH.read_text().replace("  name: feedforward_estimates", "  scheme: feedforward_estimates")
+    )
+    with pytest.warns(FutureWarning, match="legacy controller form"):
+        legacy = load_scenario(legacy_file)
     new = load_scenario(CASE2_TRUTH, replace={"controller": {"name": "feedforward_estimates"}})
     assert legacy.config.controller_choice == new.config.controller_choice
     assert legacy.config.controller == new.config.controller

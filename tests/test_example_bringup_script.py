@@ -115,7 +115,7 @@ def test_the_example_script_runs_three_schemes_and_compares_them_from_the_bags(t
     for label, (scheme, estimator) in expected.items():
         bag = out / label / "bag"
         scenario = read_scenario(bag)
-        assert scenario["controller"]["scheme"] == scheme and scenario.get("estimator") == estimator
+        assert scenario["controller"]["name"] == scheme and scenario.get("estimator") == estimator
         record = load_run(bag)
         assert len(record.steps) == 600
         metrics = compute_run_metrics(record)  # independently of the script: the bag's own numbers

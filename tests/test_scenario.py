@@ -74,7 +74,7 @@ def test_python_overrides_deep_merge_and_take_dotted_keys():
     base = load_scenario(CASE2_CNN)
     assert base.plant_node["disturbance_case"] == 2
     nested = load_scenario(CASE2_CNN, {"plant": {"b_theta_nms_rad": 0.56}})
-    dotted = load_scenario(CASE2_CNN, {"plant.b_theta_nms_rad": 0.56, "controller.theta_gains.k3": 11.0})
+    dotted = load_scenario(CASE2_CNN, {"plant.b_theta_nms_rad": 0.56, "controller.options.theta_gains.k3": 11.0})
     for s in (nested, dotted):  # the scenario's disturbance case survives the override
         assert s.plant_node["disturbance_case"] == 2 and s.plant_node["b_theta_nms_rad"] == 0.56
         assert s.config.plant.params.b_theta_nms_rad == 0.56
@@ -92,17 +92,16 @@ def test_exponent_floats_are_floats(tmp_path):
 
 def test_scheme_without_estimator_is_one_clear_error():
     with pytest.raises(ScenarioError, match=r"bad.yaml: field 'estimator' is required"):
-        parse_scenario(BASE | {"loop": "controller", "controller": {"theta_gains": {"k3": 12.0}}}, where="bad.yaml")
-    with pytest.raises(ScenarioError, match=r"bad.yaml: .*theta_gains.k3.*finite|bad.yaml: .*k3"):
-        parse_scenario(
-            BASE | {"loop": "controller", "controller": {"theta_gains": {"k3": float("inf")}}, "estimator": "truth"},
-            where="bad.yaml",
-        )
+        parse_scenario(BASE | {"loop": "controller", "controller": {"name": "feedforward_estimates"}}, where="bad.yaml")
+    gains = {"name": "feedforward_estimates", "options": {"theta_gains": {"k3": float("inf")}}}
+    with pytest.raises(ScenarioError, match=r"bad.yaml: .*theta_gains.k3.*finite"):
+        parse_scenario(BASE | {"loop": "controller", "controller": gains, "estimator": "truth"}, where="bad.yaml")
 
 
 def test_scenario_becomes_typed_configs_and_the_nodes_get_the_same_values(tmp_path):
     s = load_scenario(
-        CASE2_CNN, {"controller.theta_gains.k3": 11.0, "estimator": {"name": "cnn", "options": {"backend": "torch"}}}
+        CASE2_CNN,
+        {"controller.options.theta_gains.k3": 11.0, "estimator": {"name": "cnn", "options": {"backend": "torch"}}},
     )
     assert isinstance(s.config.controller, ControllerConfig) and isinstance(s.config.plant, PlantSetup)
     nodes = {n.name: n for n in build_graph(s, tmp_path / "bag")[0]}

@@ -37,7 +37,7 @@ VARIANTS = (
         "plant.disturbance_case": 2,
         "seed": 8,
         "plant.theta0_rad": 0.5,
-        "controller": {"theta_gains": {"k3": 11.0}},
+        "controller": {"options": {"theta_gains": {"k3": 11.0}}},
         "actuators": {"tau_psi_s": 0.03},
     },
 )
@@ -45,7 +45,7 @@ VARIANTS = (
 
 def _scenario(method: str, variant: dict, duration_s: float = 2.0, **extra):
     if method == "integral_reconstructor":
-        over = {"controller.scheme": "integral_reconstructor", "estimator": None}
+        over = {"controller.name": "integral_reconstructor", "estimator": None}
     else:
         options = {"allow_sensor_mismatch": True} if method in LEARNED_KINDS else {}
         over = {"estimator": {"name": method, "options": options}}
@@ -238,7 +238,7 @@ def test_batch_keys_and_unsupported_runs():
             "plant.disturbance_case": 2,
             "seed": 5,
             "plant.b_theta_nms_rad": 0.6,
-            "controller": {"theta_gains": {"k3": 11.0}},
+            "controller": {"options": {"theta_gains": {"k3": 11.0}}},
         },
     )
     assert batch_key(a.config) == batch_key(b.config)  # physics, gains and seeds differ, the batch is shared

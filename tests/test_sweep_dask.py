@@ -35,7 +35,7 @@ def write_sweep(tmp_path: Path, name: str = "dask", repeats: int = 2, duration_s
             "plant.disturbance_case": [2, 3],
             "method": {
                 "cnn": {"estimator": "cnn"},
-                "integral_reconstructor": {"controller.scheme": "integral_reconstructor", "estimator": None},
+                "integral_reconstructor": {"controller.name": "integral_reconstructor", "estimator": None},
             },
             "friction_scale": [0.7, 1.3],
         },

@@ -25,7 +25,7 @@ def write(tmp_path: Path, **set_extra) -> Path:
         "grid": {
             "method": {
                 "cnn": {"estimator": "cnn"},
-                "integral_reconstructor": {"controller.scheme": "integral_reconstructor", "estimator": None},
+                "integral_reconstructor": {"controller.name": "integral_reconstructor", "estimator": None},
             }
         },
         "repeats": 1,

@@ -34,7 +34,7 @@ def write_sweep(tmp_path: Path, **extra) -> Path:
             "plant.disturbance_case": [2, 3],
             "method": {
                 "truth": {"estimator": "truth"},
-                "integral_reconstructor": {"controller.scheme": "integral_reconstructor", "estimator": None},
+                "integral_reconstructor": {"controller.name": "integral_reconstructor", "estimator": None},
             },
         },
         "repeats": 2,

@@ -15,8 +15,8 @@ from heli_sweep.spec import SweepError, derive_seed, expand, load_sweep, parse_s
 ROOT = Path(__file__).resolve().parents[1]
 BASE = str(ROOT / "bringup" / "scenarios" / "case2_feedforward_cnn.yaml")
 METHOD = {
-    "cnn": {"controller.scheme": "feedforward_estimates", "estimator": "cnn"},
-    "integral_reconstructor": {"controller.scheme": "integral_reconstructor", "estimator": None},
+    "cnn": {"controller.name": "feedforward_estimates", "estimator": "cnn"},
+    "integral_reconstructor": {"controller.name": "integral_reconstructor", "estimator": None},
 }
 
 

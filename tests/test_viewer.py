@@ -80,8 +80,8 @@ def test_view_field_and_its_errors(tmp_path):
         ({"view": {"port": 70000}}, "field 'view.port' = 70000 is above its maximum"),
         ({"view": {"colour": 1}}, "view.colour"),
         ({"view": {"enabled": "yes"}}, "field 'view.enabled' must be of type bool"),
-        ({"controller": {"theta_gains": {"k3": -1.0}}}, "GpiGains.k3 must be > 0"),
-        ({"controller": {"theta_gains": {"k3": 1e5}}}, "field 'controller.theta_gains.k3' = 100000.0 is above"),
+        ({"controller": {"options": {"theta_gains": {"k3": -1.0}}}}, "'theta_gains.k3' = -1.0 is below its minimum"),
+        ({"controller.options.theta_gains.k3": 1e5}, "'theta_gains.k3' = 100000.0 is above its maximum"),
     ):
         with pytest.raises(ScenarioError, match=re.escape(words)):
             load_scenario(shipped_scenario("case2_feedforward_truth"), bad)

@@ -11,5 +11,5 @@ plant:
   disturbance_case: 2
 loop: controller
 controller:
-  scheme: feedforward_estimates
+  name: feedforward_estimates
 estimator: truth

@@ -11,4 +11,4 @@ plant:
   disturbance_case: 2
 loop: controller
 controller:
-  scheme: integral_reconstructor
+  name: integral_reconstructor

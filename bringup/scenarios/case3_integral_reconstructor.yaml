@@ -11,4 +11,4 @@ plant:
   disturbance_case: 3
 loop: controller
 controller:
-  scheme: integral_reconstructor
+  name: integral_reconstructor

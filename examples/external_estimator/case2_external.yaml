@@ -8,7 +8,7 @@ plant:
   disturbance_case: 2
 loop: controller
 controller:
-  scheme: feedforward_estimates
+  name: feedforward_estimates
 estimator:
   external: true
   name: alpha_beta
