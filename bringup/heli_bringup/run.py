@@ -1,6 +1,7 @@
 """``heli-sil run`` / ``python -m heli_bringup.run``: run one scenario file through the ROS graph.
 
     heli-sil run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --set plant.disturbance_case=3
+    heli-sil run case2_feedforward_cnn --controller lqr --print-scenario     # a shipped scenario by name
 
 ``--set KEY=VALUE`` (repeatable) overrides one field of the file, dotted, the value read as YAML; it is
 validated like the file's fields (a mistake: one line, exit 3). ``--print-scenario`` prints the resolved
@@ -23,6 +24,7 @@ from typing import Any
 import yaml
 
 from heli_bringup.graph import scenario_plan
+from heli_bringup.shipped import scenario_source
 from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
 from heli_common.command_line import add_set_option, prog
 from heli_common.command_line import parse_args as parse_command_line
@@ -34,7 +36,7 @@ DEFAULT_RUNS_DIR = Path("runs")
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.run"), description=__doc__.split("\n\n")[0])
-    ap.add_argument("scenario", type=Path, help="scenario YAML file")
+    ap.add_argument("scenario", help="scenario YAML file, or a shipped scenario's name (case2_feedforward_cnn)")
     ap.add_argument("--estimator", help="estimator by name (overrides the scenario's 'estimator')")
     ap.add_argument(
         "--controller", help="controller by catalogue name, default options (replaces the scenario's 'controller')"
@@ -111,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         scenario = load_scenario(
-            args.scenario,
+            scenario_source(args.scenario),
             overrides_from_args(args) | parse_set(args.set),
             "the command-line options",
             replace=replace_from_args(args),

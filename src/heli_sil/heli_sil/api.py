@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from heli_analysis.run_metrics import MetricOptions, RunMetrics, compute_run_metrics
-from heli_bringup.shipped import shipped_scenario
+from heli_bringup.shipped import scenario_source, shipped_scenario
 from heli_bringup.supervisor import RunResult, default_run_dir, run_scenario
 from heli_common.record import CLOSED_LOOP_REQUIRED, RunRecord
 from heli_sim.config import LOOP_CONTROLLER
-from heli_sim.scenario import Scenario, ScenarioError, merge_overrides, parse_set
+from heli_sim.scenario import Scenario, ScenarioError, merge_overrides, parse_set, upgrade_controller
 from heli_sim.scenario import load_scenario as _load_scenario_file
 from heli_sim.scenario import scenario_from_mapping as _scenario_from_mapping
 from heli_sim.scenario_run import run_inprocess as _run_config_inprocess
@@ -49,6 +49,8 @@ __all__ = [
 
 DEFAULT_RUNS_DIR = Path("runs")
 OPEN_LOOP_REQUIRED = ("measurement", "command")
+# What the ``controller=`` keyword takes: a catalogue name or a whole section ``{name, options, pwm_limits}``.
+ControllerSection = str | Mapping[str, Any]
 
 
 def build_scenario(
@@ -56,22 +58,42 @@ def build_scenario(
 ) -> Scenario:
     """A scenario built in code: the fields a scenario file would hold (a mapping and/or keywords, e.g.
     ``build_scenario(name="x", duration_s=10, plant={"disturbance_case": 2})``), then ``overrides`` (dotted keys
-    such as ``"plant.disturbance_case"``), validated exactly like a file; raises :class:`ScenarioError`."""
-    return _scenario_from_mapping(merge_overrides(dict(fields or {}), more), overrides, where="<code>")
+    such as ``"plant.disturbance_case"``), validated exactly like a file; raises :class:`ScenarioError`. The
+    controller is a field like the others: ``controller="lqr"`` or ``controller={"name": "pid", "options":
+    {...}}``."""
+    base = upgrade_controller(dict(fields or {}), "<code>")
+    return _scenario_from_mapping(merge_overrides(base, upgrade_controller(more, "<code>")), overrides, where="<code>")
 
 
-def load_scenario(source: str | os.PathLike[str], overrides: Mapping[str, Any] | None = None) -> Scenario:
+def _controller_replaced(controller: ControllerSection | None) -> dict[str, Any]:
+    """The section the ``controller=`` keyword sets: all of it, as ``heli-sil run --controller`` does."""
+    if controller is None:
+        return {}
+    return {"controller": controller if isinstance(controller, str) else dict(controller)}
+
+
+def load_scenario(
+    source: str | os.PathLike[str],
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    controller: ControllerSection | None = None,
+) -> Scenario:
     """A scenario file, or a shipped scenario by name (``"case2_feedforward_cnn"``), with ``overrides`` (dotted
-    keys) applied; raises :class:`ScenarioError` naming the file and the field."""
-    path = Path(source)
-    if not path.suffix and not path.exists():
-        path = shipped_scenario(str(source))
-    return _load_scenario_file(path, overrides)
+    keys) applied; ``controller`` (a name, or ``{name, options, pwm_limits}``) replaces the scenario's whole
+    controller section first, as ``heli-sil run --controller`` does (an override naming another controller,
+    ``{"controller.name": "lqr"}``, does the same: docs/decisions.md#naming-a-controller); raises
+    :class:`ScenarioError` naming the file and the field."""
+    replace = _controller_replaced(controller)
+    return _load_scenario_file(scenario_source(source), overrides, "overrides", replace=replace)
 
 
-def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
-    """The scenario with ``overrides`` (dotted keys) applied, validated again."""
-    return _scenario_from_mapping(scenario.mapping(), overrides, where=scenario.name)
+def with_overrides(
+    scenario: Scenario, overrides: Mapping[str, Any] | None = None, *, controller: ControllerSection | None = None
+) -> Scenario:
+    """The scenario with ``controller`` (replacing its controller section, as in :func:`load_scenario`) and
+    ``overrides`` (dotted keys) applied, validated again."""
+    data = scenario.mapping() | _controller_replaced(controller)
+    return _scenario_from_mapping(data, overrides, where=scenario.name)
 
 
 @dataclass
@@ -120,10 +142,16 @@ class Run:
         return "\n".join(lines)
 
 
-def _resolve(scenario: Scenario | str | os.PathLike[str], overrides: Mapping[str, Any] | None) -> Scenario:
+def _resolve(
+    scenario: Scenario | str | os.PathLike[str],
+    overrides: Mapping[str, Any] | None,
+    controller: ControllerSection | None,
+) -> Scenario:
     if isinstance(scenario, Scenario):
-        return with_overrides(scenario, overrides) if overrides else scenario
-    return load_scenario(scenario, overrides)
+        if not overrides and controller is None:
+            return scenario
+        return with_overrides(scenario, overrides, controller=controller)
+    return load_scenario(scenario, overrides, controller=controller)
 
 
 def run(
@@ -134,6 +162,7 @@ def run(
     realtime: bool | None = None,
     domain_id: int | None = None,
     view: bool | int | None = None,
+    controller: ControllerSection | None = None,
     overrides: Mapping[str, Any] | None = None,
     echo: bool = False,
 ) -> Run:
@@ -141,6 +170,7 @@ def run(
     ``runs/<name>-<time>``; it must not exist): ``layout`` ``"separate"`` or ``"composed"``, ``realtime`` the
     plant's wall-clock pacing instead of lockstep, ``domain_id`` a ROS domain instead of a free one,
     ``view`` the live Foxglove viewer (``True``: on its default port; an int: on that port, 0 a free one),
+    ``controller`` a controller replacing the scenario's (a name or ``{name, options}``, as ``--controller``),
     ``overrides`` any other field; ``echo`` prints the bringup's log lines. Returns when every process has
     stopped; a failed run is a :class:`Run` whose ``exit_code`` is not 0 (``graph.failure`` says why)."""
     extra: dict[str, Any] = dict(overrides or {})
@@ -152,7 +182,7 @@ def run(
         extra["view.enabled"] = True
         if not isinstance(view, bool):
             extra["view.port"] = int(view)
-    resolved = _resolve(scenario, extra)
+    resolved = _resolve(scenario, extra, controller)
     run_dir = Path(out) if out is not None else default_run_dir(DEFAULT_RUNS_DIR, resolved)
     if run_dir.exists():
         raise FileExistsError(f"run directory {run_dir} exists already")
@@ -160,10 +190,15 @@ def run(
     return Run(resolved, result.exit_code, result.run_dir, result.bag_path, result)
 
 
-def run_inprocess(scenario: Scenario | str | os.PathLike[str], *, overrides: Mapping[str, Any] | None = None) -> Run:
+def run_inprocess(
+    scenario: Scenario | str | os.PathLike[str],
+    *,
+    controller: ControllerSection | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Run:
     """Run a scenario in this process with the same cores as the graph (no ROS; the graph's bag equals this
-    record to 1e-9)."""
-    resolved = _resolve(scenario, overrides)
+    record to 1e-9); ``controller`` and ``overrides`` as in :func:`run`."""
+    resolved = _resolve(scenario, overrides, controller)
     record = _run_config_inprocess(resolved.config, resolved.mapping())
     return Run(resolved, 0, _record=record)
 

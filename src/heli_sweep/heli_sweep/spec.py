@@ -3,15 +3,16 @@ mistake one line naming the file and the field.
 
     name: paper_robustness                 # required; the default output directory is runs/sweep-<name>
     description: free text
-    base: ../bringup/scenarios/case2_feedforward_cnn.yaml   # a scenario file (relative to this file) or a mapping
+    base: ../bringup/scenarios/case2_feedforward_cnn.yaml   # a scenario file (relative to this file), a shipped
+                                           # scenario's name (case2_feedforward_cnn) or a mapping
     set: {duration_s: 120}                 # overrides of every point (nested or dotted keys, as load_scenario)
     grid:                                  # the Cartesian product of its axes, in the order written
       plant.disturbance_case: [2, 3]                   # a list of values of a scenario field
       friction_scale: {range: [0.7, 1.3, 0.1]}         # range [start, stop, step] (stop included), or
                                                        # {linspace: [start, stop, count]}, or {values: [...]}
       method:                                          # choices: label -> overrides
-        cnn: {controller.scheme: feedforward_estimates, estimator: cnn}
-        integral_reconstructor: {controller.scheme: integral_reconstructor, estimator: null}
+        cnn: {controller: feedforward_estimates, estimator: cnn}
+        integral_reconstructor: {controller: integral_reconstructor, estimator: null}
     random:                                # seeded sampling, combined with every grid point
       samples: 20
       seed: 7
@@ -33,7 +34,7 @@ multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller k
 labels stand for override mappings. Every point of the product × random samples × repeats is a resolved
 scenario (base ← set ← axes ← seed), validated by :func:`heli_sim.scenario.parse_scenario` before
 anything runs, with a stable run id: the SHA-256 of its canonical JSON (name and description excluded). Runs
-that differ only in the control method (``controller.scheme``, ``estimator``, ``shadow_estimators``) share a
+that differ only in the control method (``controller``, ``estimator``, ``shadow_estimators``) share a
 ``pair_id``: the pairs of the paired comparison.
 """
 
@@ -52,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from heli_bringup.shipped import scenario_source
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_sim.batched_metrics import MetricSettings
 from heli_sim.scenario import (
@@ -63,6 +65,7 @@ from heli_sim.scenario import (
     merge_overrides,
     parse_scenario,
     read_text,
+    upgrade_controller,
 )
 
 BACKENDS = ("batched", "inprocess", "graph")
@@ -513,9 +516,10 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
     base_value = data.get("base")
     base_source = None
     if isinstance(base_value, str):
-        path = Path(base_value)
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
+        try:
+            path = scenario_source(base_value, base_dir)  # a file, or a shipped scenario by name
+        except ScenarioError as exc:
+            raise _fail(where, f"field 'base': {exc}") from exc
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
@@ -528,10 +532,15 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
             raise _fail(where, f"field 'base': {exc}") from exc
         base = _mapping(base, where, "base")
         base_source = str(path.resolve())
+        where_base = str(path)
     elif isinstance(base_value, Mapping):
-        base = _mapping(base_value, where, "base")
+        base, text, where_base = _mapping(base_value, where, "base"), "", f"{where}: base"
     else:
         raise _fail(where, f"field 'base' is required: a scenario file or a scenario mapping, got {base_value!r}")
+    try:  # the legacy controller form as the {name, options} form, with its deprecation note
+        base = upgrade_controller(base, where_base, text)
+    except ScenarioError as exc:
+        raise _fail(where, f"field 'base': {exc}") from exc
     overrides = _mapping(data.get("set"), where, "set")
     grid = _grid(data.get("grid"), where)
     random_axes, samples, random_seed = _random(data.get("random"), where)
