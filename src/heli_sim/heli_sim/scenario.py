@@ -24,12 +24,13 @@ import yaml
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
-from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
+from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
 from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry
 from heli_controller.core.controller import ControllerConfig, controller_param_specs
+from heli_controller.core.gpi_schemes import gpi_option_specs
 from heli_controller.core.references import reference_from_mapping
 from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
@@ -242,9 +243,10 @@ EXTERNAL_CONTROLLER_NAME = "external"
 DEFAULT_CONTROLLER = SCHEME_FEEDFORWARD_ESTIMATES  # a scenario with loop: controller and no controller section
 LEGACY_NAME_KEY = "scheme"
 # The settings the legacy form ``controller: {scheme, ...}`` held beside the scheme (ControllerConfig's fields):
-# the GPI options, the PWM limits (kept), the reference (moved to the top) and Ts (set by the bringup).
-LEGACY_OPTION_KEYS = ("theta_gains", "psi_gains", "anti_windup", "theta_dot0_rad_s", "psi_dot0_rad_s")
-LEGACY_RECONSTRUCTOR_ONLY = ("theta_dot0_rad_s", "psi_dot0_rad_s")
+# the GPI options (these), the PWM limits (kept), the reference (moved to the top) and Ts (set by the bringup).
+LEGACY_OPTION_KEYS = tuple(
+    f.name for f in dataclasses.fields(ControllerConfig) if f.name not in ("scheme", "ts_s", "pwm_limits", "reference")
+)
 
 
 class ScenarioDeprecationWarning(FutureWarning):
@@ -319,16 +321,15 @@ def _upgraded(data: Mapping[str, Any], where: str) -> tuple[dict[str, Any], str]
         return out, ""
     assert isinstance(section, Mapping)
     legacy = _legacy_validated(section, where)
+    scheme_options = {spec.name.split(".")[0] for spec in gpi_option_specs(legacy.scheme)}
     converted: dict[str, Any] = {"name": legacy.scheme}
     options: dict[str, Any] = {}
     reference: dict[str, Any] = {}
     for key, value in section.items():
         head, _, rest = key.partition(".")
         target = reference if head == "reference" else converted if head == "pwm_limits" else options
-        if head == LEGACY_NAME_KEY or (
-            legacy.scheme != SCHEME_INTEGRAL_RECONSTRUCTOR and head in LEGACY_RECONSTRUCTOR_ONLY
-        ):
-            continue
+        if head == LEGACY_NAME_KEY or (target is options and head not in scheme_options):
+            continue  # the name; or a setting the scheme never read (theta_dot0_rad_s of feedforward_estimates)
         if target is options:
             options[key] = copy.deepcopy(value)
         elif rest:  # a dotted key of the legacy form: nested in its new place
