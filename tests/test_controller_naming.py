@@ -220,6 +220,7 @@ def test_a_legacy_file_is_converted_with_one_warning_naming_the_file_and_the_rep
         load_scenario(path)
 
 
+@pytest.mark.slow  # two processes
 def test_print_scenario_prints_a_legacy_file_in_the_name_form(tmp_path):
     path = tmp_path / "old.yaml"
     path.write_text(LEGACY_FILE)
@@ -371,9 +372,13 @@ def test_legacy_override_keys_still_work_with_one_warning_each():
 # ------------------------------------------------------------------------------------------ the issue's commands
 
 
-def test_the_two_commands_of_the_issue_work():
+def test_the_api_command_of_the_issue_works():
     s = heli_sil.with_overrides(heli_sil.load_scenario("case2_feedforward_cnn"), {"controller.name": "lqr"})
     assert s.config.controller_choice.name == "lqr" and s.estimator.name == "cnn" and s.config.controller is None
+
+
+@pytest.mark.slow  # two processes
+def test_the_command_lines_of_the_issue_work():
     for argv in (
         ["bringup/scenarios/case2_feedforward_cnn.yaml", "--set", "controller.name=lqr"],
         ["case2_feedforward_cnn", "--set", "controller.name=lqr"],
