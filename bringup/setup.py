@@ -32,5 +32,8 @@ setup(
         "heli_sil.sweep_backends": [
             "graph = heli_bringup.sweep_backend:GRAPH",
         ],
+        "heli_sil.scenarios": [
+            "heli_bringup = heli_bringup.shipped:shipped_dir",
+        ],
     },
 )

@@ -12,7 +12,6 @@ from rosbags.typesys import Stores, get_typestore
 
 from heli_bringup.foxglove_layout import build_layout, layout_json, layout_paths
 from heli_bringup.graph import VIEWER, build_graph
-from heli_bringup.shipped import shipped_scenario
 from heli_bringup.view_server import message_definition, stamp_ns
 from heli_common import topics
 from heli_common.bags import heli_typestore
@@ -20,6 +19,7 @@ from heli_common.view_config import ViewConfig
 from heli_controller.core.controller import GAIN_RANGE, controller_param_specs
 from heli_sil.cli import VERBS
 from heli_sim.scenario import ScenarioError, load_scenario
+from heli_sim.shipped import shipped_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "bringup" / "foxglove" / "heli_sil_layout.json"
@@ -80,8 +80,8 @@ def test_view_field_and_its_errors(tmp_path):
         ({"view": {"port": 70000}}, "field 'view.port' = 70000 is above its maximum"),
         ({"view": {"colour": 1}}, "view.colour"),
         ({"view": {"enabled": "yes"}}, "field 'view.enabled' must be of type bool"),
-        ({"controller": {"theta_gains": {"k3": -1.0}}}, "GpiGains.k3 must be > 0"),
-        ({"controller": {"theta_gains": {"k3": 1e5}}}, "field 'controller.theta_gains.k3' = 100000.0 is above"),
+        ({"controller": {"options": {"theta_gains": {"k3": -1.0}}}}, "'theta_gains.k3' = -1.0 is below its minimum"),
+        ({"controller.options.theta_gains.k3": 1e5}, "'theta_gains.k3' = 100000.0 is above its maximum"),
     ):
         with pytest.raises(ScenarioError, match=re.escape(words)):
             load_scenario(shipped_scenario("case2_feedforward_truth"), bad)

@@ -50,8 +50,8 @@ class AxisSearch:
 
 
 def validation_configs(controller: str, options: dict[str, Any], duration_s: float) -> list[Any]:
-    from heli_bringup.shipped import shipped_scenario
     from heli_sim.scenario import load_scenario
+    from heli_sim.shipped import shipped_scenario
 
     out = []
     for case in VALIDATION_CASES:

@@ -1,4 +1,6 @@
-"""The scenario files shipped with heli_bringup (``bringup/scenarios/*.yaml``), found by name."""
+"""Where the scenario files shipped with heli_bringup are (``bringup/scenarios/*.yaml``): the entry point
+``heli_bringup`` of the group ``heli_sil.scenarios`` (``bringup/setup.py``), through which
+:mod:`heli_sim.shipped` finds them by name."""
 
 from __future__ import annotations
 
@@ -7,9 +9,6 @@ from pathlib import Path
 from heli_common.resources import share_or_source
 
 
-def shipped_scenario(name: str) -> Path:
-    """A scenario shipped with heli_bringup by name (``case2_feedforward_cnn``): ``share/heli_bringup/scenarios``
-    when installed, else the source tree's ``bringup/scenarios``."""
-    return (
-        share_or_source("heli_bringup", "scenarios", Path(__file__).resolve().parents[1] / "scenarios") / f"{name}.yaml"
-    )
+def shipped_dir() -> Path:
+    """``share/heli_bringup/scenarios`` when installed, else the source tree's ``bringup/scenarios``."""
+    return share_or_source("heli_bringup", "scenarios", Path(__file__).resolve().parents[1] / "scenarios")
