@@ -82,11 +82,16 @@ def _docstrings(tree: ast.AST) -> set[int]:
     return out
 
 
-def imported_modules(path: Path, module: str = "") -> set[str]:
+def imported_modules(path: Path, module: str = "", *, runtime_only: bool = False) -> set[str]:
     """Absolute module names a file imports anywhere: import statements (relative ones resolved against
     ``module``, the file's own dotted name), ``import_module("x")`` / ``__import__("x")`` calls, and string
-    constants naming a module of the project (outside docstrings)."""
+    constants naming a module of the project (outside docstrings). ``runtime_only``: without the imports under
+    ``if TYPE_CHECKING:`` (never executed)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    if runtime_only:
+        for node in ast.walk(tree):
+            if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+                node.body = [ast.Pass()]
     is_package = path.name == "__init__.py"
     out: set[str] = set()
     docstrings = _docstrings(tree)
@@ -234,6 +239,80 @@ def test_importing_a_pure_entry_point_loads_no_rclpy(module):
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+# What `heli-sil run` does before it starts a node: the CLI, the run module, the scenario, the plan with its
+# checkpoint choices. None of it needs torch (1.7-2.7 s to import here; docs/decisions.md#start-up).
+_NO_TORCH_PROBE = """
+import sys
+from pathlib import Path
+import heli_bringup.run
+import heli_sil.cli
+from heli_bringup.graph import scenario_plan
+from heli_sim.scenario import load_scenario
+assert heli_sil.cli.main(["run", "bringup/scenarios/case2_feedforward_cnn.yaml", "--print-scenario"]) == 0
+plan = scenario_plan(load_scenario(Path("bringup/scenarios/case2_feedforward_cnn.yaml")), Path("unused/bag"))
+assert any("cnn: checkpoints cnn_theta.pt" in note for note in plan.notes), plan.notes
+print(sorted(m for m in sys.modules if m.split(".")[0] == "torch"))
+"""
+
+
+def test_the_cli_and_the_run_module_load_no_torch():
+    done = subprocess.run(
+        [sys.executable, "-c", _NO_TORCH_PROBE], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-1] == "[]", done.stdout
+
+
+def import_cycles(package_prefix: str) -> list[list[str]]:
+    """Cycles (strongly connected sets of two or more modules) of the modules under ``package_prefix``, by every
+    import that can run, at the top or inside a function."""
+    modules = {m: p for _, m, p in all_modules() if m.startswith(package_prefix)}
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        deps = set()
+        for imported in imported_modules(path, module, runtime_only=True):
+            parts = imported.split(".")
+            while parts and ".".join(parts) not in modules:
+                parts.pop()
+            if parts and ".".join(parts) != module:
+                deps.add(".".join(parts))
+        graph[module] = deps
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_the_estimator_package_has_no_import_cycle():
+    """heli_estimator: no module imports one that imports it back, not even inside a function (the checkpoint
+    selection and the learned estimators did, issue 27)."""
+    assert import_cycles("heli_estimator") == []
 
 
 def test_a_violation_is_detected(tmp_path):

@@ -7,6 +7,8 @@ summary notes and the bag's metadata say the same."""
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -204,3 +206,42 @@ def test_run_summary_and_bag_metadata_name_the_choice(randomised_dirs, tmp_path)
     record = yaml.safe_load(recorder.params["checkpoints_yaml"])["estimator"]
     assert record["family"] == SENSOR_FAMILY_RANDOMISED and record["rule"] == REASON_RANDOMISED
     assert record["checkpoint_theta"].endswith(checkpoint_file_name(KIND, "theta", SENSOR_FAMILY_RANDOMISED))
+
+
+# The selection, its failure (which lists the checkpoints found, reading their metadata) and a learned estimator on
+# the default numpy backend, in a fresh interpreter: none of it imports torch (docs/decisions.md#start-up).
+_NO_TORCH_PROBE = """
+import shutil, sys, tempfile
+from pathlib import Path
+from heli_common.params import HeliParams
+from heli_common.sensing import SENSOR_PRESETS
+from heli_common.signals import Measurement
+from heli_estimator.core.checkpoint_selection import (
+    CheckpointSelectionError, available_checkpoints, choice_for_estimator, select_checkpoints,
+)
+from heli_estimator.core.learned import default_checkpoint_path
+from heli_estimator.core.registry import make_estimator
+
+choice = select_checkpoints("cnn", SENSOR_PRESETS["realistic"], 0.001)
+assert choice.theta.name == "cnn_theta_realistic_ts1ms.pt" and choice.rule == "exact-preset", choice
+assert choice_for_estimator("mlp", 0.01, SENSOR_PRESETS["noisy"], {}).family == "randomised"
+assert ("realistic", 0.01) in available_checkpoints("dnn")
+with tempfile.TemporaryDirectory() as tmp:
+    for axis in ("theta", "psi"):
+        shutil.copy(default_checkpoint_path("mlp", axis), tmp)
+    try:
+        select_checkpoints("mlp", SENSOR_PRESETS["realistic"], 0.01, model_dir=tmp)
+    except CheckpointSelectionError as exc:
+        assert "only the sensor presets ['exact'] have checkpoints" in str(exc), exc
+    else:
+        raise AssertionError("no error")
+est = make_estimator("cnn", ts_s=0.01, params=HeliParams())
+print(est.update(Measurement(0, 0.0, 0.1, 0.2, 1.0, 0.5, 0.0, 0.0)).estimator)
+print(sorted(m for m in sys.modules if m.split(".")[0] == "torch"))
+"""
+
+
+def test_selection_and_the_numpy_backend_need_no_torch():
+    done = subprocess.run([sys.executable, "-c", _NO_TORCH_PROBE], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-2:] == ["cnn", "[]"], done.stdout

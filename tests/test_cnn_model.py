@@ -1,4 +1,5 @@
-"""CNN of Fig. 3 / baselines: shapes, Algorithm 1 init, numpy/TorchScript forward = torch eager, checkpoints."""
+"""CNN of Fig. 3 / baselines: shapes, Algorithm 1 init, numpy/TorchScript forward = torch eager, checkpoints; the
+torch-free forms (the layer plan, the checkpoint read without torch) equal the torch ones bitwise."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 import torch
 
 from heli_common.timing import DEFAULT_TS_S
+from heli_estimator.core.architecture import MLPConfig, NetWeights, layer_plan, state_shapes
 from heli_estimator.core.checkpoint import (
     CheckpointError,
     checkpoint_file_name,
@@ -14,6 +16,7 @@ from heli_estimator.core.checkpoint import (
     read_checkpoint_dict,
     save_checkpoint,
 )
+from heli_estimator.core.checkpoint_format import TensorStub, load_checkpoint_weights, read_checkpoint_file
 from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, OPENLOOP_TS_S
 from heli_estimator.core.forward_numpy import (
     BACKENDS,
@@ -174,7 +177,13 @@ def test_checkpoint_roundtrip(tmp_path):
         load_checkpoint(path, expect_axis="psi")
 
 
-def test_missing_and_corrupt_checkpoints_name_the_file(tmp_path):
+# Both loaders: torch's, and the numpy backend's without torch (which hands files it does not know to torch).
+LOADERS = {"torch": load_checkpoint, "without torch": load_checkpoint_weights}
+
+
+@pytest.mark.parametrize("loader", LOADERS.values(), ids=LOADERS.keys())
+def test_missing_and_corrupt_checkpoints_name_the_file(tmp_path, loader):
+    load_checkpoint = loader
     with pytest.raises(CheckpointError, match="nowhere.pt"):
         load_checkpoint(tmp_path / "nowhere.pt")
     garbage = tmp_path / "garbage.pt"
@@ -196,12 +205,102 @@ def test_missing_and_corrupt_checkpoints_name_the_file(tmp_path):
     torch.save({"format": "something else"}, wrong)
     with pytest.raises(CheckpointError, match="wrong.pt"):
         read_checkpoint_dict(wrong)
+    with pytest.raises(CheckpointError, match="wrong.pt"):
+        read_checkpoint_file(wrong)
     tampered = tmp_path / "tampered.pt"
     ck = torch.load(good, weights_only=True)
     ck["state_dict"].pop(next(iter(ck["state_dict"])))
     torch.save(ck, tampered)
     with pytest.raises(CheckpointError, match="tampered.pt"):
         load_checkpoint(tampered)
+
+
+def test_reading_without_torch_stops_at_a_damaged_record(tmp_path):
+    """A zip whose tensor record is cut short, or whose pickle names a global torch's weights-only load refuses,
+    is not loaded: the first is named as corrupt, the second is handed to torch, which refuses it (one torch
+    admits loads through torch)."""
+    import collections
+    import pathlib
+    import zipfile
+
+    good = save_checkpoint(
+        tmp_path / "good.pt", _net("mlp", "theta"), axis="theta", order=DEFAULT_ORDERS["theta"], ts_s=DEFAULT_TS_S
+    )
+    short = tmp_path / "short.pt"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(short, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            dst.writestr(item, data[:-4] if item.filename.endswith("/data/0") else data)
+    with pytest.raises(CheckpointError, match=r"short\.pt is corrupt"):
+        load_checkpoint_weights(short)
+    ck = read_checkpoint_dict(good)
+    ck["extra"] = collections.Counter(a=1)  # a global this reader does not know, torch's weights-only load does
+    torch.save(ck, tmp_path / "other.pt")
+    assert read_checkpoint_file(tmp_path / "other.pt")["extra"] == {"a": 1}
+    ck["extra"] = pathlib.PurePosixPath("/x")  # a global outside the weights-only set
+    torch.save(ck, tmp_path / "hostile.pt")
+    with pytest.raises(CheckpointError, match=r"hostile\.pt is corrupt or not a torch file"):
+        read_checkpoint_file(tmp_path / "hostile.pt")
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, torch.Tensor):
+        b_arr = np.asarray(b)
+        return a.numpy().dtype == b_arr.dtype and a.shape == b_arr.shape and np.array_equal(a.numpy(), b_arr)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def test_committed_checkpoints_read_without_torch_as_torch_reads_them():
+    """Every committed checkpoint: the torch-free reader gives torch.load's contents (metadata equal, every
+    tensor bitwise with its dtype and shape), without the weights the same metadata, and the numpy backend's
+    forward pass built from it is the one built from the torch net, bitwise (program, weights, outputs)."""
+    rows = np.random.default_rng(3).normal(size=(16, 200))
+    paths = sorted(source_resource_dir("models").glob("*.pt"))
+    assert len(paths) >= 30
+    for path in paths:
+        by_torch, free = read_checkpoint_dict(path), read_checkpoint_file(path)
+        assert _same(by_torch, free), path.name
+        meta_only = read_checkpoint_file(path, tensors=False)
+        assert all(isinstance(v, TensorStub) for v in meta_only["state_dict"].values())
+        assert {k: v for k, v in meta_only.items() if k != "state_dict"} == {
+            k: v for k, v in free.items() if k != "state_dict"
+        }
+        net, weights = load_checkpoint(path).net, load_checkpoint_weights(path).weights
+        a, b = NumpyForward(net), NumpyForward(weights)
+        assert np.array_equal(a.program, b.program) and np.array_equal(a.weights, b.weights), path.name
+        x = rows[:, : a.n_inputs]
+        assert np.array_equal(a(x), b(x)) and [a.predict_one(r) for r in x] == [b.predict_one(r) for r in x]
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        *(paper_config(kind, axis, DEFAULT_ORDERS[axis].n_inputs) for kind in KINDS for axis in AXES),
+        CNNConfig(14, n_filters=3, padding=1, bias=False),
+        MLPConfig(6, hidden=(5, 4), activation="relu"),
+    ],
+    ids=lambda c: f"{c.kind}-{c.n_inputs}",
+)
+def test_layer_plan_is_the_torch_network(cfg):
+    """The torch modules are built from the layer plan: the state dict's keys and shapes are the plan's, and
+    the numpy weights of the net round-trip through :class:`NetWeights`."""
+    scaling = Scaling.fit(
+        np.random.default_rng(0).normal(size=(40, cfg.n_inputs)), np.zeros(40), transform="raw", n_tau=1
+    )
+    net = NarxNet(cfg, scaling)
+    assert {k: tuple(v.shape) for k, v in net.state_dict().items()} == state_shapes(cfg)
+    modules = [m for m in net.core.modules() if not isinstance(m, (torch.nn.Sequential, type(net.core)))]
+    assert [type(m).__name__ for m in modules] == [
+        {"conv": "Conv1d", "linear": "Linear", "relu": "ReLU", "tanh": "Tanh", "pool": "MaxPool1d"}[layer.op]
+        for layer in layer_plan(cfg)
+    ]
+    weights = NetWeights.of_net(net)
+    with pytest.raises(ValueError, match="missing key"):
+        NetWeights(cfg, {k: v for k, v in weights.state.items() if k != "x_mean"})
 
 
 def test_committed_checkpoints_are_small_and_loadable():

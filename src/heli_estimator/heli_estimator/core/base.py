@@ -18,6 +18,7 @@ discovery of third-party ones is :mod:`heli_estimator.core.registry`.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -57,6 +58,20 @@ class Estimator(Protocol):
 
 
 EstimatorFactory = Callable[..., Estimator]
+
+
+@dataclass(frozen=True)
+class LazyFactory:
+    """A factory named by module and function, imported when first called: the catalogue lists every built-in
+    estimator without loading its kernels (numba, torch) in a process that only names or validates them
+    (docs/decisions.md#start-up). Picklable, like the function it names."""
+
+    module: str
+    function: str
+
+    def __call__(self, **kwargs: Any) -> Estimator:
+        factory: EstimatorFactory = getattr(importlib.import_module(self.module), self.function)
+        return factory(**kwargs)
 
 
 WARM_UP_STEPS = 2  # steps 0 and 1: the difference, Kalman and Levant kernels run from the second sample on

@@ -24,7 +24,9 @@ says so for each pair whose fingerprints differ or are unknown:
 
     python -m heli_estimator.core.checkpoint DIR_A DIR_B
 
-Any problem reading one (missing file, not a torch file, wrong format, missing key, weights that do not
+Reading a checkpoint without torch (its metadata for the checkpoint selection, its weights for the default
+``numpy`` backend): :mod:`heli_estimator.core.checkpoint_format`, which also holds the names and the format
+checks. Any problem reading one (missing file, not a torch file, wrong format, missing key, weights that do not
 fit the config) raises :class:`CheckpointError` naming the file.
 """
 
@@ -32,9 +34,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
 import sys
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -44,87 +44,51 @@ from typing import Any
 import torch
 
 from heli_common.sensing import SENSOR_PRESET_EXACT
-from heli_common.timing import DEFAULT_TS_S, same_ts
-from heli_estimator.core.fingerprint import fingerprint_differences, machine_fingerprint
-from heli_estimator.core.model import NarxNet, config_from_dict, config_to_dict, n_parameters
-from heli_estimator.core.narx import ANGLE_FIELD, AXES, TARGET_FIELD, TAU_FIELD, NarxOrder
-from heli_estimator.core.scaling import Scaling
-
-CHECKPOINT_FORMAT = "heli_estimator.narx_checkpoint"
-CHECKPOINT_FORMAT_VERSION = 2
-READABLE_FORMAT_VERSIONS = (1, 2)
-CHECKPOINT_SUFFIX = ".pt"
-# Metadata that differs between two otherwise identical training runs (compare_checkpoint_dirs skips them).
-VOLATILE_KEYS = ("created_utc", "train_time_s", "tune_time_s")
-MACHINE_KEY = "machine"  # the machine fingerprint: compared on its own (fingerprint_differences), not bitwise
-REQUIRED_KEYS = ("format", "format_version", "kind", "axis", "narx", "ts_s", "model_config", "scaling", "state_dict")
-# What torch.load raises on unreadable / tampered files (no broad except).
-_LOAD_ERRORS = (
-    RuntimeError,
-    EOFError,
-    OSError,
-    ValueError,
-    pickle.UnpicklingError,
-    zipfile.BadZipFile,
-    KeyError,
-    AttributeError,
-    TypeError,
-    ImportError,
-    IndexError,
+from heli_estimator.core.checkpoint_format import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_FORMAT_VERSION,
+    CHECKPOINT_SUFFIX,
+    MACHINE_KEY,
+    READABLE_FORMAT_VERSIONS,
+    REQUIRED_KEYS,
+    VOLATILE_KEYS,
+    CheckpointError,
+    CheckpointInfo,
+    checkpoint_file_name,
+    checkpoint_parts,
+    data_label,
+    torch_load_checkpoint,
 )
+from heli_estimator.core.fingerprint import fingerprint_differences, machine_fingerprint
+from heli_estimator.core.model import NarxNet, config_to_dict, n_parameters
+from heli_estimator.core.narx import ANGLE_FIELD, AXES, TARGET_FIELD, TAU_FIELD, NarxOrder
 
-
-class CheckpointError(RuntimeError):
-    """A checkpoint file is missing, unreadable or inconsistent; the message names the file."""
-
-
-def data_label(ts_s: float) -> str:
-    """A sample period as a short label: 0.01 → ``10ms``, 0.001 → ``1ms``, 0.0005 → ``0.5ms``."""
-    return f"{round(ts_s * 1000.0, 6):g}ms"
-
-
-def checkpoint_file_name(
-    kind: str, axis: str, sensor_preset: str = SENSOR_PRESET_EXACT, ts_s: float = DEFAULT_TS_S
-) -> str:
-    """The default checkpoint of (kind, axis, sensor preset, Ts): ``<kind>_<axis>.pt`` for exact sensors at
-    10 ms (the original names), else ``_<preset>`` (unless exact) and ``_ts<ms>ms`` (unless 10 ms) appended,
-    e.g. ``cnn_theta_realistic.pt``, ``cnn_theta_ts1ms.pt``, ``cnn_theta_realistic_ts1ms.pt``."""
-    preset = "" if sensor_preset == SENSOR_PRESET_EXACT else f"_{sensor_preset}"
-    ts = "" if same_ts(ts_s, DEFAULT_TS_S) else f"_ts{data_label(ts_s)}"
-    return f"{kind}_{axis}{preset}{ts}{CHECKPOINT_SUFFIX}"
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_FORMAT_VERSION",
+    "CHECKPOINT_SUFFIX",
+    "MACHINE_KEY",
+    "READABLE_FORMAT_VERSIONS",
+    "REQUIRED_KEYS",
+    "VOLATILE_KEYS",
+    "CheckpointError",
+    "LoadedCheckpoint",
+    "checkpoint_file_name",
+    "compare_checkpoint_dirs",
+    "compare_checkpoints",
+    "data_label",
+    "load_checkpoint",
+    "machine_differences",
+    "read_checkpoint_dict",
+    "save_checkpoint",
+]
 
 
 @dataclass
-class LoadedCheckpoint:
-    path: Path
+class LoadedCheckpoint(CheckpointInfo):
+    """A checkpoint loaded with torch: its description and its network (eval mode, no gradients)."""
+
     net: NarxNet
-    kind: str
-    axis: str
-    order: NarxOrder
-    ts_s: float
-    meta: dict[str, Any]
-
-    @property
-    def sensor_preset(self) -> str:
-        """The sensor preset of the training data's angles (``exact`` for a format-1 file)."""
-        return str(self.meta.get("sensor_preset") or SENSOR_PRESET_EXACT)
-
-    @property
-    def sensors(self) -> dict[str, Any]:
-        """The fields of the training data's sensor model ({} for a format-1 file)."""
-        value = self.meta.get("sensors")
-        return dict(value) if isinstance(value, Mapping) else {}
-
-    @property
-    def machine(self) -> dict[str, Any] | None:
-        """The fingerprint of the machine that trained it; None when not recorded (older files)."""
-        value = self.meta.get(MACHINE_KEY)
-        return dict(value) if isinstance(value, Mapping) else None
-
-    @property
-    def test_mse_nm2(self) -> float | None:
-        value = self.meta.get("metrics", {}).get("test_mse_nm2")
-        return None if value is None else float(value)
 
 
 def save_checkpoint(
@@ -196,27 +160,9 @@ def _plain(value: Any) -> Any:
 
 
 def read_checkpoint_dict(path: str | os.PathLike) -> dict[str, Any]:
-    """torch.load(weights_only=True) + format checks; raises CheckpointError naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} not found")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except _LOAD_ERRORS as exc:
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file: {type(exc).__name__}: {exc}") from exc
-    if not isinstance(ckpt, dict):
-        raise CheckpointError(f"checkpoint {path} does not hold a dict (got {type(ckpt).__name__})")
-    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
-    if missing:
-        raise CheckpointError(f"checkpoint {path} lacks key(s) {missing}")
-    if ckpt["format"] != CHECKPOINT_FORMAT or int(ckpt["format_version"]) not in READABLE_FORMAT_VERSIONS:
-        raise CheckpointError(
-            f"checkpoint {path}: format {ckpt['format']!r} v{ckpt['format_version']} is not "
-            f"{CHECKPOINT_FORMAT!r} v{'/'.join(map(str, READABLE_FORMAT_VERSIONS))}"
-        )
-    if ckpt["axis"] not in AXES:
-        raise CheckpointError(f"checkpoint {path}: axis {ckpt['axis']!r} is not one of {AXES}")
-    return ckpt
+    """torch.load(weights_only=True) + format checks; raises CheckpointError naming the file (the torch-free
+    reading is :func:`heli_estimator.core.checkpoint_format.read_checkpoint_file`)."""
+    return torch_load_checkpoint(path)
 
 
 def load_checkpoint(
@@ -225,16 +171,8 @@ def load_checkpoint(
     """Rebuild the NarxNet (eval mode) of a checkpoint; optional axis/kind checks."""
     path = Path(path)
     ckpt = read_checkpoint_dict(path)
-    if expect_axis is not None and ckpt["axis"] != expect_axis:
-        raise CheckpointError(f"checkpoint {path} is for axis {ckpt['axis']!r}, expected {expect_axis!r}")
-    if expect_kind is not None and ckpt["kind"] != expect_kind:
-        raise CheckpointError(f"checkpoint {path} holds a {ckpt['kind']!r} model, expected {expect_kind!r}")
+    cfg, scaling, order = checkpoint_parts(path, ckpt, expect_axis, expect_kind)
     try:
-        cfg = config_from_dict(ckpt["model_config"])
-        scaling = Scaling.from_dict(ckpt["scaling"])
-        order = NarxOrder(int(ckpt["narx"]["r1"]), int(ckpt["narx"]["r2"]))
-        if order.n_inputs != cfg.n_inputs:
-            raise ValueError(f"NARX order {order} gives {order.n_inputs} inputs, model expects {cfg.n_inputs}")
         net = NarxNet(cfg, scaling)
         net.load_state_dict(ckpt["state_dict"], strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
@@ -243,7 +181,7 @@ def load_checkpoint(
     for p in net.parameters():
         p.requires_grad_(False)
     meta = {k: v for k, v in ckpt.items() if k != "state_dict"}
-    return LoadedCheckpoint(path, net, str(ckpt["kind"]), str(ckpt["axis"]), order, float(ckpt["ts_s"]), meta)
+    return LoadedCheckpoint(path, str(ckpt["kind"]), str(ckpt["axis"]), order, float(ckpt["ts_s"]), meta, net=net)
 
 
 # --- bitwise comparison of two training outputs --------------------------------------------------------------

@@ -33,10 +33,15 @@ from heli_common.sensing import (
     TRAINING_SENSOR_SETS,
     SensorConfig,
 )
+from heli_common.signals import AXIS_PSI, AXIS_THETA
 from heli_common.timing import DEFAULT_TS_S
-from heli_estimator.core.checkpoint import checkpoint_file_name
+from heli_estimator.core.checkpoint_format import (
+    CHECKPOINT_SUFFIX,
+    CheckpointError,
+    checkpoint_file_name,
+    read_checkpoint_file,
+)
 from heli_estimator.core.kinds import KINDS as LEARNED_KINDS
-from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA
 from heli_estimator.core.paths import default_model_dir
 
 __all__ = [
@@ -49,6 +54,7 @@ __all__ = [
     "REASON_RANDOMISED",
     "CheckpointChoice",
     "CheckpointSelectionError",
+    "available_checkpoints",
     "choice_for_estimator",
     "select_checkpoints",
 ]
@@ -109,12 +115,21 @@ def _describe(pairs: list[tuple[str, float]]) -> str:
     return ", ".join(f"{preset} at Ts = {ts:g} s" for preset, ts in pairs) or "none"
 
 
-def available_sets(kind: str, directory: Path) -> list[tuple[str, float]]:
-    """(sensor set, Ts) of every checkpoint pair of ``kind`` in ``directory`` under its default name (by file
-    name; the load checks the contents)."""
-    from heli_estimator.core.learned import available_checkpoints
-
-    return available_checkpoints(kind, directory)
+def available_checkpoints(kind: str, model_dir: str | os.PathLike | None = None) -> list[tuple[str, float]]:
+    """(sensor preset, Ts) of every checkpoint pair (θ and ψ) of ``kind`` in ``model_dir`` under its default
+    name, read from the checkpoints themselves (their metadata, without torch: the weights are not read;
+    exact first, then by preset, the slower Ts first)."""
+    directory = Path(model_dir if model_dir is not None else default_model_dir())
+    found: dict[str, set[tuple[str, float]]] = {AXIS_THETA: set(), AXIS_PSI: set()}
+    for path in sorted(directory.glob(f"{kind}_*{CHECKPOINT_SUFFIX}")):
+        try:
+            ck = read_checkpoint_file(path, tensors=False)
+        except CheckpointError:
+            continue
+        preset, ts, axis = str(ck.get("sensor_preset") or SENSOR_PRESET_EXACT), float(ck["ts_s"]), str(ck["axis"])
+        if ck.get("kind") == kind and path.name == checkpoint_file_name(kind, axis, preset, ts):
+            found[axis].add((preset, ts))
+    return sorted(found[AXIS_THETA] & found[AXIS_PSI], key=lambda p: (p[0] != SENSOR_PRESET_EXACT, p[0], -p[1]))
 
 
 def select_checkpoints(
@@ -208,7 +223,7 @@ def _by_rule(
     wanted = directory / checkpoint_file_name(
         kind, AXIS_THETA, wanted_family if wanted_family in TRAINING_SENSOR_SETS else SENSOR_FAMILY_RANDOMISED, ts_s
     )
-    have = available_sets(kind, directory)
+    have = available_checkpoints(kind, directory)
     have_presets = sorted({p for p, _ in have})
     if wanted_family not in have_presets:
         message = (

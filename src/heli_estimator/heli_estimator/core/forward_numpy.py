@@ -10,6 +10,11 @@
   de-standardisation into the last (V, eq. (14)), so the compiled pass maps raw eq. (10) regressors to β̂ [N·m]
   directly.
 
+It is built from the network's weights as numpy arrays and its layer plan
+(:class:`~heli_estimator.core.architecture.NetWeights`: a checkpoint read without torch, or a torch net's
+``state_dict()``), the same program either way, so the default backend runs in a process without torch
+(docs/decisions.md#start-up); torch is imported only by the 'torch'/'torchscript' paths.
+
 It equals torch eager run in float64 to ~1e-12 N·m (tests: ≤ 1e-9), and the float32 training-precision
 net to float32 rounding (~1e-6 N·m, tests: ≤ 1e-5). The 'torch'/'torchscript' per-step backends of
 :func:`make_predictor` run a float64 copy, so all three backends agree to ≤ 1e-9 N·m. :func:`trace_torchscript`
@@ -25,14 +30,26 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from numba import njit
-from torch import nn
 
-from heli_estimator.core.model import CNN, MLP, NarxNet
+from heli_estimator.core.architecture import (
+    LAYER_CONV,
+    LAYER_LINEAR,
+    LAYER_POOL,
+    LAYER_RELU,
+    LAYER_TANH,
+    Layer,
+    NetWeights,
+    layer_plan,
+)
+
+if TYPE_CHECKING:
+    import torch
+
+    from heli_estimator.core.model import NarxNet
 
 BACKEND_NUMPY = "numpy"
 BACKEND_TORCH = "torch"
@@ -55,13 +72,17 @@ class _Pool:
     size: int
 
 
-def _conv_as_dense(conv: nn.Conv1d, length_in: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Dense matrix W (C_out·L_out, C_in·L_in) and bias of a stride-1 Conv1d (zero padding)."""
-    if conv.stride != (1,) or conv.dilation != (1,) or conv.groups != 1:
-        raise ValueError("NumpyForward supports stride-1, dilation-1, groups-1 Conv1d only")
-    w = conv.weight.detach().double().numpy()  # (C_out, C_in, K)
+def _affine_arrays(weights: NetWeights, layer: Layer) -> tuple[np.ndarray, np.ndarray]:
+    """Weight (conv: (C_out, C_in, K); linear: (out, in)) and bias of an affine layer in float64."""
+    w = weights.array(f"{layer.key}.weight")
+    b = weights.array(f"{layer.key}.bias") if layer.bias else np.zeros(w.shape[0])
+    return w, b
+
+
+def _conv_as_dense(w: np.ndarray, bias: np.ndarray, pad: int, length_in: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Dense matrix W (C_out·L_out, C_in·L_in) and bias of a stride-1 Conv1d (zero padding), weight ``w``
+    (C_out, C_in, K)."""
     c_out, c_in, k = w.shape
-    pad = int(conv.padding[0]) if isinstance(conv.padding, tuple) else int(conv.padding)
     length_out = length_in + 2 * pad - k + 1
     dense = np.zeros((c_out, length_out, c_in, length_in))
     for j in range(length_out):
@@ -69,69 +90,59 @@ def _conv_as_dense(conv: nn.Conv1d, length_in: int) -> tuple[np.ndarray, np.ndar
             src = j + a - pad
             if 0 <= src < length_in:
                 dense[:, j, :, src] = w[:, :, a]
-    bias = conv.bias.detach().double().numpy() if conv.bias is not None else np.zeros(c_out)
     return dense.reshape(c_out * length_out, c_in * length_in), np.repeat(bias, length_out), length_out
 
 
-def _standardisation(net: NarxNet) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+def _standardisation(weights: NetWeights) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """(Dᵀ, μ_x, σ_x, μ_y, σ_y) of the net's fixed preprocessing in float64: x̃ = (x Dᵀ − μ_x)/σ_x,
     y = ỹ σ_y + μ_y — what both compiled forms fold into their first and last layers."""
     return (
-        net.x_transform.detach().double().numpy(),
-        net.x_mean.detach().double().numpy(),
-        net.x_std.detach().double().numpy(),
-        float(net.y_mean.double()),
-        float(net.y_std.double()),
+        weights.array("x_transform"),
+        weights.array("x_mean"),
+        weights.array("x_std"),
+        float(weights.array("y_mean")),
+        float(weights.array("y_std")),
     )
 
 
-def _linear(layer: nn.Linear) -> tuple[np.ndarray, np.ndarray]:
-    w = layer.weight.detach().double().numpy()
-    b = layer.bias.detach().double().numpy() if layer.bias is not None else np.zeros(w.shape[0])
-    return w, b
+def net_weights(net: NarxNet | NetWeights) -> NetWeights:
+    """The weights of a torch NarxNet as numpy arrays (a NetWeights is returned as it is)."""
+    return net if isinstance(net, NetWeights) else NetWeights.of_net(net)
 
 
 class NumpyForward:
-    """Compiled float64 forward pass of a NarxNet: ``__call__(x (N, d)) -> (N,)``, ``predict_one(row) -> float``."""
+    """Compiled float64 forward pass of a NarxNet (or of its weights, :class:`NetWeights`):
+    ``__call__(x (N, d)) -> (N,)``, ``predict_one(row) -> float``."""
 
-    def __init__(self, net: NarxNet) -> None:
-        core = net.core
-        if isinstance(core, CNN):
-            modules = [*core.blocks, core.output]
-        elif isinstance(core, MLP):
-            modules = list(core.net)
-        else:
-            raise ValueError(f"NumpyForward: unsupported network {type(core).__name__}")
-        n_inputs = net.cfg.n_inputs
+    def __init__(self, net: NarxNet | NetWeights) -> None:
+        weights = net_weights(net)
+        layers = layer_plan(weights.cfg)
+        n_inputs = weights.cfg.n_inputs
         ops: list[tuple[str, Any]] = []
         channels, length = 1, n_inputs
         dense_layers: list[tuple[np.ndarray, np.ndarray]] = []
-        for m in modules:
-            if isinstance(m, nn.Conv1d):
-                w, b, length = _conv_as_dense(m, length)
-                channels = m.out_channels
+        for layer in layers:
+            if layer.op == LAYER_CONV:
+                w, b, length = _conv_as_dense(*_affine_arrays(weights, layer), layer.padding, length)
+                channels = layer.n_out
                 ops.append(("affine", len(dense_layers)))
                 dense_layers.append((w, b))
-            elif isinstance(m, nn.Linear):
-                w, b = _linear(m)
+            elif layer.op == LAYER_LINEAR:
+                w, b = _affine_arrays(weights, layer)
                 ops.append(("affine", len(dense_layers)))
                 dense_layers.append((w, b))
                 channels, length = 1, w.shape[0]
-            elif isinstance(m, nn.ReLU):
+            elif layer.op == LAYER_RELU:
                 ops.append(("relu", None))
-            elif isinstance(m, nn.Tanh):
+            elif layer.op == LAYER_TANH:
                 ops.append(("tanh", None))
-            elif isinstance(m, nn.MaxPool1d):
-                size = int(m.kernel_size if isinstance(m.kernel_size, int) else m.kernel_size[0])
-                stride = int(m.stride if isinstance(m.stride, int) else m.stride[0])
-                if stride != size or m.padding not in (0, (0,)) or m.ceil_mode:
-                    raise ValueError("NumpyForward supports non-overlapping, unpadded, floor max-pool only")
-                ops.append(("pool", _Pool(channels, length, size)))
-                length //= size
+            elif layer.op == LAYER_POOL:  # non-overlapping, unpadded, floor (the plan's only max-pool)
+                ops.append(("pool", _Pool(channels, length, layer.size)))
+                length //= layer.size
             else:
-                raise ValueError(f"NumpyForward: unsupported layer {type(m).__name__}")
+                raise ValueError(f"NumpyForward: unsupported layer {layer.op!r}")
         # Fold x̃ = (x − μ)/σ into the first affine layer and y = ỹ σ_y + μ_y into the last.
-        d_t, x_mean, x_std, y_mean, y_std = _standardisation(net)
+        d_t, x_mean, x_std, y_mean, y_std = _standardisation(weights)
         w0, b0 = dense_layers[0]
         dense_layers[0] = ((w0 / x_std) @ d_t.T, b0 - (w0 / x_std) @ x_mean)
         wl, bl = dense_layers[-1]
@@ -142,7 +153,7 @@ class NumpyForward:
         self.nonzeros = sum(int(np.count_nonzero(a.weight_t)) for a in affines)
         # The single-row program (predict_one): the layers as they are (direct convolutions, dense layers),
         # in one int table and one float array (three arguments per call: the dispatch cost is per argument).
-        self.program, self.weights = _row_program(net, modules)
+        self.program, self.weights = _row_program(weights, layers)
         self.compiled = self.nonzeros <= COMPILED_MAX_WEIGHTS
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
@@ -183,9 +194,10 @@ OP_CONV = 4  # c_in, l_in, c_out, k, pad, w_off (c_in × k × c_out), b_off
 OP_WIDTH = 8
 
 
-def _row_program(net: NarxNet, modules: list[nn.Module]) -> tuple[np.ndarray, np.ndarray]:
-    """(program, weights) of :func:`forward_row` for ``net``: x̃ = (x Dᵀ − μ)/σ folded into the first layer
-    when it is dense, else its own dense step; the de-standardisation y = ỹ σ_y + μ_y folded into the last."""
+def _row_program(weights: NetWeights, layers: list[Layer]) -> tuple[np.ndarray, np.ndarray]:
+    """(program, weights) of :func:`forward_row` for a network's ``weights`` and ``layers``: x̃ = (x Dᵀ − μ)/σ
+    folded into the first layer when it is dense, else its own dense step; the de-standardisation
+    y = ỹ σ_y + μ_y folded into the last."""
     ops: list[list[int]] = []
     chunks: list[np.ndarray] = []
     size = 0
@@ -196,42 +208,39 @@ def _row_program(net: NarxNet, modules: list[nn.Module]) -> tuple[np.ndarray, np
         size += chunks[-1].size
         return size - chunks[-1].size
 
-    d_t, x_mean, x_std, y_mean, y_std = _standardisation(net)
+    d_t, x_mean, x_std, y_mean, y_std = _standardisation(weights)
     pre_w, pre_b = d_t / x_std, -x_mean / x_std  # x̃ = x @ pre_w + pre_b
-    affine_modules = [m for m in modules if isinstance(m, (nn.Linear, nn.Conv1d))]
-    last = affine_modules[-1]
-    if not isinstance(modules[0], nn.Linear):
+    last = max(i for i, layer in enumerate(layers) if layer.op in (LAYER_LINEAR, LAYER_CONV))
+    if layers[0].op != LAYER_LINEAR:
         ops.append([OP_DENSE, pre_w.shape[0], pre_w.shape[1], put(pre_w), put(pre_b)])
-    channels, length = 1, net.cfg.n_inputs
-    for m in modules:
-        if isinstance(m, nn.Linear):
-            w_t, b = _linear(m)
+    channels, length = 1, weights.cfg.n_inputs
+    for i, layer in enumerate(layers):
+        if layer.op == LAYER_LINEAR:
+            w_t, b = _affine_arrays(weights, layer)
             w_t = w_t.T  # (in, out)
-            if m is modules[0]:
+            if i == 0:
                 w_t, b = pre_w @ w_t, pre_b @ w_t + b
-            if m is last:
+            if i == last:
                 w_t, b = w_t * y_std, b * y_std + y_mean
             ops.append([OP_DENSE, w_t.shape[0], w_t.shape[1], put(w_t), put(b)])
             channels, length = 1, w_t.shape[1]
-        elif isinstance(m, nn.Conv1d):
-            w = m.weight.detach().double().numpy()  # (c_out, c_in, k)
-            b = m.bias.detach().double().numpy() if m.bias is not None else np.zeros(w.shape[0])
-            if m is last:
+        elif layer.op == LAYER_CONV:
+            w, b = _affine_arrays(weights, layer)  # (c_out, c_in, k)
+            if i == last:
                 w, b = w * y_std, b * y_std + y_mean
-            pad = int(m.padding[0]) if isinstance(m.padding, tuple) else int(m.padding)
+            pad = layer.padding
             w_t = np.transpose(w, (1, 2, 0))  # (c_in, k, c_out): output channels innermost
             ops.append([OP_CONV, w.shape[1], length, w.shape[0], w.shape[2], pad, put(w_t), put(b)])
             channels, length = w.shape[0], length + 2 * pad - w.shape[2] + 1
-        elif isinstance(m, nn.ReLU):
+        elif layer.op == LAYER_RELU:
             ops.append([OP_RELU])
-        elif isinstance(m, nn.Tanh):
+        elif layer.op == LAYER_TANH:
             ops.append([OP_TANH])
-        elif isinstance(m, nn.MaxPool1d):  # non-overlapping, unpadded (checked by NumpyForward)
-            pool = int(m.kernel_size if isinstance(m.kernel_size, int) else m.kernel_size[0])
-            ops.append([OP_POOL, channels, length, pool])
-            length //= pool
+        elif layer.op == LAYER_POOL:  # non-overlapping, unpadded
+            ops.append([OP_POOL, channels, length, layer.size])
+            length //= layer.size
         else:
-            raise ValueError(f"NumpyForward: unsupported layer {type(m).__name__}")
+            raise ValueError(f"NumpyForward: unsupported layer {layer.op!r}")
     program = np.zeros((len(ops), OP_WIDTH), dtype=np.int64)
     for i, op in enumerate(ops):
         program[i, : len(op)] = op
@@ -346,6 +355,8 @@ def float64_copy(net: NarxNet) -> NarxNet:
 def trace_torchscript(net: NarxNet) -> torch.jit.ScriptModule:
     """``torch.jit.trace`` of the eval-mode net with a (1, d) example, frozen (deprecation warning silenced:
     TorchScript still works in torch 2.x and is the optional third path). Traced in the net's dtype."""
+    import torch
+
     example = torch.zeros(1, net.cfg.n_inputs, dtype=net.x_mean.dtype)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -359,6 +370,8 @@ def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
     if backend == BACKEND_NUMPY:
         return NumpyForward(net).predict_one
     if backend in (BACKEND_TORCH, BACKEND_TORCHSCRIPT):
+        import torch
+
         net64 = float64_copy(net)
         module = net64 if backend == BACKEND_TORCH else trace_torchscript(net64)
 
@@ -492,6 +505,8 @@ def make_batch_predictor(net: NarxNet, backend: str, exact: bool = False) -> Cal
         if exact:
             one = make_predictor(net, backend)
             return lambda x: np.array([one(row) for row in x])
+        import torch
+
         net64 = float64_copy(net)
         module = net64 if backend == BACKEND_TORCH else trace_torchscript(net64)
 
@@ -505,6 +520,8 @@ def make_batch_predictor(net: NarxNet, backend: str, exact: bool = False) -> Cal
 
 def benchmark_backends(net: NarxNet, *, n_calls: int = 2000, seed: int = 0) -> dict[str, float]:
     """Mean µs per step (batch 1, one torch thread) of each backend on random rows, incl. conversion."""
+    import torch
+
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -30,15 +30,16 @@ from heli_common.params import HeliParams
 from heli_common.sensing import AxisSensor, SensorConfig
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
+from heli_estimator.core.defaults import DEFAULT_ACCEL_STDDEV_PSI_RAD_S2 as DEFAULT_ACCEL_STDDEV_PSI_RAD_S2
+from heli_estimator.core.defaults import DEFAULT_ACCEL_STDDEV_THETA_RAD_S2 as DEFAULT_ACCEL_STDDEV_THETA_RAD_S2
+from heli_estimator.core.defaults import DEFAULT_MIN_MEASUREMENT_STDDEV_RAD as DEFAULT_MIN_MEASUREMENT_STDDEV_RAD
 from heli_estimator.core.kernels import kalman_run, kalman_start, kalman_step, zoh_entries
 
 NAME = "kalman"
 # σ_a is the square root of a spectral density [rad/s²/√Hz], not an acceleration amplitude: Q = σ_a²·[[Ts³/3,
 # Ts²/2], [Ts²/2, Ts]]. Tuned on validation runs (cases 2 and 3 with the realistic encoders, seed 4242, which
-# no shipped scenario or comparison uses) by velocity RMSE from a grid: docs/decisions.md#kalman-tuning.
-DEFAULT_ACCEL_STDDEV_THETA_RAD_S2 = 0.07
-DEFAULT_ACCEL_STDDEV_PSI_RAD_S2 = 0.02
-DEFAULT_MIN_MEASUREMENT_STDDEV_RAD = 1e-5  # exact sensors: a floor keeps R positive
+# no shipped scenario or comparison uses) by velocity RMSE from a grid: docs/decisions.md#kalman-tuning. The
+# defaults (DEFAULT_ACCEL_STDDEV_*, DEFAULT_MIN_MEASUREMENT_STDDEV_RAD) are in heli_estimator.core.defaults.
 INITIAL_VELOCITY_STDDEV_RAD_S = 1.0
 
 

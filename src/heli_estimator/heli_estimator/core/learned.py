@@ -65,21 +65,23 @@ from heli_common.params import HeliParams
 from heli_common.sensing import PRESET_CUSTOM, SENSOR_FAMILY_RANDOMISED, SENSOR_PRESET_EXACT, SensorConfig
 from heli_common.signals import Estimate, Measurement, NonFiniteSignal, PlantTruth
 from heli_common.timing import DEFAULT_TS_S, same_ts
+from heli_estimator.core.checkpoint_format import checkpoint_file_name
 from heli_estimator.core.checkpoint_selection import (
     FAMILY_AUTO,
     TRAIN_COMMAND,
     CheckpointChoice,
     CheckpointSelectionError,
+    available_checkpoints,
     select_checkpoints,
 )
+from heli_estimator.core.defaults import WARMUP_NETWORK as WARMUP_NETWORK
+from heli_estimator.core.defaults import WARMUP_POLICIES as WARMUP_POLICIES
+from heli_estimator.core.defaults import WARMUP_ZERO as WARMUP_ZERO
 from heli_estimator.core.kinds import KINDS
 from heli_estimator.core.narx import AXIS_PSI, AXIS_THETA, NarxHistory, NarxOrder
 from heli_estimator.core.paths import default_model_dir
 
 LEARNED_KINDS = KINDS  # each network kind is an estimator of the same name
-WARMUP_ZERO = "zero"
-WARMUP_NETWORK = "network"
-WARMUP_POLICIES = (WARMUP_ZERO, WARMUP_NETWORK)
 DEFAULT_BACKEND = "numpy"
 OPTION_NAMES = (
     "checkpoint_theta",
@@ -116,29 +118,10 @@ def default_checkpoint_path(
     ts_s: float = DEFAULT_TS_S,
 ) -> Path:
     """``<model_dir>/<kind>_<axis>[_<preset>][_ts<ms>ms].pt`` (the name is
-    :func:`heli_estimator.core.checkpoint.checkpoint_file_name`; default directory: :func:`default_model_dir`)."""
-    from heli_estimator.core.checkpoint import checkpoint_file_name
-
+    :func:`heli_estimator.core.checkpoint_format.checkpoint_file_name`; default directory:
+    :func:`default_model_dir`)."""
     directory = Path(model_dir if model_dir is not None else default_model_dir())
     return directory / checkpoint_file_name(kind, axis, sensor_preset, ts_s)
-
-
-def available_checkpoints(kind: str, model_dir: str | os.PathLike | None = None) -> list[tuple[str, float]]:
-    """(sensor preset, Ts) of every checkpoint pair (θ and ψ) of ``kind`` in ``model_dir`` under its default
-    name, read from the checkpoints themselves (exact first, then by preset, the slower Ts first)."""
-    from heli_estimator.core.checkpoint import CheckpointError, checkpoint_file_name, read_checkpoint_dict
-
-    directory = Path(model_dir if model_dir is not None else default_model_dir())
-    found: dict[str, set[tuple[str, float]]] = {AXIS_THETA: set(), AXIS_PSI: set()}
-    for path in sorted(directory.glob(f"{kind}_*.pt")):
-        try:
-            ck = read_checkpoint_dict(path)
-        except CheckpointError:
-            continue
-        preset, ts, axis = str(ck.get("sensor_preset") or SENSOR_PRESET_EXACT), float(ck["ts_s"]), str(ck["axis"])
-        if ck.get("kind") == kind and path.name == checkpoint_file_name(kind, axis, preset, ts):
-            found[axis].add((preset, ts))
-    return sorted(found[AXIS_THETA] & found[AXIS_PSI], key=lambda p: (p[0] != SENSOR_PRESET_EXACT, p[0], -p[1]))
 
 
 @dataclass
@@ -246,11 +229,21 @@ def _load_axis(
     allow_ts_mismatch: bool,
     allow_sensor_mismatch: bool,
 ) -> AxisModel:
-    from heli_estimator.core.checkpoint import load_checkpoint
+    from heli_estimator.core.checkpoint_format import CheckpointInfo, load_checkpoint_weights
     from heli_estimator.core.dataset import sensors_meta
-    from heli_estimator.core.forward_numpy import make_predictor
+    from heli_estimator.core.forward_numpy import BACKEND_NUMPY, NumpyForward
 
-    ckpt = load_checkpoint(path, expect_axis=axis, expect_kind=kind)
+    ckpt: CheckpointInfo
+    predict: Callable[[np.ndarray], float]
+    if backend == BACKEND_NUMPY:  # the default: the weights as numpy arrays, no torch in the process
+        ckpt = load_checkpoint_weights(path, expect_axis=axis, expect_kind=kind)
+        predict = NumpyForward(ckpt.weights).predict_one
+    else:
+        from heli_estimator.core.checkpoint import load_checkpoint
+        from heli_estimator.core.forward_numpy import make_predictor
+
+        ckpt = loaded = load_checkpoint(path, expect_axis=axis, expect_kind=kind)
+        predict = make_predictor(loaded.net, backend)
     if not same_ts(ckpt.ts_s, ts_s) and not allow_ts_mismatch:
         raise CheckpointSelectionError(
             f"checkpoint {path} was trained at Ts = {ckpt.ts_s:g} s but the estimator runs at Ts = {ts_s:g} s; "
@@ -272,9 +265,7 @@ def _load_axis(
             f"checkpoint {path} was trained on angles measured with {trained} but the run's sensors are "
             f"{sensors.preset!r}; use the checkpoint of the run's sensors or pass allow_sensor_mismatch=True"
         )
-    return AxisModel(
-        axis, ckpt.order, make_predictor(ckpt.net, backend), path, ckpt.test_mse_nm2, ckpt.sensor_preset, ckpt.ts_s
-    )
+    return AxisModel(axis, ckpt.order, predict, path, ckpt.test_mse_nm2, ckpt.sensor_preset, ckpt.ts_s)
 
 
 def make_learned(

@@ -19,14 +19,15 @@ from typing import Any
 from heli_common.params import HeliParams
 from heli_common.signals import Estimate, Measurement, PlantTruth
 from heli_estimator.core.base import velocity_estimate
+from heli_estimator.core.defaults import DEFAULT_L_PSI_RAD_S2 as DEFAULT_L_PSI_RAD_S2
+from heli_estimator.core.defaults import DEFAULT_L_THETA_RAD_S2 as DEFAULT_L_THETA_RAD_S2
+from heli_estimator.core.defaults import DEFAULT_SUBSTEPS as DEFAULT_SUBSTEPS
 from heli_estimator.core.kernels import levant_step
 
 NAME = "levant"
 GAIN_0 = 1.5  # λ₀ of the first-order differentiator
 GAIN_1 = 1.1  # λ₁
-DEFAULT_L_THETA_RAD_S2 = 20.0  # bound on |θ̈| in our closed loop's transients
-DEFAULT_L_PSI_RAD_S2 = 5.0
-DEFAULT_SUBSTEPS = 10
+# The defaults (DEFAULT_L_*_RAD_S2, DEFAULT_SUBSTEPS) are in heli_estimator.core.defaults.
 
 
 def gains(lipschitz: float) -> tuple[float, float]:

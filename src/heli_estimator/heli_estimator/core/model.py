@@ -33,106 +33,82 @@ Design decisions (documented, see also the report of the training run):
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
-from typing import Any
-
 import torch
 from torch import nn
 
-from heli_estimator.core.kinds import KIND_CNN, KIND_DNN, KIND_MLP, KINDS
+from heli_estimator.core.architecture import (
+    BASELINE_WIDTH,
+    CNN_DEFAULT_INIT,
+    DNN_HIDDEN_LAYERS,
+    INIT_ALGORITHM1,
+    INIT_PYTORCH,
+    KERNEL_SIZE,
+    LAYER_CONV,
+    LAYER_LINEAR,
+    LAYER_POOL,
+    LAYER_RELU,
+    LAYER_TANH,
+    N_CONV_BLOCKS,
+    POOL_SIZE,
+    PSI_FILTERS,
+    THETA_FILTERS,
+    CNNConfig,
+    Layer,
+    MLPConfig,
+    ModelConfig,
+    config_from_dict,
+    config_to_dict,
+    layer_plan,
+    paper_config,
+)
+from heli_estimator.core.kinds import KINDS
 from heli_estimator.core.scaling import Scaling
 
-INIT_ALGORITHM1 = "algorithm1"
-INIT_PYTORCH = "pytorch"
-CNN_DEFAULT_INIT = INIT_PYTORCH  # documented deviation from Algorithm 1 (module docstring)
+__all__ = [
+    "ALG1_FILTER_RANGE",
+    "ALG1_OUTPUT_RANGE",
+    "BASELINE_WIDTH",
+    "CNN",
+    "CNN_DEFAULT_INIT",
+    "DNN_HIDDEN_LAYERS",
+    "INIT_ALGORITHM1",
+    "INIT_PYTORCH",
+    "KERNEL_SIZE",
+    "KINDS",
+    "MLP",
+    "N_CONV_BLOCKS",
+    "POOL_SIZE",
+    "PSI_FILTERS",
+    "THETA_FILTERS",
+    "CNNConfig",
+    "MLPConfig",
+    "ModelConfig",
+    "NarxNet",
+    "build_core",
+    "config_from_dict",
+    "config_to_dict",
+    "n_parameters",
+    "paper_config",
+]
+
 # Algorithm 1, step 3.
 ALG1_FILTER_RANGE = (-1.0, 1.0)
 ALG1_OUTPUT_RANGE = (0.0, 1.0)
-# Section IV-A.
-THETA_FILTERS = 10
-PSI_FILTERS = 18
-KERNEL_SIZE = 3
-POOL_SIZE = 2
-N_CONV_BLOCKS = 2
-DNN_HIDDEN_LAYERS = 5
-BASELINE_WIDTH = {"theta": 80, "psi": 150}
-ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
 
-@dataclass(frozen=True)
-class CNNConfig:
-    """Fig. 3 CNN: ``n_blocks`` × (conv ``kernel_size`` → ReLU → max-pool ``pool_size``) → linear V."""
-
-    n_inputs: int
-    n_filters: int = THETA_FILTERS
-    kernel_size: int = KERNEL_SIZE
-    pool_size: int = POOL_SIZE
-    n_blocks: int = N_CONV_BLOCKS
-    padding: int = 0
-    bias: bool = True
-    init: str = CNN_DEFAULT_INIT
-    kind: str = KIND_CNN
-
-    def feature_length(self) -> int:
-        """Length of each last-block map (ρ has n_filters × this entries, eq. 15)."""
-        length = self.n_inputs
-        for block in range(self.n_blocks):
-            length = length + 2 * self.padding - self.kernel_size + 1
-            length //= self.pool_size
-            if length < 1:
-                raise ValueError(f"CNNConfig: input of length {self.n_inputs} vanishes in block {block + 1}")
-        return length
-
-
-@dataclass(frozen=True)
-class MLPConfig:
-    """Fully connected baseline: ``hidden`` widths (one entry: MLP; five: the DNN of Table 2)."""
-
-    n_inputs: int
-    hidden: tuple[int, ...] = (BASELINE_WIDTH["theta"],)
-    activation: str = "tanh"
-    init: str = INIT_PYTORCH
-    kind: str = KIND_MLP
-
-
-ModelConfig = CNNConfig | MLPConfig
-
-
-def paper_config(kind: str, axis: str, n_inputs: int, *, init: str | None = None) -> ModelConfig:
-    """The Section IV-A / Table 2 configuration of ``kind`` for ``axis`` ('theta' | 'psi')."""
-    if kind == KIND_CNN:
-        return CNNConfig(
-            n_inputs, n_filters=THETA_FILTERS if axis == "theta" else PSI_FILTERS, init=init or CNN_DEFAULT_INIT
-        )
-    width = BASELINE_WIDTH[axis]
-    if kind == KIND_MLP:
-        return MLPConfig(n_inputs, hidden=(width,), activation="tanh", init=init or INIT_PYTORCH, kind=KIND_MLP)
-    if kind == KIND_DNN:
-        return MLPConfig(
-            n_inputs, hidden=(width,) * DNN_HIDDEN_LAYERS, activation="relu", init=init or INIT_PYTORCH, kind=KIND_DNN
-        )
-    raise ValueError(f"unknown model kind {kind!r}; known: {list(KINDS)}")
-
-
-def config_to_dict(cfg: ModelConfig) -> dict[str, Any]:
-    """Plain dict of a model config (``hidden`` as a list) for a checkpoint."""
-    d = asdict(cfg)
-    if "hidden" in d:
-        d["hidden"] = list(d["hidden"])
-    return d
-
-
-def config_from_dict(d: Mapping[str, Any]) -> ModelConfig:
-    """Inverse of :func:`config_to_dict` (dispatch on ``kind``)."""
-    d = dict(d)
-    kind = d.get("kind")
-    if kind == KIND_CNN:
-        return CNNConfig(**d)
-    if kind in (KIND_MLP, KIND_DNN):
-        d["hidden"] = tuple(int(v) for v in d["hidden"])
-        return MLPConfig(**d)
-    raise ValueError(f"unknown model kind {kind!r}; known: {list(KINDS)}")
+def torch_layer(layer: Layer) -> nn.Module:
+    """The torch module of one layer of :func:`heli_estimator.core.architecture.layer_plan`."""
+    if layer.op == LAYER_CONV:
+        return nn.Conv1d(layer.n_in, layer.n_out, layer.size, padding=layer.padding, bias=layer.bias)
+    if layer.op == LAYER_LINEAR:
+        return nn.Linear(layer.n_in, layer.n_out, bias=layer.bias)
+    if layer.op == LAYER_RELU:
+        return nn.ReLU()
+    if layer.op == LAYER_TANH:
+        return nn.Tanh()
+    if layer.op == LAYER_POOL:
+        return nn.MaxPool1d(layer.size)
+    raise ValueError(f"unknown layer {layer.op!r}")
 
 
 class CNN(nn.Module):
@@ -141,21 +117,11 @@ class CNN(nn.Module):
     def __init__(self, cfg: CNNConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        layers: list[nn.Module] = []
-        in_ch = 1
-        for _ in range(cfg.n_blocks):
-            layers += [
-                nn.Conv1d(in_ch, cfg.n_filters, cfg.kernel_size, padding=cfg.padding, bias=cfg.bias),
-                nn.ReLU(),
-                nn.MaxPool1d(cfg.pool_size),
-            ]
-            in_ch = cfg.n_filters
-        self.blocks = nn.Sequential(*layers)
-        self.output = nn.Linear(cfg.n_filters * cfg.feature_length(), 1, bias=cfg.bias)  # V, eq. (14)
+        *blocks, output = (torch_layer(layer) for layer in layer_plan(cfg))
+        self.blocks = nn.Sequential(*blocks)
+        self.output = output  # V, eq. (14)
         if cfg.init == INIT_ALGORITHM1:
             self._init_algorithm1()
-        elif cfg.init != INIT_PYTORCH:
-            raise ValueError(f"CNNConfig.init must be {INIT_ALGORITHM1!r} or {INIT_PYTORCH!r}, got {cfg.init!r}")
 
     @torch.no_grad()
     def _init_algorithm1(self) -> None:
@@ -178,17 +144,7 @@ class MLP(nn.Module):
     def __init__(self, cfg: MLPConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        if cfg.activation not in ACTIVATIONS:
-            raise ValueError(f"MLPConfig.activation must be one of {sorted(ACTIVATIONS)}, got {cfg.activation!r}")
-        if cfg.init != INIT_PYTORCH:
-            raise ValueError(f"MLPConfig.init must be {INIT_PYTORCH!r}, got {cfg.init!r}")
-        layers: list[nn.Module] = []
-        width = cfg.n_inputs
-        for h in cfg.hidden:
-            layers += [nn.Linear(width, h), ACTIVATIONS[cfg.activation]()]
-            width = h
-        layers.append(nn.Linear(width, 1))
-        self.net = nn.Sequential(*layers)
+        self.net = nn.Sequential(*(torch_layer(layer) for layer in layer_plan(cfg)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).squeeze(-1)

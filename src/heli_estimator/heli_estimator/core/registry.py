@@ -21,26 +21,29 @@ from heli_common.params import HeliParams
 from heli_common.paramspec import ParamSpec
 from heli_common.plugins import discover_entries
 from heli_common.sensing import SensorConfig
-from heli_estimator.core.base import Estimator, EstimatorEntry
+from heli_estimator.core.base import Estimator, EstimatorEntry, LazyFactory
 from heli_estimator.core.checkpoint_selection import FAMILY_AUTO, FAMILY_CHOICES
-from heli_estimator.core.difference import make_backward_difference
-from heli_estimator.core.kalman import (
+from heli_estimator.core.defaults import (
     DEFAULT_ACCEL_STDDEV_PSI_RAD_S2,
     DEFAULT_ACCEL_STDDEV_THETA_RAD_S2,
-    DEFAULT_MIN_MEASUREMENT_STDDEV_RAD,
-    make_kalman,
-)
-from heli_estimator.core.learned import WARMUP_POLICIES, WARMUP_ZERO, make_cnn, make_dnn, make_mlp
-from heli_estimator.core.levant import (
     DEFAULT_L_PSI_RAD_S2,
     DEFAULT_L_THETA_RAD_S2,
+    DEFAULT_MIN_MEASUREMENT_STDDEV_RAD,
     DEFAULT_SUBSTEPS,
-    make_levant,
+    WARMUP_POLICIES,
+    WARMUP_ZERO,
 )
-from heli_estimator.core.reconstructor import make_reconstructor
-from heli_estimator.core.truth import make_truth
 
 ENTRY_POINT_GROUP = "heli_sil.estimators"
+# The built-ins' factories, imported when an estimator is built (the catalogue itself loads no kernels).
+make_truth = LazyFactory("heli_estimator.core.truth", "make_truth")
+make_reconstructor = LazyFactory("heli_estimator.core.reconstructor", "make_reconstructor")
+make_cnn = LazyFactory("heli_estimator.core.learned", "make_cnn")
+make_mlp = LazyFactory("heli_estimator.core.learned", "make_mlp")
+make_dnn = LazyFactory("heli_estimator.core.learned", "make_dnn")
+make_backward_difference = LazyFactory("heli_estimator.core.difference", "make_backward_difference")
+make_levant = LazyFactory("heli_estimator.core.levant", "make_levant")
+make_kalman = LazyFactory("heli_estimator.core.kalman", "make_kalman")
 LEARNED_BACKENDS = ("numpy", "torch", "torchscript")
 
 LEARNED_OPTIONS = (
