@@ -216,3 +216,45 @@ def test_a_sweep_or_base_that_is_not_utf8_is_one_line(tmp_path):
     sweep.write_text(f"name: s\nbase: {base}\n", encoding="utf-8")
     line = one_error_line(heli_sil("sweep", "run", str(sweep), "--dry-run"))
     assert "field 'base'" in line and "not UTF-8" in line, line
+
+
+# `heli-sil run` / `replay` from the command line end the process when their main returns (no interpreter
+# finalisation: 0.5-1.2 s after a run's summary, docs/decisions.md#start-up); every other verb, and main()
+# called as a function, return normally. An atexit handler tells which happened.
+_EXIT_PROBE = """
+import atexit, sys
+atexit.register(lambda: print("FINALISED", flush=True))
+from heli_sil.cli import main
+sys.argv = ["heli-sil", *sys.argv[1:]]
+sys.exit(main(None if sys.argv[1] != "as-function" else sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize(
+    ("argv", "finalised"),
+    [
+        (["run", str(CASE2), "--print-scenario"], False),
+        (["run", str(CASE2), "--set", "no_such_key=1"], False),  # exit 3, the error line flushed first
+        (["as-function", "run", str(CASE2), "--print-scenario"], True),
+        (["sweep", "run", "--help"], True),
+    ],
+    ids=["run", "run-error", "main-as-a-function", "other-verb"],
+)
+def test_a_run_from_the_command_line_exits_when_its_main_returns(argv, finalised):
+    proc = subprocess.run(
+        [sys.executable, "-c", _EXIT_PROBE, *argv], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert proc.stdout.strip().endswith("FINALISED") == finalised, proc.stdout[-300:] + proc.stderr
+    if argv[-1] == "--print-scenario":
+        assert proc.returncode == 0 and "duration_s:" in proc.stdout, proc.stderr
+    if "no_such_key=1" in argv:
+        assert proc.returncode == 3 and "no_such_key" in proc.stderr, proc.stderr
+
+
+def test_exit_command_flushes_what_was_written():
+    code = (
+        "import sys; from heli_common.command_line import exit_command; "
+        "print('out', end=''); sys.stderr.write('err'); exit_command(5)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert (proc.returncode, proc.stdout, proc.stderr) == (5, "out", "err")

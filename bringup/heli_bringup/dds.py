@@ -1,7 +1,8 @@
-"""The DDS settings a run's node processes get: heli-sil's Fast DDS profile (``config/fastdds_profiles.xml``,
-one protocol timing — the reliable writers' heartbeat period — see the file and
-docs/decisions.md#dds-heartbeat), passed as ``FASTRTPS_DEFAULT_PROFILES_FILE`` unless the user set that
-variable (then theirs is used unchanged)."""
+"""The DDS settings a run's node processes (and the supervisor's own participant) get: heli-sil's Fast DDS
+profile (``config/fastdds_profiles.xml``, two protocol timings — the reliable writers' heartbeat period,
+docs/decisions.md#dds-heartbeat, and the participants' announcement period, docs/decisions.md#start-up — see
+the file), passed as ``FASTRTPS_DEFAULT_PROFILES_FILE`` unless the user set that variable (then theirs is used
+unchanged)."""
 
 from __future__ import annotations
 

@@ -131,16 +131,16 @@ def loop_node_trial(target: str, delay_s: float, duration_s: float, tmp: Path) -
                 os.kill(proc.proc.pid, signal.SIGKILL)
                 killed.append(proc.proc.pid)
 
-    original = runner._wait_ready_and_start
+    original = runner._start_graph
 
-    def ready_then_signal(deadline: float) -> None:
+    def ready_then_signal(env: dict[str, str], deadline: float) -> None:
         if target == "recorder":
             probe.append(StepProbe(int(os.environ["ROS_DOMAIN_ID"])))  # the run's domain, set by run()
-        original(deadline)
+        original(env, deadline)
         started.set()
 
     # A hook on this one runner (the killer waits for the start); mypy forbids assigning to a method.
-    runner._wait_ready_and_start = ready_then_signal  # type: ignore[method-assign]
+    runner._start_graph = ready_then_signal  # type: ignore[method-assign]
     thread = threading.Thread(target=killer, daemon=True)
     thread.start()
     try:

@@ -24,7 +24,7 @@ import yaml
 from heli_bringup.graph import NodeProcess, RunPlan, estimator_process, recorder_process
 from heli_bringup.supervisor import EXIT_SETUP_FAILED, bag_message_counts, run_scenario
 from heli_common import topics
-from heli_common.command_line import add_set_option, parse_args, prog
+from heli_common.command_line import add_set_option, exit_command, parse_args, prog
 from heli_common.execution import LAYOUT_SEPARATE
 from heli_common.record import read_scenario
 from heli_common.sensing import sensor_config
@@ -140,4 +140,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())  # no interpreter finalisation after the summary (docs/decisions.md#start-up)

@@ -24,7 +24,7 @@ import yaml
 
 from heli_bringup.graph import scenario_plan
 from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_run_dir, run_scenario, space_problem
-from heli_common.command_line import add_set_option, prog
+from heli_common.command_line import add_set_option, exit_command, prog
 from heli_common.command_line import parse_args as parse_command_line
 from heli_common.execution import LAYOUTS, MODES
 from heli_sim.scenario import ScenarioError, load_scenario, parse_set
@@ -140,4 +140,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_command(main())  # no interpreter finalisation after the summary (docs/decisions.md#start-up)

@@ -23,6 +23,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -32,7 +33,7 @@ from typing import Any
 import yaml
 
 from heli_bringup.composed import read_status
-from heli_bringup.dds import dds_environment
+from heli_bringup.dds import PROFILES_ENV, dds_environment
 from heli_bringup.domains import DomainLease
 from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess, RunPlan, scenario_plan
 from heli_common import topics
@@ -41,7 +42,10 @@ from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a
 from heli_sim.scenario import Scenario
 
 STOP_GRACE_S = 10.0
-READY_POLL_S = 0.05
+# The one poll of the start-up: the driver's ~/start service being discovered, once every gate has announced
+# (rclpy has no graph event; by then the service is nearly always discovered already).
+SERVICE_POLL_S = 0.01
+GATE_REASON_TIMEOUT_S = 0.5  # per gate not open at the start-up deadline, to name why
 SERVICE_CALL_TIMEOUT_S = 5.0
 START_CALL_RETRY_S = 1.0  # a ~/start call unanswered this long is made again (until the start-up deadline)
 EXIT_RUN_FAILED = 1
@@ -309,35 +313,50 @@ class Runner:
                 node.pidfd = None
 
     # ----------------------------------------------------------------------------- orchestration
-    def _wait_ready_and_start(self, deadline: float) -> None:
+    def _start_graph(self, env: dict[str, str], deadline: float) -> None:
+        """Spawn every process, wait until every gated node has announced that its gate is open (its
+        :class:`~heli_common.ros.ReadinessGate` publishes on ``topics.READY`` when its publishers have matched
+        their readers), then call the driver's ``~/start``. Event-driven: the wait wakes on an announcement, on
+        a process's exit (:class:`ExitWatch`) or at the deadline — nothing is polled but the driver's service
+        discovery, for which rclpy has no event (docs/decisions.md#start-up). The bringup's node exists before
+        the processes start, so its discovery runs while they import."""
         import rclpy
+        from std_msgs.msg import String
         from std_srvs.srv import Trigger
+
+        from heli_common.ros import READY_READER_QOS
 
         rclpy.init(args=[])
         node = rclpy.create_node("heli_bringup")
+        watch: ExitWatch | None = None
         try:
-            pending = {n.name: node.create_client(Trigger, f"/{n.name}/ready") for n in self.nodes if n.gated}
-            last_reason: dict[str, str] = {}
+            announced: set[str] = set()
+
+            def on_announcement(msg: Any) -> None:
+                announced.add(msg.data)
+
+            node.create_subscription(String, topics.READY, on_announcement, READY_READER_QOS)
+            gates = {n.name: node.create_client(Trigger, f"/{n.name}/ready") for n in self.nodes if n.gated}
+            start = node.create_client(Trigger, f"/{self.plan.driver}/start")
+            wake = node.create_guard_condition(lambda: None)
+            for proc in self.processes:
+                self._spawn(proc, env)
+            watch = ExitWatch([p.pidfd for p in self.processes if p.pidfd is not None], wake.trigger)
+            pending = [name for name in gates if f"/{name}" not in announced]
             while pending:
                 self._fail_dead(" while the graph was starting")
-                if time.monotonic() > deadline:
+                if time.monotonic() >= deadline:
                     raise RunFailed(
                         f"graph not connected within {self.plan.timeouts['startup_s']} s; waiting on: "
-                        + "; ".join(f"{k} ({last_reason.get(k, 'no ~/ready service yet')})" for k in pending)
+                        + "; ".join(f"{name} ({self._gate_reason(node, gates[name])})" for name in pending)
                     )
-                for name, client in list(pending.items()):
-                    if not client.service_is_ready():
-                        continue
-                    response = self._call(node, client, deadline)
-                    if response is not None and response.success:
-                        del pending[name]
-                        node.destroy_client(client)
-                    elif response is not None:
-                        last_reason[name] = response.message
-                rclpy.spin_once(node, timeout_sec=READY_POLL_S)
-            start = node.create_client(Trigger, f"/{self.plan.driver}/start")
-            if not start.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
-                raise RunFailed(f"{self.plan.driver} ~/start service not available")
+                rclpy.spin_once(node, timeout_sec=max(0.0, deadline - time.monotonic()))
+                pending = [name for name in gates if f"/{name}" not in announced]
+            while not start.service_is_ready():
+                self._fail_dead(" while the graph was starting")
+                if time.monotonic() >= deadline:
+                    raise RunFailed(f"{self.plan.driver} ~/start service not available")
+                rclpy.spin_once(node, timeout_sec=min(SERVICE_POLL_S, max(0.0, deadline - time.monotonic())))
             # ~/start is idempotent ("already started"), so a call whose response was lost (it can be, while
             # the service's reply writer and our reader still discover each other) is simply made again.
             response = None
@@ -349,8 +368,17 @@ class Runner:
                     f"{self.plan.driver} refused to start: {None if response is None else response.message}"
                 )
         finally:
+            if watch is not None:
+                watch.close()
             node.destroy_node()
             rclpy.try_shutdown()
+
+    def _gate_reason(self, node: Any, client: Any) -> str:
+        """Why a gate is not open, from its ``~/ready`` (one call, bounded): for the start-up failure line."""
+        if not client.service_is_ready():
+            return "no ~/ready service yet"
+        response = self._call(node, client, time.monotonic() + GATE_REASON_TIMEOUT_S)
+        return "no answer from ~/ready" if response is None else response.message
 
     def _call(self, node: Any, client: Any, deadline: float):
         import rclpy
@@ -420,17 +448,18 @@ class Runner:
                 **{PARENT_PID_ENV: str(os.getpid())},
             )
         )
-        saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-        os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        # The bringup's own participant (its readiness subscription, its ~/start client) is discovered with the
+        # nodes' DDS settings too: in the run's domain, with the run's profile (heli_bringup.dds).
+        own = {k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", PROFILES_ENV)}
+        saved_env = {k: os.environ.get(k) for k in own}
+        os.environ.update(own)
         self.log(f"{self.plan.headline}, ROS_DOMAIN_ID={lease.domain_id}")
         exit_code, failure = 0, ""
         t_start = time.monotonic()
         wall_s = 0.0
         completed = False
         try:
-            for proc in self.processes:
-                self._spawn(proc, env)
-            self._wait_ready_and_start(time.monotonic() + self.plan.timeouts["startup_s"])
+            self._start_graph(env, time.monotonic() + self.plan.timeouts["startup_s"])
             t_start = time.monotonic()
             self.log(f"graph connected; {self.plan.driver} started (run directory {self.run_dir})")
             run_limit = self.plan.timeouts["run_s"]
@@ -522,6 +551,27 @@ class Runner:
             f"({recovery.per_topic()}), {recovery.bytes_dropped} bytes of a partial chunk dropped, "
             f"original MCAP kept as {recovery.truncated_path.name if recovery.truncated_path else '-'}"
         ]
+
+
+class ExitWatch:
+    """Calls ``wake`` (once) when any of the processes of ``pidfds`` exits: a thread blocked on their pidfds and
+    on a pipe that :meth:`close` writes to end it. It wakes the supervisor's rclpy wait during the start-up."""
+
+    def __init__(self, pidfds: list[int], wake: Any) -> None:
+        self._stop_r, self._stop_w = os.pipe()
+        self._thread = threading.Thread(target=self._run, args=(pidfds, wake), name="exit-watch", daemon=True)
+        self._thread.start()
+
+    def _run(self, pidfds: list[int], wake: Any) -> None:
+        ready, _, _ = select.select([*pidfds, self._stop_r], [], [])
+        if self._stop_r not in ready:
+            wake()
+
+    def close(self) -> None:
+        os.write(self._stop_w, b"x")
+        self._thread.join()
+        os.close(self._stop_r)
+        os.close(self._stop_w)
 
 
 def realtime_notes(bag_path: Path, ts_s: float) -> list[str]:

@@ -14,10 +14,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NoReturn, Protocol
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, cast
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.event_handler import EventHandler, QoSPublisherEventType, QoSSubscriptionEventType
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -26,6 +27,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
+from heli_common import topics
+from heli_common.command_line import exit_command
 from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
 from heli_common.faults import InjectedFaults, injected_faults
 from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
@@ -195,10 +198,33 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]
 
 
 # ------------------------------------------------------------------------------------ readiness gate
+# The gates' announcements (topics.READY): each gated node publishes its fully qualified name once, when its gate
+# opens; reliable and transient local, so the bringup has every announcement made before it subscribed too. The
+# reader keeps all: the topic is keyless, so a reader keeping the last one would keep one writer's announcement
+# of several arriving together (in the composed layout they do).
+READY_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+READY_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
 class ReadinessGate:
     """Answers ``~/ready`` (std_srvs/Trigger): success once every listed publisher has at least its
-    required number of *matched* subscriptions. The bringup starts the plant only when every node's gate
-    is open, so no per-step message can be published before its readers (recorder included) are matched.
+    required number of *matched* subscriptions (and every listed subscription its publishers). The bringup
+    starts the plant only when every node's gate is open, so no per-step message can be published before its
+    readers (recorder included) are matched.
+
+    The gate also says so by itself, the moment it opens: it watches the matched events of its publishers and
+    subscriptions and, once open, publishes the node's name on :data:`heli_common.topics.READY` (once). The
+    bringup waits for those announcements — no polling of ``~/ready`` (docs/decisions.md#start-up); the
+    service stays for a look by hand and for the reasons a gate that never opened gives.
     """
 
     def __init__(
@@ -207,9 +233,32 @@ class ReadinessGate:
         requirements: Mapping[str, tuple[Publisher, int]],
         sources: Mapping[str, tuple[Subscription, int]] | None = None,
     ):
+        from std_msgs.msg import String
+
+        self._node = node
         self._requirements = requirements  # label -> (publisher, min matched subscriptions)
         self._sources = sources or {}  # label -> (subscription, min matched publishers), e.g. an external node
+        self._announcement = String(data=node.get_fully_qualified_name())
+        self._announcer = node.create_publisher(String, topics.READY, READY_QOS)
+        self.announced = False
+        for publisher, _ in self._requirements.values():
+            self._watch(publisher, QoSPublisherEventType.RCL_PUBLISHER_MATCHED)
+        for subscription, _ in self._sources.values():
+            self._watch(subscription, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MATCHED)
         self._service = node.create_service(Trigger, "~/ready", self._on_ready)
+        self.check()  # matched before the watch began
+
+    def _watch(self, entity: Publisher | Subscription, event_type: Any) -> None:
+        """A matched-event handler added to an existing publisher / subscription, as ``create_publisher(...,
+        event_callbacks=...)`` adds one: kept with the entity's own handlers, so it goes when the entity goes."""
+        handler = EventHandler(
+            callback_group=self._node.default_callback_group,
+            callback=lambda _status: self.check(),
+            event_type=event_type,
+            parent_impl=entity.handle,
+        )
+        cast("list[EventHandler]", entity.event_handlers).append(handler)  # a list, whatever rclpy's hint says
+        self._node.add_waitable(handler)
 
     def status(self) -> tuple[bool, str]:
         missing = []
@@ -222,6 +271,15 @@ class ReadinessGate:
             if have < needed:
                 missing.append(f"{label}: {have}/{needed} publishers matched")
         return (not missing, "ready" if not missing else "; ".join(missing))
+
+    def check(self) -> bool:
+        """Announce the node on :data:`heli_common.topics.READY` if the gate is open and has not yet; True once
+        announced."""
+        if not self.announced and self.status()[0]:
+            self._announcer.publish(self._announcement)
+            self.announced = True
+            self._node.get_logger().info(f"ready: announced on {topics.READY}")
+        return self.announced
 
     def _on_ready(self, request: Any, response: Any):
         response.success, response.message = self.status()
@@ -420,10 +478,7 @@ def exit_process(code: int) -> NoReturn:
         pass
     if SIGNAL_TIMES:
         print(f"[INFO] stop trace: context {time.monotonic() - started:.3f} s", file=sys.stderr)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    ctypes.CDLL(None).fflush(None)  # rcutils logs through C stdio
-    os._exit(code)
+    exit_command(code)
 
 
 def wait_for_acks(

@@ -13,6 +13,10 @@ SHADOW_PREFIX = "/heli/shadow"
 # Every node's parameter changes (rclpy publishes them): recorded, not one per step, so not counted.
 PARAMETER_EVENTS = "/parameter_events"
 PARAMETER_EVENT_TYPE = "rcl_interfaces/msg/ParameterEvent"
+# Readiness: each gated node publishes its name here once its publishers have matched their readers
+# (heli_common.ros.ReadinessGate); the bringup starts the run when every gated node has. Not recorded.
+READY = "/heli/ready"
+READY_TYPE = "std_msgs/msg/String"
 
 MSG_TYPES = {
     MEASUREMENT: "heli_msgs/msg/Measurement",

@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from heli_common.command_line import complete, completing, invoked_as
+from heli_common.command_line import complete, completing, exit_command, invoked_as
 
 PROG = "heli-sil"
 
@@ -40,11 +40,14 @@ class Verb:
     help: str
     function: str = "main"
     command: str = ""
+    exit_at_once: bool = False  # run from the command line: no interpreter finalisation after it returns
 
 
 VERBS: dict[str, Verb] = {
-    "run": Verb("heli_bringup.run", "run one scenario through the ROS graph"),
-    "replay": Verb("heli_bringup.replay", "replay a recorded bag into other estimators"),
+    # A run's bringup has reaped its node processes and written its files when main returns: what is left is
+    # the interpreter's finalisation, 0.5-1.2 s (heli_common.command_line.exit_command).
+    "run": Verb("heli_bringup.run", "run one scenario through the ROS graph", exit_at_once=True),
+    "replay": Verb("heli_bringup.replay", "replay a recorded bag into other estimators", exit_at_once=True),
     "report": Verb("heli_analysis.report", "metrics, tables and figures from bags"),
     "train": Verb("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
     "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
@@ -123,27 +126,36 @@ def _complete() -> int:
 
 
 def dispatch(
-    argv: list[str], verbs: dict[str, Verb], prog: str, groups: dict[str, tuple[str, dict[str, Verb]]] | None = None
+    argv: list[str],
+    verbs: dict[str, Verb],
+    prog: str,
+    groups: dict[str, tuple[str, dict[str, Verb]]] | None = None,
+    command_line: bool = False,
 ) -> int:
+    """Run the verb ``argv`` names. ``command_line``: the process is this command (``heli-sil ...``), so a verb
+    that is ``exit_at_once`` ends the process as soon as it returns."""
     groups = groups or {}
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(usage(verbs, prog, groups))
         return 0
     verb, rest = argv[0], argv[1:]
     if verb in groups:
-        return dispatch(rest, groups[verb][1], f"{prog} {verb}")
+        return dispatch(rest, groups[verb][1], f"{prog} {verb}", command_line=command_line)
     if verb not in verbs:
         print(f"{prog}: unknown verb {verb!r}\n\n{usage(verbs, prog, groups)}", file=sys.stderr)
         return 2
     with invoked_as(f"{prog} {verb}"):
         result = _entry(verbs[verb])(rest)
-    return result if isinstance(result, int) else 0  # some mains return their result object (train)
+    code = result if isinstance(result, int) else 0  # some mains return their result object (train)
+    if command_line and verbs[verb].exit_at_once:
+        exit_command(code)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None and completing():
         return _complete()
-    return dispatch(list(sys.argv[1:] if argv is None else argv), VERBS, PROG, GROUPS)
+    return dispatch(list(sys.argv[1:] if argv is None else argv), VERBS, PROG, GROUPS, command_line=argv is None)
 
 
 if __name__ == "__main__":
