@@ -12,7 +12,9 @@ process' exit) divided by the steps, which adds the fixed cost of closing the ba
   — the floors of the ``separate`` and ``composed`` layouts;
 * the real graph, CNN scheme with the recorder, at Ts = 10 ms and 1 ms, in both layouts;
 * the in-process loop (no ROS), CNN scheme;
-* the CNN estimator's ``update()`` (both axes, batch 1) and reading a bag into columns (messages/s).
+* the CNN estimator's ``update()`` (both axes, batch 1) and reading a bag into columns (messages/s);
+* the start-up: a 1 s run end to end in both layouts, split into import / to connected / stepping / summary to
+  exit (:mod:`heli_bringup.bench_startup`, medians of ``--startup-runs`` runs), in the JSON as ``startup``.
 
 The table is printed and written as JSON (``runs/bench-<time>.json``) so a later run can be compared.
 """
@@ -149,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=prog("python -m heli_bringup.bench"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3000, help="steps of each graph run and bare chain")
     ap.add_argument("--out", type=Path, default=Path("runs"), help="directory of the JSON table")
+    ap.add_argument("--startup-runs", type=int, default=3, help="1 s runs per layout for the start-up rows (0: none)")
     args = parse_args(ap, argv)
     rows: list[dict[str, Any]] = []
 
@@ -188,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
         bag_rate = read_bag_rate(long_run.bag_path)
     row("in-process loop, CNN scheme, Ts = 10 ms", inprocess_us(args.steps), 0.01, None)
     row("CNN update(), both axes, batch 1", cnn_update_us(), None, None)
+    from heli_bringup.bench_startup import startup_rows
+    from heli_bringup.bench_startup import table as startup_table
+
+    startup = startup_rows(["composed", "separate"], args.startup_runs, 1.0) if args.startup_runs > 0 else []
     print()
     print("| what | µs per step | real time × | ratio to floor | floor | whole run, µs per step | note |")
     print("|---|---|---|---|---|---|---|")
@@ -197,11 +204,20 @@ def main(argv: list[str] | None = None) -> int:
         run = f"{r['run_us_per_step']:.1f}" if r["run_us_per_step"] else ""
         print(f"| {r['name']} | {r['us_per_step']:.1f} | {rt} | {ratio} | {r['floor'] or ''} | {run} | {r['note']} |")
     print(f"\nread_bag (a 120 s run at 10 ms, 72 k messages, into columns): {bag_rate:,.0f} messages/s")
+    if startup:
+        print(f"\n{startup_table(startup)}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"bench-{datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
     path.write_text(
         json.dumps(
-            {"steps": args.steps, "rows": rows, "read_bag_messages_per_s": bag_rate, "cnn_update_calls": UPDATE_CALLS},
+            {
+                "steps": args.steps,
+                "rows": rows,
+                "read_bag_messages_per_s": bag_rate,
+                "cnn_update_calls": UPDATE_CALLS,
+                "startup": startup,
+                "load_average_1min": os.getloadavg()[0],
+            },
             indent=2,
         ),
         encoding="utf-8",
