@@ -16,7 +16,9 @@ readable. This writer uses the ``mcap`` library's :class:`mcap.writer.Writer` wi
   recorder also calls :meth:`BagWriter.flush` from a wall timer for when no message arrives);
 * a provisional ``metadata.yaml`` written at :meth:`BagWriter.open` and after each connection (message
   counts 0, ``custom_data`` marked with :data:`PROVISIONAL_KEY`), so a killed recorder leaves a directory
-  that :mod:`heli_bringup.bag_recover` recognises and rebuilds into a complete bag.
+  that :mod:`heli_bringup.bag_recover` recognises and rebuilds into a complete bag (the recorder adds its
+  connections with ``update_metadata=False`` and calls :meth:`BagWriter.update_provisional_metadata` once
+  after the last, before its first message: each write is ~20 ms of YAML).
 
 So a SIGKILL loses at most the open chunk: ``min(chunk_size, max_pending_messages, flush_period_s of
 traffic)``.
@@ -412,12 +414,18 @@ class BagWriter:
         self.storage: McapStorage | None = None
 
     # ------------------------------------------------------------------------------ set-up
-    def set_custom_data(self, key: str, value: str) -> None:
+    def set_custom_data(self, key: str, value: str, *, update_metadata: bool = True) -> None:
+        """``update_metadata=False``: the provisional metadata.yaml only at :meth:`update_provisional_metadata`."""
         if not isinstance(value, str):
             raise BagWriterError(f"cannot set non-string value {value!r} in custom_data")
         self.custom_data[key] = value
-        if self.storage is not None:
+        if self.storage is not None and update_metadata:
             self._write_provisional_metadata()
+
+    def update_provisional_metadata(self) -> None:
+        """Rewrite the provisional metadata.yaml with every connection and custom data added so far."""
+        self._storage()
+        self._write_provisional_metadata()
 
     def open(self) -> None:
         """Create the directory and the MCAP file (magic + header on disk), then the provisional metadata."""
@@ -448,8 +456,11 @@ class BagWriter:
         msgdef: str | None = None,
         rihs01: str | None = None,
         serialization_format: str = "cdr",
+        update_metadata: bool = True,
     ) -> BagConnection:
-        """A new topic; its full message definition (dependencies included) goes into its ros2msg schema."""
+        """A new topic; its full message definition (dependencies included) goes into its ros2msg schema.
+        ``update_metadata=False``: the provisional metadata.yaml only at :meth:`update_provisional_metadata` (a
+        recorder killed before lists the topic from the MCAP's channel when its bag is recovered)."""
         storage = self._storage()
         if msgdef is None or rihs01 is None:
             if typestore is None:
@@ -473,7 +484,8 @@ class BagWriter:
         )
         self.connections.append(conn)
         self.counts[conn.id] = 0
-        self._write_provisional_metadata()
+        if update_metadata:
+            self._write_provisional_metadata()
         return conn
 
     # ------------------------------------------------------------------------------ writing

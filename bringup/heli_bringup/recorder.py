@@ -148,9 +148,11 @@ class Recorder(FinishableNode):
         try:
             self.writer.open()
             if self.p["scenario_yaml"]:
-                self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"])
+                self.writer.set_custom_data(CUSTOM_DATA_SCENARIO_KEY, self.p["scenario_yaml"], update_metadata=False)
             if self.p["checkpoints_yaml"]:
-                self.writer.set_custom_data(CUSTOM_DATA_CHECKPOINTS_KEY, self.p["checkpoints_yaml"])
+                self.writer.set_custom_data(
+                    CUSTOM_DATA_CHECKPOINTS_KEY, self.p["checkpoints_yaml"], update_metadata=False
+                )
         except OSError as exc:
             code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
             raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
@@ -159,7 +161,7 @@ class Recorder(FinishableNode):
         self._subs = []
         try:
             for topic, msgtype in zip(topics, types, strict=True):
-                conn = self.writer.add_connection(topic, msgtype, typestore=typestore)
+                conn = self.writer.add_connection(topic, msgtype, typestore=typestore, update_metadata=False)
                 self.counts[topic] = 0
                 self._subs.append(
                     self.create_subscription(
@@ -168,7 +170,7 @@ class Recorder(FinishableNode):
                 )
             events = [(t, m) for t, m in zip(self.p["event_topics"], self.p["event_types"], strict=True) if t]
             for topic, msgtype in events:
-                conn = self.writer.add_connection(topic, msgtype, typestore=typestore)
+                conn = self.writer.add_connection(topic, msgtype, typestore=typestore, update_metadata=False)
                 self._subs.append(
                     self.create_subscription(
                         _python_type(msgtype),
@@ -178,10 +180,11 @@ class Recorder(FinishableNode):
                         raw=True,
                     )
                 )
+            self.writer.update_provisional_metadata()  # once for the whole set-up, before any message
         except (KeyError, ValueError, ImportError, AttributeError) as exc:
             self.close_bag()
             raise RunFault(f"recorder: cannot record {topic!r} as {msgtype!r}: {exc}") from exc
-        except OSError as exc:  # the provisional metadata.yaml after each connection
+        except OSError as exc:  # the provisional metadata.yaml
             self.writer.abort()
             code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
             raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
