@@ -5,8 +5,9 @@
   server's time are the simulated time of its stamp.
 * Never in the way of the loop: the subscriptions are best effort and keep-last (``VIEWER_QOS``), so no
   writer waits for the viewer; each client has a bounded backlog (``backlog``, the SDK drops the oldest for
-  that client only). The viewer subscribes only once every gated node's ``~/ready`` has said yes, so the
-  readiness gate (which counts matched subscriptions) never counts the viewer and never waits for it.
+  that client only). The viewer subscribes only once every gated node has announced that its gate is open
+  (``/heli/ready``, :class:`heli_common.ros.ReadinessGate`), so the readiness gate (which counts matched
+  subscriptions) never counts the viewer and never waits for it.
 * What is shown: in ``realtime`` runs every step; in ``lockstep`` runs (many times faster than real time)
   the newest sample of every topic, ``rate_hz`` times per second of wall time
   (docs/decisions.md#live-viewer-and-live-tuning).
@@ -29,7 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
-from std_srvs.srv import Trigger
+from std_msgs.msg import String
 
 from heli_bringup.recorder import _python_type
 from heli_bringup.view_server import (
@@ -42,6 +43,7 @@ from heli_bringup.view_server import (
 from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
+    READY_READER_QOS,
     VIEWER_EVERY_STEP_QOS,
     VIEWER_QOS,
     FinishableNode,
@@ -54,7 +56,6 @@ from heli_common.ros import (
 )
 from heli_common.view_config import DEFAULT_VIEW_PORT, LOCAL_HOST
 
-GATE_POLL_S = 0.1
 SERVICE_TIMEOUT_S = 2.0
 
 VIEWER_PARAMS = [
@@ -242,32 +243,22 @@ class Viewer(FinishableNode):
             for topic, msgtype in pairs + events
         }
         self._subs: list[Any] = []
-        self._gates = {n: self.create_client(Trigger, f"/{n}/ready") for n in self.p["gated_nodes"] if n}
-        self._open: set[str] = set()
-        self._in_flight: set[str] = set()
-        self._gate_timer = self.create_timer(GATE_POLL_S, self._poll_gates, clock=self._wall)
+        # The gated nodes announce themselves on topics.READY when their gates open (heli_common.ros.ReadinessGate).
+        self._pending_gates = {f"/{n}" for n in self.p["gated_nodes"] if n}
+        self._ready_sub = self.create_subscription(String, topics.READY, self._on_announcement, READY_READER_QOS)
         self.get_logger().info(
             f"viewer on ws://{self.p['host']}:{self.server.port} (subprotocol foxglove.sdk.v1), "
             f"{len(self._channels)} topics, "
             + ("every step" if self.p["every_step"] else f"the newest sample {self.p['rate_hz']:g} times per second")
         )
-        self._poll_gates()
-
-    # ---------------------------------------------------------------------------------- attaching
-    def _poll_gates(self) -> None:
-        for name, client in self._gates.items():
-            if name in self._open or name in self._in_flight or not client.service_is_ready():
-                continue
-            self._in_flight.add(name)
-            client.call_async(Trigger.Request()).add_done_callback(lambda f, n=name: self._gate_answer(n, f))
-        if len(self._open) == len(self._gates) and not self._subs:
+        if not self._pending_gates:
             self._attach()
 
-    def _gate_answer(self, name: str, future: Any) -> None:
-        self._in_flight.discard(name)
-        response = future.result()
-        if response is not None and response.success:
-            self._open.add(name)
+    # ---------------------------------------------------------------------------------- attaching
+    def _on_announcement(self, msg: Any) -> None:
+        self._pending_gates.discard(msg.data)
+        if not self._pending_gates and not self._subs:
+            self._attach()
 
     def _attach(self) -> None:
         """Subscribe, once the graph is connected. The data subscriptions live on a node of their own that no
@@ -276,7 +267,6 @@ class Viewer(FinishableNode):
         hold — every sample queued (realtime) or the newest of each topic (lockstep) — and forwards it."""
         from rclpy.node import Node
 
-        self._gate_timer.cancel()
         self._taps_node = Node(
             "viewer_taps", context=self.context, use_global_arguments=False, start_parameter_services=False
         )
