@@ -251,6 +251,30 @@ def test_importing_a_pure_entry_point_loads_no_rclpy(module):
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+# What `heli-sil run` does before it starts a node: the CLI, the run module, the scenario, the plan with its
+# checkpoint choices. None of it needs torch (1.7-2.7 s to import here; docs/decisions.md#start-up).
+_NO_TORCH_PROBE = """
+import sys
+from pathlib import Path
+import heli_bringup.run
+import heli_sil.cli
+from heli_bringup.graph import scenario_plan
+from heli_sim.scenario import load_scenario
+assert heli_sil.cli.main(["run", "bringup/scenarios/case2_feedforward_cnn.yaml", "--print-scenario"]) == 0
+plan = scenario_plan(load_scenario(Path("bringup/scenarios/case2_feedforward_cnn.yaml")), Path("unused/bag"))
+assert any("cnn: checkpoints cnn_theta.pt" in note for note in plan.notes), plan.notes
+print(sorted(m for m in sys.modules if m.split(".")[0] == "torch"))
+"""
+
+
+def test_the_cli_and_the_run_module_load_no_torch():
+    done = subprocess.run(
+        [sys.executable, "-c", _NO_TORCH_PROBE], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-1] == "[]", done.stdout
+
+
 def test_a_violation_is_detected(tmp_path):
     """The rule itself: an upward import in a core module, a module named in a string for import_module, a
     relative import that climbs out of its package and an example reaching past the public API are each
@@ -316,10 +340,6 @@ def test_the_readme_draws_the_layer_table():
 
 
 # ------------------------------------------------------------------------------------------------ cycles
-# The one cycle this test knows of. broken on branch startup: heli_estimator.core.learned imports
-# checkpoint_selection, which imports learned back (available_checkpoints); the lead removes this exception
-# when that branch merges.
-KNOWN_CYCLES = [["heli_estimator.core.checkpoint_selection", "heli_estimator.core.learned"]]
 
 
 def module_graph(modules: list[tuple[str, Path]]) -> dict[str, set[str]]:
@@ -389,10 +409,7 @@ def project_graph() -> dict[str, set[str]]:
 
 
 def test_no_module_imports_itself_back():
-    found = import_cycles(project_graph())
-    gone = [c for c in KNOWN_CYCLES if c not in found]
-    assert not gone, f"known cycles that are gone: remove them from KNOWN_CYCLES: {gone}"
-    cycles = [c for c in found if c not in KNOWN_CYCLES]
+    cycles = import_cycles(project_graph())
     assert not cycles, "import cycles (each: modules that import one another round a loop):\n" + "\n".join(
         " <-> ".join(c) for c in cycles
     )
