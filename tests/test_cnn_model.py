@@ -17,8 +17,10 @@ from heli_estimator.core.checkpoint import (
 from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, OPENLOOP_TS_S
 from heli_estimator.core.forward_numpy import (
     BACKENDS,
+    SLAB_BLOCK,
     NumpyForward,
     benchmark_backends,
+    forward_columns,
     make_predictor,
     trace_torchscript,
 )
@@ -120,6 +122,44 @@ def test_single_row_kernel_handles_padded_convolutions():
     batch = fast(x)
     one = np.array([fast.predict_one(row) for row in x])
     np.testing.assert_allclose(one, batch, rtol=0, atol=1e-12 * max(1.0, np.abs(batch).max()))
+
+
+def _padded_cnn(pool: int) -> NarxNet:
+    x, y = _fake_xy("psi", seed=5)
+    torch.manual_seed(3)
+    scaling = Scaling.fit(x, y, transform="delta", n_tau=DEFAULT_ORDERS["psi"].r1 + 1)
+    return NarxNet(CNNConfig(x.shape[1], n_filters=5, kernel_size=5, padding=2, pool_size=pool), scaling).eval()
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: _net("cnn", "theta"),
+        lambda: _net("cnn", "psi"),
+        lambda: _net("mlp", "psi"),
+        lambda: _net("dnn", "theta"),  # a DNN small enough for the row kernel: ReLU without max-pool
+        lambda: _padded_cnn(2),
+        lambda: _padded_cnn(3),
+    ],
+    ids=["cnn-theta", "cnn-psi", "mlp-psi", "dnn-theta", "padded-pool2", "padded-pool3"],
+)
+def test_batched_forward_is_bitwise_the_row_kernel(make):
+    """forward_columns (the batched engine's CNN/MLP pass: the row program in slabs of runs) repeats the
+    single-row kernel's operations in its order for every run: equal bit for bit, at any batch size (blocks
+    of SLAB_BLOCK runs and a remainder), for rows with NaN and ±inf too."""
+    net = make()
+    fast = NumpyForward(net)
+    assert fast.compiled
+    x, _ = _fake_xy("theta" if net.cfg.n_inputs == 10 else "psi", seed=6)
+    x = np.concatenate([x, -x[:40]])  # negative pre-activations: both sides of every ReLU and max-pool
+    x[3, 0], x[5, -1], x[7, 2] = np.nan, np.inf, -np.inf
+    one = np.array([fast.predict_one(row) for row in x])
+    assert np.isnan(one[3]) and np.isfinite(one[10:]).all()
+    for n in (1, 7, SLAB_BLOCK, SLAB_BLOCK + 1, len(x)):
+        out = np.empty(n)
+        forward_columns(fast.program, fast.weights, np.ascontiguousarray(x[:n]), out)
+        assert np.array_equal(out, one[:n], equal_nan=True), n
+        assert np.array_equal(np.signbit(out), np.signbit(one[:n]))
 
 
 def test_torchscript_equals_eager():

@@ -360,102 +360,236 @@ def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
     raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
 
 
-COLUMN_BLOCK = 32  # runs per block of forward_columns: the feature maps of a block stay in cache
+SLAB_BLOCK = 64  # runs per block of forward_columns (measured: the block's feature maps stay in L2, its slabs in L1)
+SLAB_TERMS = 4  # terms added per pass over an output slab (one load and store of the slab per 4 terms)
 
 
 @njit(cache=True)
-def _forward_block(
-    program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray, cur: np.ndarray, nxt: np.ndarray
+def _add_terms(
+    y: np.ndarray,
+    x0: np.ndarray,
+    x1: np.ndarray,
+    x2: np.ndarray,
+    x3: np.ndarray,
+    w0: float,
+    w1: float,
+    w2: float,
+    w3: float,
+    g: int,
+    init: bool,
+    bias: float,
 ) -> None:
-    """The single-row program of :func:`forward_row_into` applied to N rows at once (one block), the feature maps kept
-    as (features, N) so that every multiply-add runs over the N runs in the innermost loop (vectorised across
-    runs). Each run's every output is the bias plus the same terms in the same order as in
-    :func:`forward_row_into` (only the loop over runs is added), so ``out`` (N,) is bitwise the single-row
-    β̂ of each row of ``x`` (N, d)."""
-    n_runs = x.shape[0]
-    size = buffer_size(program, x.shape[1])
-    cur = np.empty((size, n_runs))
-    nxt = np.empty((size, n_runs))
-    for j in range(x.shape[1]):
-        for r in range(n_runs):
-            cur[j, r] = x[r, j]
-    n = x.shape[1]
-    for i in range(program.shape[0]):
+    """y ← (((y + w0·x0) + w1·x1) + w2·x2) + w3·x3 elementwise, the first ``g`` terms only, each product and
+    sum rounded in that order (``init``: y starts at ``bias``): :func:`forward_row_into`'s running sum of one
+    output, ``g`` of its terms at once, for every element of the slab (a contiguous loop that vectorises; no
+    reassociation, no fused multiply-add)."""
+    if init:
+        if g == 4:
+            for i in range(y.shape[0]):
+                y[i] = (((bias + w0 * x0[i]) + w1 * x1[i]) + w2 * x2[i]) + w3 * x3[i]
+        elif g == 3:
+            for i in range(y.shape[0]):
+                y[i] = ((bias + w0 * x0[i]) + w1 * x1[i]) + w2 * x2[i]
+        elif g == 2:
+            for i in range(y.shape[0]):
+                y[i] = (bias + w0 * x0[i]) + w1 * x1[i]
+        else:
+            for i in range(y.shape[0]):
+                y[i] = bias + w0 * x0[i]
+    elif g == 4:
+        for i in range(y.shape[0]):
+            y[i] = (((y[i] + w0 * x0[i]) + w1 * x1[i]) + w2 * x2[i]) + w3 * x3[i]
+    elif g == 3:
+        for i in range(y.shape[0]):
+            y[i] = ((y[i] + w0 * x0[i]) + w1 * x1[i]) + w2 * x2[i]
+    elif g == 2:
+        for i in range(y.shape[0]):
+            y[i] = (y[i] + w0 * x0[i]) + w1 * x1[i]
+    else:
+        for i in range(y.shape[0]):
+            y[i] = y[i] + w0 * x0[i]
+
+
+@njit(cache=True)
+def _term_offset(t: int, k: int, l_in: int, nb: int) -> int:
+    """Start of the input slab of term t = c·k + q of an unpadded convolution: (c·l_in + q)·nb."""
+    return ((t // k) * l_in + t % k) * nb
+
+
+@njit(cache=True)
+def _conv_channel(
+    cur: np.ndarray,
+    y: np.ndarray,
+    weights: np.ndarray,
+    w0: int,
+    b0: int,
+    c_in: int,
+    l_in: int,
+    c_out: int,
+    k: int,
+    pad: int,
+    nb: int,
+    o: int,
+) -> None:
+    """Output channel ``o`` of a stride-1 convolution (a dense layer: ``l_in`` = ``k`` = 1) of ``nb`` runs into
+    the slab ``y`` (l_out·nb). Feature maps are kept as slabs: feature f of run r at ``f * nb + r`` (f = channel
+    · length + position, torch's flatten order), so the input of term (c, q) for all output positions is the
+    contiguous slab starting at (c·l_in + q − pad)·nb. Each output is its bias plus the terms (c, q) in
+    :func:`forward_row_into`'s order; without padding every term covers the whole slab and :data:`SLAB_TERMS`
+    of them go per pass, with padding each term its valid positions, one per pass."""
+    l_out = l_in + 2 * pad - k + 1
+    n_terms = c_in * k
+    length = l_out * nb
+    bias = weights[b0 + o]
+    if pad == 0:
+        for t in range(0, n_terms, SLAB_TERMS):
+            g = min(SLAB_TERMS, n_terms - t)
+            # terms t … t + g − 1: their input slabs and weights (the unused ones, g < 4, repeat the last)
+            t1, t2, t3 = min(t + 1, n_terms - 1), min(t + 2, n_terms - 1), min(t + 3, n_terms - 1)
+            a0, a1 = _term_offset(t, k, l_in, nb), _term_offset(t1, k, l_in, nb)
+            a2, a3 = _term_offset(t2, k, l_in, nb), _term_offset(t3, k, l_in, nb)
+            _add_terms(
+                y,
+                cur[a0 : a0 + length],
+                cur[a1 : a1 + length],
+                cur[a2 : a2 + length],
+                cur[a3 : a3 + length],
+                weights[w0 + t * c_out + o],
+                weights[w0 + t1 * c_out + o],
+                weights[w0 + t2 * c_out + o],
+                weights[w0 + t3 * c_out + o],
+                g,
+                t == 0,
+                bias,
+            )
+        return
+    for j in range(length):
+        y[j] = bias
+    for c in range(c_in):
+        for q in range(k):
+            j0, j1 = max(0, pad - q), min(l_out, l_in + pad - q)
+            if j1 <= j0:
+                continue
+            s0 = (c * l_in + j0 + q - pad) * nb
+            src = cur[s0 : s0 + (j1 - j0) * nb]
+            wv = weights[w0 + (c * k + q) * c_out + o]
+            _add_terms(y[j0 * nb : j1 * nb], src, src, src, src, wv, 0.0, 0.0, 0.0, 1, False, 0.0)
+
+
+@njit(cache=True)
+def _relu_into(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst = ReLU(src), NaN staying NaN as in the row kernel. Out of place on purpose: written in place the
+    select becomes a masked store, which is microcoded (slow) on this machine's AMD cores."""
+    for j in range(src.shape[0]):
+        v = src[j]
+        dst[j] = 0.0 if v < 0.0 else v
+
+
+@njit(cache=True)
+def _pool_channel(src: np.ndarray, dst: np.ndarray, length: int, size: int, nb: int, relu: bool) -> None:
+    """Non-overlapping max-pool (of the ReLU when ``relu``) of one channel's slab (``length`` positions × nb
+    runs) into ``dst``: as in the row kernel the first of equal candidates wins and a NaN candidate after a
+    number is passed over (selects, so that the loop over runs vectorises)."""
+    for q in range(length // size):
+        first = q * size * nb
+        if size == 2:
+            for r in range(nb):
+                u, v = src[first + r], src[first + nb + r]
+                if relu:
+                    u = 0.0 if u < 0.0 else u
+                    v = 0.0 if v < 0.0 else v
+                dst[q * nb + r] = v if v > u else u
+            continue
+        for r in range(nb):
+            best = src[first + r]
+            if relu:
+                best = 0.0 if best < 0.0 else best
+            for t in range(1, size):
+                v = src[first + t * nb + r]
+                if relu:
+                    v = 0.0 if v < 0.0 else v
+                best = v if v > best else best
+            dst[q * nb + r] = best
+
+
+@njit(cache=True)
+def _forward_slabs(
+    program: np.ndarray,
+    weights: np.ndarray,
+    x: np.ndarray,
+    out: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    scratch: np.ndarray,
+) -> None:
+    """The single-row program of :func:`forward_row_into` for the ``nb`` rows of ``x`` (nb, d) at once, in
+    slabs (:func:`_conv_channel`): a dense layer or convolution is a few passes of contiguous, vectorised
+    multiply-adds per output channel, and a ReLU and max-pool after it are applied to each channel's slab
+    while it is in cache (``scratch``); the other ReLU, tanh, max-pool steps run over whole maps. Every value
+    of every run is computed by the same operations in the same order as in the single-row kernel (the loop
+    over runs is the innermost one), so ``out`` (nb,) is bitwise the single-row β̂ of each row."""
+    nb, d = x.shape
+    cur, nxt = a, b
+    for j in range(d):
+        for r in range(nb):
+            cur[j * nb + r] = x[r, j]
+    n = d
+    n_ops = program.shape[0]
+    i = 0
+    while i < n_ops:
         code = program[i, 0]
-        if code == OP_DENSE:
-            n_in, n_out, w0, b0 = program[i, 1], program[i, 2], program[i, 3], program[i, 4]
-            for j in range(n_out):
-                bias = weights[b0 + j]
-                for r in range(n_runs):
-                    nxt[j, r] = bias
-            for q in range(n_in):
-                base = w0 + q * n_out
-                for j in range(n_out):
-                    w = weights[base + j]
-                    for r in range(n_runs):
-                        nxt[j, r] += w * cur[q, r]
-            n = n_out
-            cur, nxt = nxt, cur
-        elif code == OP_CONV:
-            c_in, l_in, c_out, k, pad = program[i, 1], program[i, 2], program[i, 3], program[i, 4], program[i, 5]
-            w0, b0 = program[i, 6], program[i, 7]
+        if code == OP_DENSE or code == OP_CONV:
+            if code == OP_DENSE:
+                c_in, l_in, c_out, k, pad = program[i, 1], 1, program[i, 2], 1, 0
+                w0, b0 = program[i, 3], program[i, 4]
+            else:
+                c_in, l_in, c_out, k, pad = program[i, 1], program[i, 2], program[i, 3], program[i, 4], program[i, 5]
+                w0, b0 = program[i, 6], program[i, 7]
             l_out = l_in + 2 * pad - k + 1
-            for j in range(l_out):
-                for o in range(c_out):
-                    bias = weights[b0 + o]
-                    row = o * l_out + j
-                    for r in range(n_runs):
-                        nxt[row, r] = bias
-                for c in range(c_in):
-                    for q in range(k):
-                        src = j + q - pad
-                        if 0 <= src < l_in:
-                            base = w0 + (c * k + q) * c_out
-                            for o in range(c_out):
-                                w = weights[base + o]
-                                row = o * l_out + j
-                                for r in range(n_runs):
-                                    nxt[row, r] += w * cur[c * l_in + src, r]
-            n = c_out * l_out
+            relu = i + 1 < n_ops and program[i + 1, 0] == OP_RELU
+            pool = relu and i + 2 < n_ops and program[i + 2, 0] == OP_POOL
+            size = program[i + 2, 3] if pool else 1
+            m = l_out // size
+            for o in range(c_out):
+                dst = nxt[o * m * nb : (o + 1) * m * nb]
+                y = scratch[: l_out * nb] if relu else dst
+                _conv_channel(cur, y, weights, w0, b0, c_in, l_in, c_out, k, pad, nb, o)
+                if pool:
+                    _pool_channel(y, dst, l_out, size, nb, True)
+                elif relu:
+                    _relu_into(y, dst)
+            n = c_out * m
             cur, nxt = nxt, cur
-        elif code == OP_RELU:
-            for j in range(n):
-                for r in range(n_runs):
-                    if cur[j, r] < 0.0:
-                        cur[j, r] = 0.0
+            i += 3 if pool else (2 if relu else 1)
+            continue
+        if code == OP_RELU:
+            _relu_into(cur[: n * nb], nxt[: n * nb])
+            cur, nxt = nxt, cur
         elif code == OP_TANH:
-            for j in range(n):
-                for r in range(n_runs):
-                    cur[j, r] = math.tanh(cur[j, r])
+            for j in range(n * nb):
+                cur[j] = math.tanh(cur[j])
         else:  # OP_POOL
-            channels, length, size_p = program[i, 1], program[i, 2], program[i, 3]
-            m = length // size_p
+            channels, length, size = program[i, 1], program[i, 2], program[i, 3]
+            m = length // size
             for c in range(channels):
-                for q in range(m):
-                    first = c * length + q * size_p
-                    for r in range(n_runs):
-                        best = cur[first, r]
-                        for t in range(1, size_p):
-                            v = cur[first + t, r]
-                            if v > best:
-                                best = v
-                        nxt[c * m + q, r] = best
+                src = cur[c * length * nb : (c + 1) * length * nb]
+                _pool_channel(src, nxt[c * m * nb : (c + 1) * m * nb], length, size, nb, False)
             n = channels * m
             cur, nxt = nxt, cur
-    for r in range(n_runs):
-        out[r] = cur[0, r]
+        i += 1
+    for r in range(nb):
+        out[r] = cur[r]
 
 
 @njit(cache=True)
 def forward_columns(program: np.ndarray, weights: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """:func:`_forward_block` over blocks of :data:`COLUMN_BLOCK` runs: β̂ (N,) of the rows of ``x`` (N, d),
+    """β̂ (N,) of the rows of ``x`` (N, d): :func:`_forward_slabs` over blocks of :data:`SLAB_BLOCK` runs,
     bitwise the single-row kernel's, the multiply-adds vectorised across the runs of a block."""
-    size = buffer_size(program, x.shape[1])
-    cur = np.empty((size, COLUMN_BLOCK))
-    nxt = np.empty((size, COLUMN_BLOCK))
-    for r0 in range(0, x.shape[0], COLUMN_BLOCK):
-        r1 = min(r0 + COLUMN_BLOCK, x.shape[0])
-        _forward_block(program, weights, x[r0:r1], out[r0:r1], cur, nxt)
+    size = buffer_size(program, x.shape[1]) * SLAB_BLOCK
+    a, b, scratch = np.empty(size), np.empty(size), np.empty(size)
+    for r0 in range(0, x.shape[0], SLAB_BLOCK):
+        r1 = min(r0 + SLAB_BLOCK, x.shape[0])
+        _forward_slabs(program, weights, x[r0:r1], out[r0:r1], a, b, scratch)
 
 
 def make_batch_predictor(net: NarxNet, backend: str, exact: bool = False) -> Callable[[np.ndarray], np.ndarray]:
