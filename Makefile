@@ -61,7 +61,7 @@ study-sensors: setup
 # speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
-		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 \
+		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 --trials pid,lqr \
 		&& python -m heli_bringup.bench_stops --trials 4 \
 		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5
 

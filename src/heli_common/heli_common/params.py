@@ -128,6 +128,13 @@ def clip_pwm(u: float, low: float, high: float) -> float:
     return min(max(u, low), high)
 
 
+# The numpy ufunc behind clip_pwm, its float64 loop compiled at import: Python callers on floats or arrays
+# (PwmLimits.apply, so the PID and LQR laws) call it directly, without the DUFunc wrapper's per-call
+# argument checks (~2 µs a call, paid every step by a batch of few runs); compiled callers inline clip_pwm.
+clip_pwm.add("float64(float64, float64, float64)")
+CLIP_PWM_UFUNC = clip_pwm.ufunc
+
+
 @dataclass(frozen=True)
 class PwmLimits:
     """PWM limits [%PWM] of both rotors: the plant's actuator saturation and the controller's output limit."""
@@ -146,6 +153,6 @@ class PwmLimits:
     def apply(self, u_theta_pwm: Any, u_psi_pwm: Any) -> tuple[Any, Any]:
         """(U_θ, U_ψ) clipped to the limits (:func:`clip_pwm`); floats or arrays of shape (N,) alike."""
         return (
-            clip_pwm(u_theta_pwm, self.u_theta_min_pwm, self.u_theta_max_pwm),
-            clip_pwm(u_psi_pwm, self.u_psi_min_pwm, self.u_psi_max_pwm),
+            CLIP_PWM_UFUNC(u_theta_pwm, self.u_theta_min_pwm, self.u_theta_max_pwm),
+            CLIP_PWM_UFUNC(u_psi_pwm, self.u_psi_min_pwm, self.u_psi_max_pwm),
         )

@@ -39,6 +39,7 @@ from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
 from heli_estimator.core.learned import LEARNED_KINDS
 from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
+from heli_sim.batched_checks import not_finite
 from heli_sim.batched_control import BatchedController
 from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
@@ -205,6 +206,10 @@ def _fail(
         failed |= new
 
 
+def _no_clock() -> float:
+    return 0.0
+
+
 def run_batch(
     configs: Sequence[RunConfig],
     *,
@@ -280,14 +285,14 @@ def run_batch(
     n_steps = c0.n_steps
     steps_done = 0
     with np.errstate(all="ignore"):  # a failed run's lane may go non-finite; it is masked, not reported twice
-        clock = time.process_time  # CPU seconds of this process: what a phase costs, whatever the load
+        # CPU seconds of this process: what a phase costs, whatever the load (a system call: only when asked)
+        clock = time.process_time if phase_times is not None else _no_clock
         spent = dict.fromkeys(PHASES, 0.0)
         for k in range(n_steps):
             t0_step = clock()
             t = k * ts
             th_m, ps_m = plant.measured
             tau_th, tau_ps = plant.nominal_torques()
-            sin_m, cos_m = np.sin(th_m), np.cos(th_m)
             friction_th = plant.b_theta * plant.theta_dot
             friction_ps = plant.b_psi * plant.psi_dot
             signals = StepSignals(
@@ -299,8 +304,6 @@ def run_batch(
                 plant.u_applied[1],
                 tau_th,
                 tau_ps,
-                sin_m,
-                cos_m,
                 plant.theta,
                 plant.psi,
                 plant.theta_dot,
@@ -324,8 +327,10 @@ def run_batch(
                 tau_ps,
                 (est.beta_theta, est.beta_psi, est.theta_dot, est.psi_dot) if est is not None else None,
             )
-            bad_cmd = ~np.isfinite(cs.u_theta + cs.u_psi + cs.v_theta + cs.v_psi + cs.u_theta_unsat + cs.u_psi_unsat)
-            if bad_cmd.any():
+            bad_cmd, any_bad = not_finite(
+                (cs.u_theta, cs.u_psi, cs.v_theta, cs.v_psi, cs.u_theta_unsat, cs.u_psi_unsat)
+            )
+            if any_bad:
                 _fail(failed, errors, failed_step, bad_cmd, k, f"NonFiniteSignal: command for step {k} is not finite")
             t3_step = clock()
             shadow_est = [s.step(signals) for s in shadows]

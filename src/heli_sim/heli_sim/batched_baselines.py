@@ -64,8 +64,12 @@ class BatchedBaseline:
         del tau_theta_nom, tau_psi_nom
         assert estimate is not None
         _beta_th, _beta_ps, vel_th, vel_ps = estimate
-        table = self.reference.at(t_s)  # (N, 6): θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈*
-        ref = tuple(table[:, j].copy() for j in range(6))
+        # θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈*: floats when the runs share their reference (the law then takes the
+        # scalar controller's path for the reference terms — the same numbers in every run, fewer array
+        # operations per step), else (N,) arrays
+        ref: tuple[Any, ...] | None = self.reference.shared(t_s)
+        if ref is None:
+            ref = tuple(self.reference.at(t_s).T.copy())
         th_pos, th_vel, _th_acc, ps_pos, ps_vel, _ps_acc = ref
         e_th = theta - th_pos
         e_ps = psi - ps_pos

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class ControlStep:
     v_psi: np.ndarray
     u_theta_unsat: np.ndarray
     u_psi_unsat: np.ndarray
-    ref: tuple[np.ndarray, ...]  # θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈*
+    ref: tuple[Any, ...]  # θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈*: (N,) arrays, or floats shared by every run
     e_theta: np.ndarray
     e_psi: np.ndarray
     velocity_theta: np.ndarray
@@ -92,6 +93,14 @@ class BatchedReference:
         self.groups = [(c, np.array(idx, dtype=np.intp)) for c, idx in groups.items()]
 
         self._out = np.empty((n, 6))
+
+    def shared(self, t_s: float) -> tuple[float, float, float, float, float, float] | None:
+        """θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈* at t_s as floats when every run of the batch has the same reference (a
+        tuning trial, a sweep over plants), else None: the values :meth:`at` puts in every row."""
+        if self.single is None:
+            return None
+        th, ps = evaluate_reference(self.single, t_s)
+        return th.pos_rad, th.vel_rad_s, th.acc_rad_s2, ps.pos_rad, ps.vel_rad_s, ps.acc_rad_s2
 
     def at(self, t_s: float) -> np.ndarray:
         """(N, 6) = θ*, θ̇*, θ̈*, ψ*, ψ̇*, ψ̈* of every run at t_s."""
@@ -179,7 +188,6 @@ class BatchedController:
             beta_ps,
             out,
         )
-        cols = [out[:, j].copy() for j in range(8)]
-        refs = tuple(ref[:, j].copy() for j in range(6))
-        u_th, u_ps, v_th, v_ps, uu_th, uu_ps, e_th, e_ps = cols
+        u_th, u_ps, v_th, v_ps, uu_th, uu_ps, e_th, e_ps = out.T.copy()  # one copy, eight (N,) rows
+        refs = tuple(ref.T.copy())
         return ControlStep(u_th, u_ps, v_th, v_ps, uu_th, uu_ps, refs, e_th, e_ps, vel_th, vel_ps)

@@ -35,6 +35,7 @@ from heli_estimator.core.kernels import backward_difference_batch, kalman_batch,
 from heli_estimator.core.learned import LEARNED_KINDS
 from heli_estimator.core.narx import narx_push_batch
 from heli_estimator.core.registry import make_estimator
+from heli_sim.batched_checks import not_finite
 from heli_sim.batched_control import BatchedReconstructor
 from heli_sim.config import EstimatorChoice
 
@@ -51,8 +52,6 @@ class StepSignals:
     u_psi: np.ndarray
     tau_theta_nom: np.ndarray
     tau_psi_nom: np.ndarray
-    sin_theta: np.ndarray
-    cos_theta: np.ndarray
     true_theta: np.ndarray
     true_psi: np.ndarray
     true_theta_dot: np.ndarray
@@ -75,8 +74,8 @@ class EstimateArrays:
 
 
 def _finite_check(est: EstimateArrays, name: str, step: int) -> EstimateArrays:
-    bad = ~np.isfinite(est.beta_theta + est.beta_psi + est.theta_dot + est.psi_dot)
-    if bad.any():
+    bad, any_bad = not_finite((est.beta_theta, est.beta_psi, est.theta_dot, est.psi_dot))
+    if any_bad:
         est.bad = bad
         est.message = f"NonFiniteSignal: {name} estimator: non-finite estimate at step {step}"
     return est
@@ -124,13 +123,14 @@ class BatchedBackwardDifference:
         self.n = n
         self._last = np.zeros((n, 2))
         self._out = np.zeros((n, 2))
+        self._warm = (np.zeros(n, dtype=bool), np.ones(n, dtype=bool))  # warmed_up before / after sample 0
         self._started = False
 
     def step(self, s: StepSignals) -> EstimateArrays:
-        warm = np.full(self.n, self._started)
+        warm = self._warm[self._started]
         backward_difference_batch(not self._started, self._last, s.theta, s.psi, self.ts_s, self._out)
         self._started = True
-        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
+        td, pd = self._out.T.copy()
         return _finite_check(EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, warm), self.name, s.step)
 
 
@@ -155,13 +155,14 @@ class BatchedLevant:
         self.n = n
         self._state = np.zeros((n, 6))
         self._out = np.zeros((n, 2))
+        self._warm = (np.zeros(n, dtype=bool), np.ones(n, dtype=bool))  # warmed_up before / after sample 0
         self._started = False
 
     def step(self, s: StepSignals) -> EstimateArrays:
-        warm = np.full(self.n, self._started)
+        warm = self._warm[self._started]
         levant_batch(not self._started, self._state, s.theta, s.psi, self.h, self.substeps, self.gains, self._out)
         self._started = True
-        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
+        td, pd = self._out.T.copy()
         return _finite_check(EstimateArrays(self.b_bar[0] * td, self.b_bar[1] * pd, td, pd, warm), self.name, s.step)
 
 
@@ -190,11 +191,12 @@ class BatchedKalman:
         self.n = n
         self._state = np.zeros((n, 12))
         self._out = np.zeros((n, 2))
+        self._warm = (np.zeros(n, dtype=bool), np.ones(n, dtype=bool))  # warmed_up before / after sample 0
         self._started = False
 
     def step(self, s: StepSignals) -> EstimateArrays:
         p = self.params
-        warm = np.full(self.n, self._started)
+        warm = self._warm[self._started]
         kalman_batch(
             p.constants,
             p.b_theta_nms_rad,
@@ -212,7 +214,7 @@ class BatchedKalman:
             self._out,
         )
         self._started = True
-        td, pd = self._out[:, 0].copy(), self._out[:, 1].copy()
+        td, pd = self._out.T.copy()
         return _finite_check(
             EstimateArrays(p.b_theta_nms_rad * td, p.b_psi_nms_rad * pd, td, pd, warm), self.name, s.step
         )

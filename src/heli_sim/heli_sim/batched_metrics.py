@@ -164,6 +164,15 @@ class MetricsAccumulator:
         for s in self.sources:
             self._names += [f"v_{s}_theta", f"v_{s}_psi", f"b_{s}_theta", f"b_{s}_psi"]
         self._buf = {name: np.zeros((chunk, n)) for name in self._names}
+        self._source_buffers = [
+            (
+                s,
+                tuple(
+                    self._buf[f"{q}_{s}_{a}"] for q, a in (("v", "theta"), ("v", "psi"), ("b", "theta"), ("b", "psi"))
+                ),
+            )
+            for s in self.sources
+        ]
         self._t = np.zeros(chunk)  # sample times t_k of a record (add_block's ``t``); else k·Ts
         self._explicit_t = False
         self._t0: float | None = None
@@ -205,12 +214,12 @@ class MetricsAccumulator:
             ("ft_psi", friction_psi),
         ):
             b[name][r] = value
-        for s in self.sources:
+        for s, (v_theta, v_psi, b_theta, b_psi) in self._source_buffers:
             td, pd, bt, bp = estimates[s]
-            b[f"v_{s}_theta"][r] = td
-            b[f"v_{s}_psi"][r] = pd
-            b[f"b_{s}_theta"][r] = np.nan if bt is None else bt
-            b[f"b_{s}_psi"][r] = np.nan if bp is None else bp
+            v_theta[r] = td
+            v_psi[r] = pd
+            b_theta[r] = np.nan if bt is None else bt
+            b_psi[r] = np.nan if bp is None else bp
         self._row += 1
         self._steps += 1
         if self._row == self.chunk:

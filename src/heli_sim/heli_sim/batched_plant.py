@@ -22,6 +22,7 @@ from heli_common.params import HeliParams
 from heli_plant.core.kernels import advance_batch, truth_batch
 from heli_plant.core.sensors import SensorBank
 from heli_plant.plant_config import PlantSetup
+from heli_sim.batched_checks import not_finite
 
 FRICTION_FIELDS = ("b_theta_nms_rad", "b_psi_nms_rad")
 
@@ -85,6 +86,8 @@ class BatchedPlant:
             m = len(a[3])
             self._starts[i, :m], self._ends[i, :m], self._amps[i, :m] = a[3], a[4], a[5]
         self._truth = np.zeros((n, 3))
+        self._no_disturbance = np.ones(n, dtype=np.int64)
+        self._u_cmd = np.zeros((n, 2))
         self.reset()
 
     def reset(self) -> None:
@@ -97,8 +100,8 @@ class BatchedPlant:
         self._publish()
 
     def _publish(self) -> None:
-        x = self._x
-        self.theta, self.psi, self.theta_dot, self.psi_dot = (x[:, i].copy() for i in range(4))
+        # fresh (N,) rows of one transposed copy each (a batch of few runs pays per numpy call, not per value)
+        self.theta, self.psi, self.theta_dot, self.psi_dot = self._x[:, :4].T.copy()
         self.u_applied = self._u_applied.T.copy()
         self.u_effective = self._u_effective.T.copy()
         self.measured = self.sensors.measure(self.theta, self.psi)
@@ -110,11 +113,12 @@ class BatchedPlant:
     def nominal_torques(self) -> tuple[np.ndarray, np.ndarray]:
         """K(0)·U of the applied PWM (the measurement's nominal torques), as :func:`nominal_torques_nm`."""
         out = self._truth_at(0.0, self._u_applied, nominal=True)
-        return out[:, 1].copy(), out[:, 2].copy()
+        _, tau_theta, tau_psi = out.T.copy()
+        return tau_theta, tau_psi
 
     def _truth_at(self, t: float, u: np.ndarray, nominal: bool = False) -> np.ndarray:
         out = np.empty((self.n, 3))
-        kind = np.ones(self.n, dtype=np.int64) if nominal else self._kind  # case 1: φ ≡ 0
+        kind = self._no_disturbance if nominal else self._kind  # case 1: φ ≡ 0
         truth_batch(t, self.constants, u, kind, self._sine, self._starts, self._ends, self._amps, self._n_edges, out)
         return out
 
@@ -136,7 +140,8 @@ class BatchedPlant:
     def advance(self, u_theta: np.ndarray, u_psi: np.ndarray) -> np.ndarray:
         """Hold the commands over [t_k, t_{k+1}): saturate, slew-limit, integrate, measure. Returns the mask of
         runs whose state is not finite afterwards (their lanes keep integrating NaN, harmlessly)."""
-        u_cmd = np.ascontiguousarray(np.stack((u_theta, u_psi), axis=1), dtype=float)
+        u_cmd = self._u_cmd
+        u_cmd[:, 0], u_cmd[:, 1] = u_theta, u_psi
         advance_batch(
             self.t_s,
             self.dt_s,
@@ -159,4 +164,4 @@ class BatchedPlant:
         )
         self.step += 1
         self._publish()
-        return ~np.isfinite(self.theta + self.psi + self.theta_dot + self.psi_dot)
+        return not_finite((self.theta, self.psi, self.theta_dot, self.psi_dot))[0]

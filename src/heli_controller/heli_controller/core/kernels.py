@@ -98,6 +98,12 @@ def integrator_update(i: float, di: float, u_unsat: float, lo: float, hi: float,
     return i + di
 
 
+# The numpy ufunc behind integrator_update (float64 loop compiled at import) for the Python callers
+# (:func:`error_integrals_next`): no DUFunc wrapper checks per call (see heli_common.params.CLIP_PWM_UFUNC).
+integrator_update.add("float64(float64, float64, float64, float64, float64, float64, boolean)")
+INTEGRATOR_UPDATE_UFUNC = integrator_update.ufunc
+
+
 def error_integrals_next(
     limits: PwmLimits,
     ts_s: float,
@@ -113,7 +119,7 @@ def error_integrals_next(
     laws, plain Python)."""
     bounds = ((limits.u_theta_min_pwm, limits.u_theta_max_pwm), (limits.u_psi_min_pwm, limits.u_psi_max_pwm))
     i_theta, i_psi = (
-        integrator_update(i, ts_s * err, u, lo, hi, -k * ts_s * err, anti_windup)
+        INTEGRATOR_UPDATE_UFUNC(i, ts_s * err, u, lo, hi, -k * ts_s * err, anti_windup)
         for i, err, u, (lo, hi), k in zip(integrals, e, u_unsat, bounds, gains, strict=True)
     )
     return i_theta, i_psi

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from heli_common import model
 from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm
@@ -178,6 +179,14 @@ def _gain_schedule(params: HeliParams, ts_s: float, weights: tuple[float, ...]) 
     return GainSchedule(grid, np.stack([lqr_gain(params, ts_s, float(t), q, r) for t in grid]))
 
 
+@njit(cache=True)
+def state_feedback(k: np.ndarray, x0: Any, x1: Any, x2: Any, x3: Any, x4: Any, x5: Any) -> Any:
+    """Σ_j K_j x_j of one row ``k`` of K(θ*) (entries floats or (N,) rows), summed from 0 in the order
+    j = 0 … 5 as Python's ``sum`` does; compiled, so that on (N,) arrays it is one fused loop (the same
+    products and sums per run, not twelve array operations)."""
+    return 0.0 + k[0] * x0 + k[1] * x1 + k[2] * x2 + k[3] * x3 + k[4] * x4 + k[5] * x5
+
+
 def lqr_law(
     params: HeliParams,
     limits: PwmLimits,
@@ -190,8 +199,8 @@ def lqr_law(
     """(U_θ, U_ψ, U_θ unsat, U_ψ unsat, I_θ next, I_ψ next); ``gains`` (2, 6[, N]) = K(θ*), x = (e_θ, e_ψ,
     ê̇_θ, ê̇_ψ, I_θ, I_ψ), each a float or an (N,) array."""
     u0_theta, u0_psi = equilibrium_input(params, theta_ref_rad)
-    fb_theta = sum(gains[0, j] * x[j] for j in range(N_STATES))
-    fb_psi = sum(gains[1, j] * x[j] for j in range(N_STATES))
+    fb_theta = state_feedback(gains[0], *x)
+    fb_psi = state_feedback(gains[1], *x)
     u_theta_unsat = u0_theta - fb_theta
     u_psi_unsat = u0_psi - fb_psi
     u_theta, u_psi = limits.apply(u_theta_unsat, u_psi_unsat)

@@ -360,7 +360,7 @@ def make_predictor(net: NarxNet, backend: str) -> Callable[[np.ndarray], float]:
     raise ValueError(f"unknown inference backend {backend!r}; known: {list(BACKENDS)}")
 
 
-SLAB_BLOCK = 64  # runs per block of forward_columns (measured: the block's feature maps stay in L2, its slabs in L1)
+SLAB_BLOCK = 128  # runs per block of forward_columns (measured: 128–256 best at batch 500; the block's maps stay in L2)
 SLAB_TERMS = 4  # terms added per pass over an output slab (one load and store of the slab per 4 terms)
 
 
