@@ -257,17 +257,22 @@ def test_a_whole_120_s_run_with_exact_sensors_stays_within_1e_9():
 
 @pytest.mark.slow
 def test_the_benchmark_runs(tmp_path):
-    from heli_sim.batched_bench import run_bench
+    from heli_sim.batched_bench import run_bench, run_trial, trial_configs
 
     out = run_bench(runs=4, duration_s=0.5, estimator="cnn", jobs=1, batch=4, scalar_runs=1)
     assert out["failed"] == 0 and out["batched_run_steps_per_s"] > 0 and out["scalar_s_per_run"] > 0
+    assert out["floor_network_macs_per_run_step"] > 10_000 and out["floor_us_per_run_step"] > 0
+    assert {batch_key(c) for c in trial_configs("lqr")} == {batch_key(trial_configs("lqr")[0])}  # one batch
+    trial = run_trial("pid", plants=2, duration_s=0.5)
+    assert trial["trial_pid_failed"] == 0 and trial["trial_pid_cpu_s"] >= 0.0
 
 
 @pytest.mark.slow
-def test_exact_learned_forward_is_bitwise_over_a_quantised_120_s_run():
-    """With encoders the scalar run's state between counts is not observed: last-bit differences of the
-    default batched product grow until a count flips (seen after ~90 s); the exact mode is the scalar's
-    arithmetic row by row, so the whole run is the same bits."""
+def test_learned_forward_is_bitwise_over_a_quantised_120_s_run():
+    """With encoders the scalar run's state between counts is not observed: last-bit differences of a
+    batched BLAS product would grow until a count flips (seen after ~90 s). The CNN's and MLP's default
+    batched pass (forward_columns, slabs of runs) is the scalar row kernel's arithmetic, so the whole
+    closed-loop run is the same bits, without ``exact_learned``."""
     options = {"allow_sensor_mismatch": True}
     scenarios = [
         _scenario(
@@ -283,6 +288,6 @@ def test_exact_learned_forward_is_bitwise_over_a_quantised_120_s_run():
         )
         for m in ("cnn", "mlp")
     ]
-    results = run_batched([s.config for s in scenarios], trajectories=True, exact_learned=True)
+    results = run_batched([s.config for s in scenarios], trajectories=True)
     for s, r in zip(scenarios, results, strict=True):
         assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0

@@ -19,9 +19,10 @@ run raises), and its full :class:`~heli_common.record.RunRecord` only where aske
 Equality with the scalar loop: the engines share their arithmetic — every equation and algorithm is one
 compiled per-run function, called by the scalar objects for one run and by batch kernels looping over the runs
 (docs/decisions.md#one-model-many-engines) — so the plant, sensors, actuators, disturbances, controller, the
-classical estimators and the CNN/MLP forward passes agree bit for bit. The DNNs' forward pass is one (N, d) ×
-(d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently (≤ 3e-15 N·m on β̂;
-``exact_learned`` runs them row by row, bitwise).
+classical estimators and the CNN/MLP forward passes agree bit for bit (the CNN/MLP batch pass is the row
+kernel's program in slabs of runs, :func:`heli_estimator.core.forward_numpy.forward_columns`). The big DNNs'
+forward pass is one (N, d) × (d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently
+(≤ 3e-15 N·m on β̂; ``exact_learned`` runs them row by row, bitwise).
 """
 
 from __future__ import annotations
@@ -222,9 +223,11 @@ def run_batch(
 ) -> list[BatchResult]:
     """Step runs that share one :func:`batch_key` together; one :class:`BatchResult` per run, in order.
     ``vectorised=False`` steps the estimators as N scalar objects (a check of the vectorised ones);
-    ``exact_learned=True`` runs the learned forward passes row by row with the scalar path's arithmetic, so
-    that they are bitwise the scalar ones (needed for 1e-9 over long runs with quantising sensors, where the
-    last bits of the default batched product grow between encoder counts; about 2x the CNN's cost);
+    ``exact_learned=True`` runs the BLAS forward passes (the big DNNs, the torch backends) row by row with the
+    scalar path's arithmetic, so that they are bitwise the scalar ones (needed for 1e-9 over long runs with
+    quantising sensors, where the last bits of a batched product grow between encoder counts); the CNNs, MLPs
+    and small DNNs are the scalar row kernel's arithmetic either way
+    (:func:`heli_estimator.core.forward_numpy.forward_columns`);
     ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the CPU seconds
     of the phases ``plant`` (measurement signals, integration), ``controller``, ``estimator`` (loop and
     shadows) and ``metrics`` (streamed metrics and kept trajectories)."""
