@@ -19,9 +19,10 @@ run raises), and its full :class:`~heli_common.record.RunRecord` only where aske
 Equality with the scalar loop: the engines share their arithmetic — every equation and algorithm is one
 compiled per-run function, called by the scalar objects for one run and by batch kernels looping over the runs
 (docs/decisions.md#one-model-many-engines) — so the plant, sensors, actuators, disturbances, controller, the
-classical estimators and the CNN/MLP forward passes agree bit for bit. The DNNs' forward pass is one (N, d) ×
-(d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently (≤ 3e-15 N·m on β̂;
-``exact_learned`` runs them row by row, bitwise).
+classical estimators and the CNN/MLP forward passes agree bit for bit (the CNN/MLP batch pass is the row
+kernel's program in slabs of runs, :func:`heli_estimator.core.forward_numpy.forward_columns`). The big DNNs'
+forward pass is one (N, d) × (d, m) BLAS product instead of N (1, d) ones, whose sums are ordered differently
+(≤ 3e-15 N·m on β̂; ``exact_learned`` runs them row by row, bitwise).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
 from heli_estimator.core.learned import LEARNED_KINDS
 from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
+from heli_sim.batched_checks import not_finite
 from heli_sim.batched_control import BatchedController
 from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
@@ -205,6 +207,10 @@ def _fail(
         failed |= new
 
 
+def _no_clock() -> float:
+    return 0.0
+
+
 def run_batch(
     configs: Sequence[RunConfig],
     *,
@@ -217,9 +223,11 @@ def run_batch(
 ) -> list[BatchResult]:
     """Step runs that share one :func:`batch_key` together; one :class:`BatchResult` per run, in order.
     ``vectorised=False`` steps the estimators as N scalar objects (a check of the vectorised ones);
-    ``exact_learned=True`` runs the learned forward passes row by row with the scalar path's arithmetic, so
-    that they are bitwise the scalar ones (needed for 1e-9 over long runs with quantising sensors, where the
-    last bits of the default batched product grow between encoder counts; about 2x the CNN's cost);
+    ``exact_learned=True`` runs the BLAS forward passes (the big DNNs, the torch backends) row by row with the
+    scalar path's arithmetic, so that they are bitwise the scalar ones (needed for 1e-9 over long runs with
+    quantising sensors, where the last bits of a batched product grow between encoder counts); the CNNs, MLPs
+    and small DNNs are the scalar row kernel's arithmetic either way
+    (:func:`heli_estimator.core.forward_numpy.forward_columns`);
     ``progress(step, n_steps)`` is called every 500 steps; ``phase_times`` (a dict) accumulates the CPU seconds
     of the phases ``plant`` (measurement signals, integration), ``controller``, ``estimator`` (loop and
     shadows) and ``metrics`` (streamed metrics and kept trajectories)."""
@@ -280,14 +288,14 @@ def run_batch(
     n_steps = c0.n_steps
     steps_done = 0
     with np.errstate(all="ignore"):  # a failed run's lane may go non-finite; it is masked, not reported twice
-        clock = time.process_time  # CPU seconds of this process: what a phase costs, whatever the load
+        # CPU seconds of this process: what a phase costs, whatever the load (a system call: only when asked)
+        clock = time.process_time if phase_times is not None else _no_clock
         spent = dict.fromkeys(PHASES, 0.0)
         for k in range(n_steps):
             t0_step = clock()
             t = k * ts
             th_m, ps_m = plant.measured
             tau_th, tau_ps = plant.nominal_torques()
-            sin_m, cos_m = np.sin(th_m), np.cos(th_m)
             friction_th = plant.b_theta * plant.theta_dot
             friction_ps = plant.b_psi * plant.psi_dot
             signals = StepSignals(
@@ -299,8 +307,6 @@ def run_batch(
                 plant.u_applied[1],
                 tau_th,
                 tau_ps,
-                sin_m,
-                cos_m,
                 plant.theta,
                 plant.psi,
                 plant.theta_dot,
@@ -324,8 +330,10 @@ def run_batch(
                 tau_ps,
                 (est.beta_theta, est.beta_psi, est.theta_dot, est.psi_dot) if est is not None else None,
             )
-            bad_cmd = ~np.isfinite(cs.u_theta + cs.u_psi + cs.v_theta + cs.v_psi + cs.u_theta_unsat + cs.u_psi_unsat)
-            if bad_cmd.any():
+            bad_cmd, any_bad = not_finite(
+                (cs.u_theta, cs.u_psi, cs.v_theta, cs.v_psi, cs.u_theta_unsat, cs.u_psi_unsat)
+            )
+            if any_bad:
                 _fail(failed, errors, failed_step, bad_cmd, k, f"NonFiniteSignal: command for step {k} is not finite")
             t3_step = clock()
             shadow_est = [s.step(signals) for s in shadows]
