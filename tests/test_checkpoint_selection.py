@@ -1,7 +1,8 @@
 """The randomised family and the checkpoint selection rule (docs/decisions.md#randomised-sensor-training):
 randomised identification data (a sensor model per segment, true targets), a small randomised training run
 (tiny budget, seconds) with its test MSE on every preset's DTE, and which checkpoints a learned estimator
-loads — and why — for preset, other and custom sensors, with and without overrides; the bringup's run
+loads — and why — for preset, other and custom sensors, with and without overrides, and the nearest preset
+family when a directory has neither the run's own nor a randomised family; the bringup's run
 summary notes and the bag's metadata say the same."""
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from heli_estimator.core.checkpoint_selection import (
     REASON_EXACT_PRESET,
     REASON_FAMILY_OPTION,
     REASON_GIVEN,
+    REASON_NEAREST,
     REASON_RANDOMISED,
     CheckpointSelectionError,
     choice_for_estimator,
@@ -178,11 +180,16 @@ def test_selection_overrides_and_errors(randomised_dirs, tmp_path):
     given = models / checkpoint_file_name(KIND, "psi", SENSOR_FAMILY_RANDOMISED)
     choice = select_checkpoints(KIND, CUSTOM, DEFAULT_TS_S, model_dir=models, given={"psi": given})
     assert choice.rule == REASON_GIVEN and choice.psi == given
-    # No randomised family in the directory: other sensors fail at start-up, naming what exists.
+    # No randomised family in the directory: other sensors get the nearest preset family, named with why (here
+    # the shipped realistic pair: its encoders are nearest 3000 / 6000 counts; the directory's exact pair is
+    # infinitely far); a pinned family that is missing still fails, naming it.
     for axis in AXES:
         shutil.copy(models / checkpoint_file_name(KIND, axis, "exact"), tmp_path)
-    with pytest.raises(CheckpointSelectionError, match=r"no checkpoints for the run's sensors 'custom'.*\['exact'\]"):
-        select_checkpoints(KIND, CUSTOM, DEFAULT_TS_S, model_dir=tmp_path)
+    choice = select_checkpoints(KIND, CUSTOM, DEFAULT_TS_S, model_dir=tmp_path)
+    assert (choice.family, choice.rule, choice.sensors_differ) == ("realistic", REASON_NEAREST, True)
+    assert "in the shipped models" in choice.why and "θ 3000 counts/rev" in choice.why
+    with pytest.raises(CheckpointSelectionError, match=r"checkpoint_family = 'randomised' has no checkpoints"):
+        select_checkpoints(KIND, CUSTOM, DEFAULT_TS_S, model_dir=tmp_path, family=SENSOR_FAMILY_RANDOMISED)
     assert choice_for_estimator("kalman", DEFAULT_TS_S, CUSTOM, {}) is None
 
 
@@ -229,10 +236,12 @@ assert ("realistic", 0.01) in available_checkpoints("dnn")
 with tempfile.TemporaryDirectory() as tmp:
     for axis in ("theta", "psi"):
         shutil.copy(default_checkpoint_path("mlp", axis), tmp)
+    near = select_checkpoints("mlp", SENSOR_PRESETS["realistic"], 0.01, model_dir=tmp)
+    assert near.rule == "nearest preset family" and near.theta.name == "mlp_theta_realistic.pt", near
     try:
-        select_checkpoints("mlp", SENSOR_PRESETS["realistic"], 0.01, model_dir=tmp)
+        select_checkpoints("mlp", SENSOR_PRESETS["realistic"], 0.002, model_dir=tmp)
     except CheckpointSelectionError as exc:
-        assert "only the sensor presets ['exact'] have checkpoints" in str(exc), exc
+        assert "no checkpoint at Ts = 0.002 s" in str(exc) and "exact at Ts = 0.01 s" in str(exc), exc
     else:
         raise AssertionError("no error")
 est = make_estimator("cnn", ts_s=0.01, params=HeliParams())

@@ -1,5 +1,6 @@
 """Checkpoints per (sensor preset, Ts): the committed combinations load and are picked by the run's sensors and
-Ts, mismatches and sensors without checkpoints are clear start-up errors, the realistic data sets are on the
+Ts, mismatches are clear start-up errors, sensors without checkpoints get the randomised or the nearest preset
+family, the realistic data sets are on the
 encoder grid, and the learned estimator tracks the velocities at realistic / 10 ms and exact / 1 ms
 (in-process, no graph)."""
 
@@ -21,6 +22,7 @@ from heli_estimator.core.checkpoint import (
     load_checkpoint,
     read_checkpoint_dict,
 )
+from heli_estimator.core.checkpoint_selection import REASON_EXACT_PRESET, REASON_NEAREST
 from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, OPENLOOP_TS_S, default_n_samples, load_openloop
 from heli_estimator.core.learned import (
     LEARNED_KINDS,
@@ -118,20 +120,24 @@ def test_ts_mismatch_is_a_start_up_error_naming_both_periods():
     [sensor_config({"preset": "realistic", "delay_steps": 1}), sensor_config({"preset": "noisy"})],
     ids=["custom", "noisy"],
 )
-def test_sensors_without_checkpoints_use_the_randomised_family_or_fail_clearly(sensors, tmp_path):
+def test_sensors_without_checkpoints_use_the_randomised_family_or_the_nearest_preset(sensors, tmp_path):
     kind = RANDOMISED_KINDS[0]
     est = _build(kind, DEFAULT_TS_S, sensors)  # the committed randomised family (selection rule)
     assert est.theta.checkpoint_path.name == f"{kind}_theta_randomised.pt" and est.psi.sensor_preset == "randomised"
     for preset in OPENLOOP_SENSOR_PRESETS:  # a model directory without a randomised family
         for axis in AXES:
             shutil.copy(default_checkpoint_path("cnn", axis, sensor_preset=preset), tmp_path)
-    with pytest.raises(CheckpointSelectionError) as info:
-        _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path))
-    message = str(info.value)
-    assert f"run's sensors {sensors.preset!r}" in message and "['exact', 'realistic']" in message
-    assert "allow_sensor_mismatch" in message
-    est = _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path), allow_sensor_mismatch=True)  # fall-back
-    assert est.theta.checkpoint_path.name == "cnn_theta.pt"
+    # The nearest preset family (the Quanser encoders, like these sensors; exact angles are infinitely far),
+    # from the model directory, named with why (docs/decisions.md#nearest-preset-family).
+    est = _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path))
+    choice = est.checkpoint_choice
+    assert (choice.family, choice.rule, choice.sensors_differ) == ("realistic", REASON_NEAREST, True)
+    assert est.theta.checkpoint_path == tmp_path / "cnn_theta_realistic.pt"
+    assert f"run's sensors {sensors.preset!r}" in choice.why and "nearest preset family" in choice.why
+    assert "θ 4096 counts/rev" in choice.why and str(tmp_path) in choice.why
+    # A pinned family that is missing still fails, naming it.
+    with pytest.raises(CheckpointSelectionError, match=r"checkpoint_family = 'randomised' has no checkpoints"):
+        _build("cnn", DEFAULT_TS_S, sensors, model_dir=str(tmp_path), checkpoint_family="randomised")
 
 
 def test_custom_checkpoint_must_match_the_custom_sensor_fields(tmp_path):
@@ -145,8 +151,13 @@ def test_custom_checkpoint_must_match_the_custom_sensor_fields(tmp_path):
         torch.save(ck, tmp_path / checkpoint_file_name("mlp", axis, "custom"))
     est = _build("mlp", DEFAULT_TS_S, custom, model_dir=str(tmp_path))
     assert est.psi.checkpoint_path.parent == tmp_path and est.psi.sensor_preset == "custom"
+    # other custom sensors: the rule does not pick them (their fields differ; the nearest preset instead) ...
+    est = _build("mlp", DEFAULT_TS_S, other, model_dir=str(tmp_path))
+    assert est.psi.checkpoint_path.parent != tmp_path and est.checkpoint_choice.family == "realistic"
+    # ... and given as files they are refused
+    given = {f"checkpoint_{a}": str(tmp_path / checkpoint_file_name("mlp", a, "custom")) for a in AXES}
     with pytest.raises(CheckpointSelectionError, match="other 'custom' sensors"):
-        _build("mlp", DEFAULT_TS_S, other, model_dir=str(tmp_path))
+        _build("mlp", DEFAULT_TS_S, other, model_dir=str(tmp_path), **given)
 
 
 def test_format_1_checkpoints_load_as_exact(tmp_path):
@@ -157,8 +168,10 @@ def test_format_1_checkpoints_load_as_exact(tmp_path):
         torch.save(ck, tmp_path / checkpoint_file_name("mlp", axis))
     assert load_checkpoint(tmp_path / "mlp_theta.pt").sensor_preset == "exact"
     assert available_checkpoints("mlp", tmp_path) == [("exact", DEFAULT_TS_S)]
-    with pytest.raises(CheckpointSelectionError, match="'realistic'"):
-        _build("mlp", DEFAULT_TS_S, REALISTIC, model_dir=str(tmp_path))
+    # realistic sensors: the directory's exact pair is infinitely far, the shipped realistic pair is theirs
+    est = _build("mlp", DEFAULT_TS_S, REALISTIC, model_dir=str(tmp_path))
+    assert est.theta.checkpoint_path == default_checkpoint_path("mlp", "theta", sensor_preset="realistic")
+    assert est.checkpoint_choice.rule == REASON_NEAREST and not est.checkpoint_choice.sensors_differ
 
 
 def test_compare_checkpoints_ignores_only_volatile_metadata(tmp_path):
@@ -248,6 +261,8 @@ def test_model_dir_copy_is_self_contained(tmp_path):
         shutil.copy(default_checkpoint_path("dnn", axis, sensor_preset="realistic", ts_s=TS_FAST_S), tmp_path)
     assert available_checkpoints("dnn", tmp_path) == [("realistic", TS_FAST_S)]
     est = _build("dnn", TS_FAST_S, REALISTIC, model_dir=str(tmp_path))
-    assert est.theta.checkpoint_path.parent == tmp_path
-    with pytest.raises(CheckpointSelectionError, match=r"no checkpoints for the run's sensors 'exact'"):
-        _build("dnn", TS_FAST_S, EXACT, model_dir=str(tmp_path))
+    assert est.theta.checkpoint_path.parent == tmp_path and est.checkpoint_choice.rule == REASON_EXACT_PRESET
+    # exact sensors: none in the directory; the nearest preset family is the shipped exact one, said so
+    est = _build("dnn", TS_FAST_S, EXACT, model_dir=str(tmp_path))
+    assert est.theta.checkpoint_path == default_checkpoint_path("dnn", "theta", ts_s=TS_FAST_S)
+    assert est.checkpoint_choice.rule == REASON_NEAREST and "in the shipped models" in est.checkpoint_choice.why

@@ -320,7 +320,7 @@ class BatchedLearned:
         self.n = n
         self.zero_warmup = ident.warmup == WARMUP_ZERO
         self.exact = exact
-        self.b_bar = (params.b_theta_nms_rad, params.b_psi_nms_rad)
+        self.b_bar = scalar.b_bar  # eq. (7)'s B̄, as the scalar estimator divides (a rig checkpoint: its model's)
         backend = ident.backend
         self.theta = _LearnedAxis(
             n, scalar.theta.order, _batch_forward(choice.name, "theta", ident.checkpoint_theta, backend, exact)

@@ -44,6 +44,7 @@ READABLE_FORMAT_VERSIONS = (1, 2)
 CHECKPOINT_SUFFIX = ".pt"
 # Metadata that differs between two otherwise identical training runs (compare_checkpoint_dirs skips them).
 VOLATILE_KEYS = ("created_utc", "train_time_s", "tune_time_s")
+MODEL_FILE_KEY = "model_file"  # a rig-trained checkpoint's model file (docs/decisions.md#rig-training)
 MACHINE_KEY = "machine"  # the machine fingerprint: compared on its own (fingerprint_differences), not bitwise
 REQUIRED_KEYS = ("format", "format_version", "kind", "axis", "narx", "ts_s", "model_config", "scaling", "state_dict")
 # torch's storage classes (as a torch.save pickle names them) and the dtype of their little-endian records.
@@ -284,6 +285,24 @@ class CheckpointInfo:
         """The fingerprint of the machine that trained it; None when not recorded (older files)."""
         value = self.meta.get(MACHINE_KEY)
         return dict(value) if isinstance(value, Mapping) else None
+
+    @property
+    def model_file(self) -> dict[str, Any] | None:
+        """The rig's model file a checkpoint trained on a rig's own bags records (name, file, sha256, values);
+        None for the others (docs/decisions.md#rig-training)."""
+        value = self.meta.get(MODEL_FILE_KEY)
+        return dict(value) if isinstance(value, Mapping) else None
+
+    @property
+    def target_friction_nms_rad(self) -> float | None:
+        """The B of the model file its targets β = B·γ̇ were computed with (eq. (7) divides by it); None
+        without a model file."""
+        model = self.model_file
+        values = model.get("values") if model else None
+        if not isinstance(values, Mapping):
+            return None
+        value = values.get(f"b_{self.axis}_nms_rad")
+        return float(value) if isinstance(value, (int, float)) and value > 0 else None
 
     @property
     def test_mse_nm2(self) -> float | None:

@@ -1,26 +1,30 @@
 """Which checkpoints a learned estimator (``cnn``, ``mlp``, ``dnn``) loads, and why
-(docs/decisions.md#randomised-sensor-training).
+(docs/decisions.md#randomised-sensor-training, docs/decisions.md#nearest-preset-family).
 
-The rule, without overrides (option ``checkpoint_family: auto``, the default):
+The rule, without overrides (option ``checkpoint_family: auto``, the default), at the run's Ts:
 
-1. the run's sensors are a preset (``exact``, ``realistic``, ``noisy``: :func:`heli_common.sensing.sensor_config`
-   names a configuration by its preset only when it equals it) with checkpoints of its own at the run's Ts:
-   those (``exact-preset``; likewise ``custom`` checkpoints a user trained on recorded data of the same
-   custom sensors);
-2. any other sensor model (a preset without checkpoints, any ``custom`` set): the ``randomised`` family at
-   the run's Ts, trained on data whose sensor model is drawn per segment (``randomised``);
-3. otherwise the fall-backs the ``allow_*`` options open (the 10 ms checkpoint of the same sensors, the
-   exact-sensor one), else a :class:`CheckpointSelectionError` naming what exists.
+1. checkpoints made for the run's own sensors in ``model_dir``: a preset's (``exact``, ``realistic``,
+   ``noisy``: :func:`heli_common.sensing.sensor_config` names a configuration by its preset only when it
+   equals it; ``exact-preset``), or a rig's, trained on its own bags by ``heli-sil train --data`` (they
+   record the rig's model file; ``rig``), or ``custom`` ones whose recorded sensor fields are the run's;
+2. any other sensor model: the ``randomised`` family in ``model_dir``, trained on data whose sensor model is
+   drawn per segment (``randomised``);
+3. else the **nearest preset family** (:func:`sensor_distance`: encoder resolution, then noise, then delay) in
+   ``model_dir`` or the shipped models (``nearest preset family``; the choice says which and why);
+4. with ``allow_ts_mismatch``, the same three at 10 ms (``fall-back``); else a
+   :class:`CheckpointSelectionError` naming what exists (no checkpoint at the run's Ts at all: a network is
+   Ts-specific).
 
 Overrides, for experiments: ``checkpoint_theta`` / ``checkpoint_psi`` (given files), or ``checkpoint_family``
-= a preset or ``randomised`` (that family's checkpoints; a preset other than the run's still needs
-``allow_sensor_mismatch``, which the load checks). :class:`CheckpointChoice` records the files, the family
-and the reason; the estimator node logs it, the bringup prints it in the run summary and stores it in the
-bag's metadata (:func:`choice_for_estimator` answers for any estimator name and its options).
+= a preset or ``randomised`` (that family's checkpoints, or a start-up error naming it; a preset other than the
+run's still needs ``allow_sensor_mismatch``, which the load checks). :class:`CheckpointChoice` records the
+files, the family and the reason; the estimator node logs it, the bringup prints it in the run summary and
+stores it in the bag's metadata (:func:`choice_for_estimator` answers for any estimator name and its options).
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -28,15 +32,21 @@ from pathlib import Path
 from typing import Any
 
 from heli_common.sensing import (
+    PRESET_CUSTOM,
+    QUANSER_PITCH_COUNTS,
+    QUANSER_YAW_COUNTS,
     SENSOR_FAMILY_RANDOMISED,
     SENSOR_PRESET_EXACT,
+    SENSOR_PRESETS,
     TRAINING_SENSOR_SETS,
+    TWO_PI,
     SensorConfig,
 )
 from heli_common.signals import AXIS_PSI, AXIS_THETA
 from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.checkpoint_format import (
     CHECKPOINT_SUFFIX,
+    MODEL_FILE_KEY,
     CheckpointError,
     checkpoint_file_name,
     read_checkpoint_file,
@@ -51,20 +61,27 @@ __all__ = [
     "REASON_FALLBACK",
     "REASON_FAMILY_OPTION",
     "REASON_GIVEN",
+    "REASON_NEAREST",
     "REASON_RANDOMISED",
+    "REASON_RIG",
     "CheckpointChoice",
     "CheckpointSelectionError",
     "available_checkpoints",
     "choice_for_estimator",
     "select_checkpoints",
+    "sensor_distance",
 ]
 
 FAMILY_AUTO = "auto"
 FAMILY_CHOICES = (FAMILY_AUTO, *TRAINING_SENSOR_SETS)
 TRAIN_COMMAND = "python -m heli_estimator.train"
+_AXIS_SYMBOL = {AXIS_THETA: "θ", AXIS_PSI: "ψ"}
+_QUANSER_COUNTS = {AXIS_THETA: QUANSER_PITCH_COUNTS, AXIS_PSI: QUANSER_YAW_COUNTS}
 
 REASON_EXACT_PRESET = "exact-preset"
+REASON_RIG = "rig"
 REASON_RANDOMISED = "randomised"
+REASON_NEAREST = "nearest preset family"
 REASON_FALLBACK = "fall-back"
 REASON_FAMILY_OPTION = "checkpoint_family option"
 REASON_GIVEN = "given files"
@@ -85,6 +102,7 @@ class CheckpointChoice:
     family: str  # the sensor set the checkpoints were made for (a preset, 'randomised'; '' for given files)
     rule: str  # one of the REASON_* constants
     why: str  # one sentence
+    sensors_differ: bool = False  # the rule chose a family made for other sensors (the nearest one) on purpose
 
     def path(self, axis: str) -> Path:
         return self.theta if axis == AXIS_THETA else self.psi
@@ -103,6 +121,7 @@ class CheckpointChoice:
             "family": self.family,
             "rule": self.rule,
             "why": self.why,
+            "sensors_differ": self.sensors_differ,
         }
 
 
@@ -145,17 +164,15 @@ def select_checkpoints(
 ) -> CheckpointChoice:
     """The checkpoints of a learned estimator ``kind`` for a run with ``sensors`` at ``ts_s`` (the rule of the
     module docstring). ``given``: ``{axis: path}`` of the ``checkpoint_*`` options (an axis without one
-    follows the rule)."""
+    follows the rule). ``allow_sensor_mismatch`` is the load's (given files, a pinned family on other
+    sensors); the rule's own choices need none."""
+    del allow_sensor_mismatch
     if family not in FAMILY_CHOICES:
         raise CheckpointSelectionError(f"checkpoint_family {family!r} is not one of {list(FAMILY_CHOICES)}")
     directory = Path(model_dir) if model_dir else default_model_dir()
     paths: dict[str, Path] = {a: Path(p) for a, p in (given or {}).items() if p}
     ts_s = float(ts_s)
-    rule_choice = (
-        _by_rule(kind, sensors, ts_s, directory, family, allow_ts_mismatch, allow_sensor_mismatch)
-        if len(paths) < 2
-        else None
-    )
+    rule_choice = _by_rule(kind, sensors, ts_s, directory, family, allow_ts_mismatch) if len(paths) < 2 else None
     if not paths:
         assert rule_choice is not None
         return rule_choice
@@ -166,6 +183,117 @@ def select_checkpoints(
     return CheckpointChoice(kind, theta, psi, "", REASON_GIVEN, f"{axes} set by the estimator's options")
 
 
+def _describe_sensors(sensors: SensorConfig) -> str:
+    """A sensor model in a few words: encoder resolution, then noise and delay when present."""
+    parts = []
+    for axis in (AXIS_THETA, AXIS_PSI):
+        a = getattr(sensors, axis)
+        symbol = _AXIS_SYMBOL[axis]
+        text = f"{symbol} {a.counts_per_rev} counts/rev" if a.counts_per_rev else f"{symbol} exact"
+        if a.noise_stddev_rad > 0.0:
+            text += f" + noise {a.noise_stddev_rad:.2g} rad"
+        parts.append(text)
+    if sensors.delay_steps:
+        parts.append(f"delay {sensors.delay_steps}")
+    return ", ".join(parts)
+
+
+def sensor_distance(run: SensorConfig, family: SensorConfig) -> tuple[float, float, int]:
+    """How far a family's sensor model is from the run's, compared in this order
+    (docs/decisions.md#nearest-preset-family): the encoder resolution (Σ over the axes of |log₂ counts −
+    log₂ counts'|; exact against exact 0, exact against an encoder infinite), the white noise (Σ |σ − σ'| in
+    counts of the run's encoder, of the Quanser encoder for an exact axis) and the delay (|d − d'| samples)."""
+    resolution = noise = 0.0
+    for axis in (AXIS_THETA, AXIS_PSI):
+        a, b = getattr(run, axis), getattr(family, axis)
+        if a.counts_per_rev and b.counts_per_rev:
+            resolution += abs(math.log2(a.counts_per_rev) - math.log2(b.counts_per_rev))
+        elif a.counts_per_rev or b.counts_per_rev:
+            resolution = math.inf
+        count = TWO_PI / (a.counts_per_rev or _QUANSER_COUNTS[axis])
+        noise += abs(a.noise_stddev_rad - b.noise_stddev_rad) / count
+    return resolution, noise, abs(run.delay_steps - family.delay_steps)
+
+
+def _meta(path: Path) -> dict[str, Any]:
+    try:
+        return read_checkpoint_file(path, tensors=False)
+    except CheckpointError:
+        return {}
+
+
+def _same_fields(meta: Mapping[str, Any], sensors: SensorConfig) -> bool:
+    """A checkpoint's recorded sensor fields are the run's (the preset label aside)."""
+    from heli_estimator.core.dataset import sensors_meta
+
+    recorded = meta.get("sensors")
+    if not isinstance(recorded, Mapping):
+        return False
+    strip = {k: v for k, v in sensors_meta(sensors).items() if k != "preset"}
+    return {k: v for k, v in recorded.items() if k != "preset"} == strip
+
+
+def _rig_note(meta: Mapping[str, Any]) -> str:
+    model = meta.get(MODEL_FILE_KEY)
+    if not isinstance(model, Mapping):
+        return ""
+    digest = str(model.get("sha256", ""))[:12]
+    return f"trained on the rig's own bags (model file {model.get('name')!r}, sha256 {digest})"
+
+
+def _where(directory: Path) -> str:
+    return "the shipped models" if directory == default_model_dir() else str(directory)
+
+
+def _own(kind: str, sensors: SensorConfig, ts_s: float, directory: Path, rule: str) -> CheckpointChoice | None:
+    """The checkpoints made for the run's own sensors at ``ts_s`` in ``directory`` (for ``custom`` sensors: only
+    when their recorded fields are the run's), as a rig's or a preset's."""
+    preset = sensors.preset
+    pair = _pair(kind, directory, preset, ts_s)
+    if pair is None:
+        return None
+    meta = _meta(pair[0])
+    if preset == PRESET_CUSTOM and not _same_fields(meta, sensors):
+        return None
+    rig = _rig_note(meta)
+    if rig and rule == REASON_EXACT_PRESET:
+        why = f"{rig} for the run's sensors {preset!r} ({_describe_sensors(sensors)}) at Ts = {ts_s:g} s"
+        return CheckpointChoice(kind, pair[0], pair[1], preset, REASON_RIG, why)
+    why = f"the run's sensors {preset!r} have checkpoints of their own" + (f" ({rig})" if rig else "")
+    if rule != REASON_EXACT_PRESET:
+        why = f"allow_ts_mismatch: the {ts_s:g} s checkpoints of the run's sensors {preset!r}"
+    return CheckpointChoice(kind, pair[0], pair[1], preset, rule, why)
+
+
+def _nearest(
+    kind: str, sensors: SensorConfig, ts_s: float, directories: list[Path], rule: str, allow_ts: bool
+) -> CheckpointChoice | None:
+    """The preset family at ``ts_s`` nearest the run's sensors (:func:`sensor_distance`) in ``directories``
+    (the first directory wins a tie)."""
+    best: tuple[tuple[float, float, int, int, int], str, Path, tuple[Path, Path]] | None = None
+    for d_index, directory in enumerate(directories):
+        for family in SENSOR_PRESETS:
+            pair = _pair(kind, directory, family, ts_s)
+            if pair is None:
+                continue
+            key = (*sensor_distance(sensors, SENSOR_PRESETS[family]), list(SENSOR_PRESETS).index(family), d_index)
+            if best is None or key < best[0]:
+                best = (key, family, directory, pair)
+    if best is None:
+        return None
+    key, family, directory, pair = best
+    rig = _rig_note(_meta(pair[0]))
+    own = family == sensors.preset
+    why = (
+        f"{'allow_ts_mismatch: ' if allow_ts else ''}the run's sensors {sensors.preset!r} "
+        f"({_describe_sensors(sensors)}) have no checkpoints of their own at Ts = {ts_s:g} s in "
+        f"{_where(directories[0])} and no randomised {kind} family there; the nearest preset family by encoder "
+        f"resolution, then noise, then delay is {family!r} ({_describe_sensors(SENSOR_PRESETS[family])}"
+        f"{'; the run’s own preset' if own else ''}), in {_where(directory)}{f', {rig}' if rig else ''}"
+    )
+    return CheckpointChoice(kind, pair[0], pair[1], family, rule, why, sensors_differ=not own)
+
+
 def _by_rule(
     kind: str,
     sensors: SensorConfig,
@@ -173,72 +301,55 @@ def _by_rule(
     directory: Path,
     family: str,
     allow_ts: bool,
-    allow_sensors: bool,
 ) -> CheckpointChoice:
     preset = sensors.preset
-    if family != FAMILY_AUTO:
-        candidates = [(family, ts_s, REASON_FAMILY_OPTION, f"checkpoint_family = {family!r}")]
-        if allow_ts:
-            candidates.append(
-                (family, DEFAULT_TS_S, REASON_FAMILY_OPTION, f"checkpoint_family = {family!r}, allow_ts_mismatch")
-            )
-    else:
-        # A preset's own checkpoints; for 'custom' sensors, checkpoints a user trained on them (the load
-        # checks that their sensor fields are the run's).
-        candidates = [
-            (preset, ts_s, REASON_EXACT_PRESET, f"the run's sensors {preset!r} have checkpoints of their own")
-        ]
-        candidates.append(
-            (
-                SENSOR_FAMILY_RANDOMISED,
-                ts_s,
-                REASON_RANDOMISED,
-                f"the run's sensors {preset!r} have no checkpoints of their own at Ts = {ts_s:g} s; the randomised "
-                "family is trained on sensor models drawn per data segment",
-            )
-        )
-        if allow_ts:
-            candidates.append((preset, DEFAULT_TS_S, REASON_FALLBACK, "allow_ts_mismatch: the 10 ms checkpoints"))
-            candidates.append(
-                (
-                    SENSOR_FAMILY_RANDOMISED,
-                    DEFAULT_TS_S,
-                    REASON_FALLBACK,
-                    "allow_ts_mismatch: the 10 ms randomised family",
-                )
-            )
-        if allow_sensors:
-            candidates.append(
-                (SENSOR_PRESET_EXACT, ts_s, REASON_FALLBACK, "allow_sensor_mismatch: the exact-sensor checkpoints")
-            )
-        if allow_ts and allow_sensors:
-            candidates.append(
-                (SENSOR_PRESET_EXACT, DEFAULT_TS_S, REASON_FALLBACK, "allow_*_mismatch: the exact-sensor 10 ms ones")
-            )
-    for cand_family, cand_ts, rule, why in candidates:
-        pair = _pair(kind, directory, cand_family, cand_ts)
-        if pair is not None:
-            return CheckpointChoice(kind, pair[0], pair[1], cand_family, rule, why)
-    wanted_family = family if family != FAMILY_AUTO else preset
-    wanted = directory / checkpoint_file_name(
-        kind, AXIS_THETA, wanted_family if wanted_family in TRAINING_SENSOR_SETS else SENSOR_FAMILY_RANDOMISED, ts_s
-    )
     have = available_checkpoints(kind, directory)
-    have_presets = sorted({p for p, _ in have})
-    if wanted_family not in have_presets:
-        message = (
-            f"estimator {kind!r}: no checkpoints for the run's sensors {wanted_family!r} (nor a randomised family "
-            f"at Ts = {ts_s:g} s); only the sensor presets {have_presets} have checkpoints ({_describe(have)}). "
-            f"Train one on data measured with these sensors ({TRAIN_COMMAND} --data-source BAG... "
-            f"--test-source BAG...), or pass checkpoint_theta / checkpoint_psi with allow_sensor_mismatch=True"
+    if family != FAMILY_AUTO:  # pinned: that family or a clear failure naming it
+        options = [(ts_s, f"checkpoint_family = {family!r}")]
+        if allow_ts:
+            options.append((DEFAULT_TS_S, f"checkpoint_family = {family!r}, allow_ts_mismatch"))
+        for cand_ts, why in options:
+            pair = _pair(kind, directory, family, cand_ts)
+            if pair is not None:
+                return CheckpointChoice(kind, pair[0], pair[1], family, REASON_FAMILY_OPTION, why)
+        wanted = directory / checkpoint_file_name(kind, AXIS_THETA, family, ts_s)
+        raise CheckpointSelectionError(
+            f"estimator {kind!r}: checkpoint_family = {family!r} has no checkpoints at Ts = {ts_s:g} s in "
+            f"{_where(directory)} (checkpoints exist for: {_describe(have)}); train them ({TRAIN_COMMAND} "
+            f"--sensors {family} --ts {ts_s:g}) or leave checkpoint_family 'auto' (the rule then picks the nearest "
+            f"family) [no {wanted}]"
         )
-    else:
-        message = (
-            f"estimator {kind!r}: no checkpoint for sensors {wanted_family!r} at Ts = {ts_s:g} s "
-            f"(checkpoints exist for: {_describe(have)}); train one ({TRAIN_COMMAND} --sensors "
-            f"{wanted_family} --ts {ts_s:g}) or pass allow_ts_mismatch=True"
-        )
-    raise CheckpointSelectionError(f"{message} [no {wanted}]")
+    directories = [directory] + ([default_model_dir()] if directory != default_model_dir() else [])
+    periods = [(ts_s, REASON_EXACT_PRESET)] + ([(DEFAULT_TS_S, REASON_FALLBACK)] if allow_ts else [])
+    for cand_ts, rule in periods:
+        # 1. the run's own sensors (a rig's checkpoints, a preset's, custom ones on the same fields)
+        own = _own(kind, sensors, cand_ts, directory, rule)
+        if own is not None:
+            return own
+        # 2. the randomised family, made for any sensor model
+        pair = _pair(kind, directory, SENSOR_FAMILY_RANDOMISED, cand_ts)
+        if pair is not None:
+            why = (
+                f"the run's sensors {preset!r} have no checkpoints of their own at Ts = {cand_ts:g} s; the randomised "
+                "family is trained on sensor models drawn per data segment"
+            )
+            if rule == REASON_FALLBACK:
+                why = f"allow_ts_mismatch: the {cand_ts:g} s randomised family"
+            randomised_rule = REASON_RANDOMISED if rule != REASON_FALLBACK else rule
+            return CheckpointChoice(kind, pair[0], pair[1], SENSOR_FAMILY_RANDOMISED, randomised_rule, why)
+        # 3. the nearest preset family (this directory first, then the shipped models)
+        fallback = rule == REASON_FALLBACK
+        near = _nearest(kind, sensors, cand_ts, directories, rule if fallback else REASON_NEAREST, fallback)
+        if near is not None:
+            return near
+    wanted = directory / checkpoint_file_name(kind, AXIS_THETA, preset, ts_s)
+    raise CheckpointSelectionError(
+        f"estimator {kind!r}: no checkpoint at Ts = {ts_s:g} s for the run's sensors {preset!r}, nor a randomised "
+        f"family, nor any preset family, in {_where(directory)}"
+        + (" or the shipped models" if directory != default_model_dir() else "")
+        + f" (checkpoints exist for: {_describe(have)}); train one ({TRAIN_COMMAND} --ts {ts_s:g}, or on the rig's "
+        f"bags: heli-sil train --data BAG...) or pass allow_ts_mismatch=True [no {wanted}]"
+    )
 
 
 def choice_for_estimator(

@@ -37,9 +37,13 @@ Factory options (``make_estimator('cnn', ts_s=..., params=..., options={...}, se
 * ``checkpoint_family``: 'auto' (default: the rule) | a preset | 'randomised' — that family's checkpoints
   (for experiments, e.g. the preset-trained CNN on other sensors with ``allow_sensor_mismatch``).
 
-No checkpoint for the run (neither its preset's nor a randomised family at its Ts) is a start-up error
-(:class:`CheckpointSelectionError`, a ValueError) that names the presets and sample periods that have
-checkpoints in ``model_dir``; so is a mismatch, naming both presets or both Ts.
+Sensors without checkpoints of their own and no randomised family at the run's Ts get the nearest preset
+family (named in the choice, with why); no checkpoint at the run's Ts at all, or a pinned
+``checkpoint_family`` that is missing, is a start-up error (:class:`CheckpointSelectionError`, a ValueError)
+that names what exists in ``model_dir``; so is a mismatch of given files, naming both presets or both Ts.
+
+A checkpoint trained on a rig's own bags (``heli-sil train --data``) records the rig's model file; eq. (7)
+then divides by that file's B, which its targets β = B·γ̇ were computed with (docs/decisions.md#rig-training).
 
 Step gaps: if ``measurement.step`` is not the previous step + 1 (a dropped sample, a replay restarting),
 the histories restart from that sample (warm-up again, ``warmed_up`` False) instead of mixing unrelated
@@ -135,6 +139,8 @@ class AxisModel:
     test_mse_nm2: float | None = None
     sensor_preset: str = SENSOR_PRESET_EXACT  # of the checkpoint's training data
     ts_s: float = DEFAULT_TS_S  # of the checkpoint
+    # B of the targets of a checkpoint trained on a rig's own bags (its model file's); None: the nominal B̄
+    target_friction_nms_rad: float | None = None
 
     def __post_init__(self) -> None:
         self.history = NarxHistory(self.order)
@@ -158,7 +164,10 @@ class LearnedEstimator:
             raise ValueError("eq. (7) needs nominal B̄θ, B̄ψ > 0 to turn β̂ into a velocity")
         self.name = name
         self.theta, self.psi = theta, psi
-        self._b_theta, self._b_psi = params.b_theta_nms_rad, params.b_psi_nms_rad  # B̄ of eq. (7)
+        # B̄ of eq. (7): the nominal model's, or for a checkpoint trained on a rig's own bags the B of its model
+        # file, which its targets β = B·γ̇ were computed with (docs/decisions.md#rig-training)
+        self._b_theta = theta.target_friction_nms_rad or params.b_theta_nms_rad
+        self._b_psi = psi.target_friction_nms_rad or params.b_psi_nms_rad
         self.warmup = warmup
         self.history_restarts = 0
         # Which checkpoints and why (make_learned sets it; heli_estimator.core.checkpoint_selection).
@@ -173,6 +182,11 @@ class LearnedEstimator:
     @property
     def warmup_steps(self) -> int:
         return max(self.theta.order.warmup_steps, self.psi.order.warmup_steps)
+
+    @property
+    def b_bar(self) -> tuple[float, float]:
+        """(B̄θ, B̄ψ) that eq. (7) divides β̂ by."""
+        return self._b_theta, self._b_psi
 
     def _beta(self, model: AxisModel, step: int) -> float:
         hist = model.history
@@ -265,7 +279,9 @@ def _load_axis(
             f"checkpoint {path} was trained on angles measured with {trained} but the run's sensors are "
             f"{sensors.preset!r}; use the checkpoint of the run's sensors or pass allow_sensor_mismatch=True"
         )
-    return AxisModel(axis, ckpt.order, predict, path, ckpt.test_mse_nm2, ckpt.sensor_preset, ckpt.ts_s)
+    return AxisModel(
+        axis, ckpt.order, predict, path, ckpt.test_mse_nm2, ckpt.sensor_preset, ckpt.ts_s, ckpt.target_friction_nms_rad
+    )
 
 
 def make_learned(
@@ -291,8 +307,10 @@ def make_learned(
         allow_sensor_mismatch=allow_sensors,
         given={axis: options.get(f"checkpoint_{axis}") for axis in (AXIS_THETA, AXIS_PSI)},
     )
+    # The nearest preset family is chosen for other sensors on purpose (the selection says why).
+    accept_sensors = allow_sensors or choice.sensors_differ
     models = {
-        axis: _load_axis(kind, axis, choice.path(axis), backend, float(ts_s), sensors, allow_ts, allow_sensors)
+        axis: _load_axis(kind, axis, choice.path(axis), backend, float(ts_s), sensors, allow_ts, accept_sensors)
         for axis in (AXIS_THETA, AXIS_PSI)
     }
     estimator = LearnedEstimator(
