@@ -9,7 +9,6 @@
   <exec_depend>heli_analysis</exec_depend>
   <exec_depend>heli_common</exec_depend>
   <exec_depend>heli_bringup</exec_depend>
-  <exec_depend>heli_estimator</exec_depend>
   <exec_depend>heli_sim</exec_depend>
   <exec_depend>heli_sweep</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -54,7 +54,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -139,10 +139,12 @@ __all__ = [
     "load_datasets",
     "main",
     "mse",
+    "parser",
     "plot_fig5",
     "predict",
     "summarize",
     "train_model",
+    "train_datasets",
     "train_set",
     "training_sensors",
     "tune_model",
@@ -150,7 +152,8 @@ __all__ = [
 
 
 # --- the CLI ------------------------------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
+    """The command line of the training (also the base of ``heli-sil train``, which adds ``--data``)."""
     ap = argparse.ArgumentParser(prog=prog("python -m heli_estimator.train"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", choices=list(KINDS) + ["all"], default="all")
     ap.add_argument("--axis", choices=list(AXES) + ["both"], default="both")
@@ -248,6 +251,41 @@ def train_set(
         )
     except (FileNotFoundError, ValueError) as exc:  # one line: which file, and the command that writes it
         raise SystemExit(str(exc)) from None
+    rows = train_datasets(
+        args,
+        out_dir,
+        train_sets,
+        test_sets,
+        sensor_preset,
+        ts_s,
+        kinds,
+        axes,
+        preset_tests=_preset_test_sets(args, sensor_preset, ts_s),
+    )
+    return rows, test_sets
+
+
+def train_datasets(
+    args: argparse.Namespace,
+    out_dir: Path,
+    train_sets: Sequence[NarxDataset],
+    test_sets: Sequence[NarxDataset],
+    sensor_preset: str,
+    ts_s: float,
+    kinds: Sequence[str],
+    axes: Sequence[str],
+    *,
+    preset_tests: Mapping[str, NarxDataset] | None = None,
+    sensors: Mapping[str, Any] | None = None,
+    params: Mapping[str, Any] | None = None,
+    target_friction: Mapping[str, float] | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Every requested model and axis trained on ``train_sets`` (validation split of them) and tested on
+    ``test_sets``, with the budget of ``args``; writes one checkpoint each and returns this run's rows.
+    ``sensors`` / ``params``: the checkpoints' records (default: the data sets'); ``target_friction``: {axis: B}
+    the targets were made with (the test velocity RMSE divides by it; default Table 4's); ``extra``: further
+    checkpoint metadata (a rig's model file and reference)."""
     train_ids = [r.dataset_id for r in train_sets]
     test_ids = [r.dataset_id for r in test_sets]
     overlap = sorted(set(train_ids) & set(test_ids))
@@ -255,9 +293,11 @@ def train_set(
         raise SystemExit(f"DTR and DTE share data set(s) {overlap} (Algorithm 1 needs DTR ≠ DTE)")
     fit_sets, val_sets = validation_split(train_sets)
     datasets = datasets_record(train_sets, test_sets, val_sets)
-    params = train_sets[0].meta.get("params", HeliParams().as_dict())
-    sensors = training_sensors(train_sets, sensor_preset)
-    preset_tests = _preset_test_sets(args, sensor_preset, ts_s)
+    if params is None:
+        params = train_sets[0].meta.get("params", HeliParams().as_dict())
+    if sensors is None:
+        sensors = training_sensors(train_sets, sensor_preset)
+    preset_tests = preset_tests or {}
     results = []
     for axis in axes:
         order = default_order(axis, ts_s, sensor_preset)
@@ -268,6 +308,7 @@ def train_set(
         max_steps = args.max_steps or (
             math.ceil(args.epochs * fit_xy[0].shape[0] / args.batch_size) if args.epochs else DEFAULT_MAX_STEPS
         )
+        b_target = (target_friction or {}).get(axis)
         for kind in kinds:
             cfg = TrainConfig(
                 max_steps=max_steps,
@@ -283,7 +324,8 @@ def train_set(
             )
             tuned = tune_model(kind, axis, fit_xy, val_xy, cfg, args.lrs, order=order, progress=not args.no_progress)
             res = tuned.best
-            metrics = {**res.metrics, **evaluate_test(res.net, axis, test_xy), "tuning": tuned.grid}
+            tested = evaluate_test(res.net, axis, test_xy, b_nms_rad=b_target)
+            metrics = {**res.metrics, **tested, "tuning": tuned.grid}
             if preset_xy:  # the randomised family on every preset's DTE too (Table 2's extra columns)
                 metrics["test_mse_by_dte_nm2"] = {
                     sensor_preset: metrics["test_mse_nm2"],
@@ -303,6 +345,7 @@ def train_set(
                 params=params,
                 sensor_preset=sensor_preset,
                 sensors=sensors,
+                extra=extra,
             )
             m = metrics
             print(
@@ -321,7 +364,7 @@ def train_set(
                     **{k: v for k, v in m.items() if k != "tuning"},
                 }
             )
-    return results, test_sets
+    return results
 
 
 def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float) -> dict[str, NarxDataset]:
@@ -340,7 +383,7 @@ def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float)
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The training CLI (module docstring); returns the summary (Table 2 rows and this run's metrics)."""
-    args = parse_args(_parser(), argv)
+    args = parse_args(parser(), argv)
     torch.set_num_threads(args.threads)
     out_dir = Path(args.out) if args.out else default_model_dir()
     out_dir.mkdir(parents=True, exist_ok=True)

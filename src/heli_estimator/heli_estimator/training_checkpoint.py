@@ -48,10 +48,12 @@ def write_checkpoint(
     params: Mapping[str, Any],
     sensor_preset: str,
     sensors: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
     """The kept network of ``tuned`` (model ``kind``, ``axis``) as ``out_dir``/its canonical file name, with
     :func:`train_config_record`, ``metrics`` (tuning and test), the data records and the fingerprint of this
-    machine with the training's thread count; returns the path."""
+    machine with the training's thread count (``extra``: further metadata, e.g. a rig's model file); returns the
+    path."""
     return save_checkpoint(
         out_dir / checkpoint_file_name(kind, axis, sensor_preset, ts_s),
         tuned.best.net,
@@ -65,4 +67,5 @@ def write_checkpoint(
         sensor_preset=sensor_preset,
         sensors=sensors,
         machine=machine_fingerprint(threads=cfg.threads),
+        extra=extra,
     )

@@ -33,10 +33,13 @@ def mse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2))
 
 
-def evaluate_test(net: NarxNet, axis: str, test_xy: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
-    """Algorithm 1 steps 9–11: the test MSE of β̂ on DTE [N²m²] (Table 2) and the velocity RMSE it implies."""
+def evaluate_test(
+    net: NarxNet, axis: str, test_xy: tuple[np.ndarray, np.ndarray], *, b_nms_rad: float | None = None
+) -> dict[str, Any]:
+    """Algorithm 1 steps 9–11: the test MSE of β̂ on DTE [N²m²] (Table 2) and the velocity RMSE it implies
+    (through the B the targets were made with: ``b_nms_rad``, default Table 4's)."""
     x_test, y_test = test_xy
-    b_nom = HeliParams().b_theta_nms_rad if axis == "theta" else HeliParams().b_psi_nms_rad
+    b_nom = b_nms_rad or (HeliParams().b_theta_nms_rad if axis == "theta" else HeliParams().b_psi_nms_rad)
     test_mse = mse(predict(net, x_test), y_test)
     return {
         "test_mse_nm2": test_mse,

@@ -4,6 +4,7 @@
     heli-sil replay BAG --estimator NAME [--set KEY=VALUE] ...       a recorded bag into other estimators
     heli-sil report BAG... --out DIR                 metrics, tables and figures from bags
     heli-sil train [--model cnn] ...                 train the learned estimators
+    heli-sil train --data BAG... --model-file M --out DIR   ... on a rig's own bags
     heli-sil data [--out DIR] ...                    generate the identification data sets
     heli-sil bench [--steps N]                       lockstep speed against the transport floor
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
@@ -49,7 +50,9 @@ VERBS: dict[str, Verb] = {
     "run": Verb("heli_bringup.run", "run one scenario through the ROS graph", exit_at_once=True),
     "replay": Verb("heli_bringup.replay", "replay a recorded bag into other estimators", exit_at_once=True),
     "report": Verb("heli_analysis.report", "metrics, tables and figures from bags"),
-    "train": Verb("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
+    "train": Verb(
+        "heli_sim.rig_training", "train the learned estimators (CNN, MLP, DNN); --data BAG...: on a rig's bags"
+    ),
     "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
     "bench": Verb("heli_bringup.bench", "lockstep speed against the bare transport"),
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),

@@ -10,7 +10,9 @@ weights_only=True)`` (only tensors, dicts, lists, str, numbers, bools, None):
     state_dict {name: tensor} (core weights and the scaling buffers of NarxNet),
     train_config {...}, metrics {test_mse_nm2, val_mse_nm2, train_mse_nm2, tuning, ...},
     datasets {train: [ids], test: [ids], validation: {...}}, params {HeliParams of the data}, created_utc,
-    torch_version, n_parameters, machine {the machine fingerprint: heli_estimator.core.fingerprint}
+    torch_version, n_parameters, machine {the machine fingerprint: heli_estimator.core.fingerprint},
+    and for a checkpoint trained on a rig's own bags (docs/decisions.md#rig-training) model_file {name, file,
+    sha256, input_unit, values} and reference {how its targets were made, the reference's measured error}
 
 Format version 2 added ``sensor_preset`` / ``sensors``; a version-1 file loads as trained on ``exact`` angles
 (the only data there was). ``machine`` is optional (added within version 2): a file without it (the checkpoints
@@ -105,9 +107,11 @@ def save_checkpoint(
     sensor_preset: str = SENSOR_PRESET_EXACT,
     sensors: Mapping[str, Any] | None = None,
     machine: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
     """``machine``: the fingerprint of the machine that trained ``net`` (default: this one's, with torch's
-    thread count now)."""
+    thread count now); ``extra``: further metadata keys (a rig-trained checkpoint's ``model_file`` and
+    ``reference``), none of which may replace a key above."""
     if axis not in AXES:
         raise ValueError(f"axis must be one of {AXES}, got {axis!r}")
     path = Path(path)
@@ -138,6 +142,10 @@ def save_checkpoint(
         "n_parameters": n_parameters(net),
         MACHINE_KEY: _plain(machine_fingerprint() if machine is None else machine),
     }
+    clash = sorted(set(extra or {}) & set(ckpt))
+    if clash:
+        raise ValueError(f"save_checkpoint: extra metadata may not replace {clash}")
+    ckpt.update({str(k): _plain(v) for k, v in (extra or {}).items()})
     torch.save(ckpt, path)
     return path
 
