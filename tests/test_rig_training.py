@@ -77,8 +77,8 @@ def rig(tmp_path_factory):
 
     bags_module.read_bag = spy
     try:
-        code = train_main(["--data", *map(str, paths), "--model-file", str(model_file), "--out", str(root / "models"),
-                           "--reference-check-s", "10", *TINY])  # fmt: skip
+        argv = ["--data", *map(str, paths), "--model-file", str(model_file), "--out", str(root / "models")]
+        code = train_main([*argv, "--reference-check-s", "10", "--orders", "6", "6", "18", "10", *TINY])
     finally:
         bags_module.read_bag = original
     assert code == 0
@@ -175,6 +175,7 @@ def test_rig_checkpoints_record_the_model_file_sensors_ts_and_the_reference(rig)
         assert ck["model_file"]["values"] == model.values()
         assert ck["sensor_preset"] == "realistic" and ck["sensors"]["theta.counts_per_rev"] == 4096
         assert ck["ts_s"] == TS and ck["params"]["b_theta_nms_rad"] == 1.0
+        assert (ck["narx"]["r1"], ck["narx"]["r2"]) == ((6, 6) if axis == "theta" else (18, 10))  # --orders
         reference = ck["reference"]
         assert reference["smoother"]["method"] == "rts" and reference["b_theta_nms_rad"] == 1.0
         assert reference["split"]["split"] == "bag"  # three bags: the last one is DTE
@@ -200,6 +201,7 @@ def test_selection_picks_the_rig_checkpoints_and_says_so(rig, tmp_path):
     assert "rig's own bags" in choice.why and "'test_rig'" in choice.why
     # eq. (7) divides by the model file's B (the targets' B), whatever the run's nominal model
     assert est.b_bar == (model.params.b_theta_nms_rad, model.params.b_psi_nms_rad)
+    assert (est.theta.order.r1, est.theta.order.r2) == (6, 6)  # the checkpoint's own orders
     record = simulate_identification(model, REALISTIC, TS, 3.0, 11)
     estimates = replay_estimator(est, record, TS)
     assert np.all(np.isfinite(estimates["theta_dot_rad_s"]))

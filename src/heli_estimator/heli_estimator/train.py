@@ -4,7 +4,7 @@
         [--sensors exact [realistic ...]] [--ts 0.01 [0.001 ...]] [--out DIR] [--data-dir DIR]
         [--data-source openloop|FILE.npz|BAGDIR ...] [--test-source openloop|FILE.npz|BAGDIR ...]
         [--lrs 1e-3 3e-3 1e-2] [--max-steps N | --epochs N] [--eval-every N] [--patience N] [--seed S]
-        [--loss mse|l1|huber] [--summary-only]
+        [--loss mse|l1|huber] [--orders THETA_R1 THETA_R2 PSI_R1 PSI_R2] [--summary-only]
 
 One checkpoint per (model, axis, sensor preset, Ts): every combination of ``--sensors`` × ``--ts`` is
 trained on its own open-loop DTR and tested on its own DTE (``make train``: exact and realistic sensors at
@@ -67,7 +67,7 @@ from heli_common.sensing import SENSOR_FAMILY_RANDOMISED, SENSOR_PRESET_EXACT, T
 from heli_common.timing import DEFAULT_TS_S, same_ts
 from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, TEST, TRAIN, NarxDataset, load_openloop
 from heli_estimator.core.model import KINDS
-from heli_estimator.core.narx import AXES, axis_dataset, default_order
+from heli_estimator.core.narx import AXES, NarxOrder, axis_dataset, default_order
 from heli_estimator.core.paths import default_model_dir
 from heli_estimator.core.scaling import DEFAULT_TRANSFORM, TRANSFORMS
 from heli_estimator.training_checkpoint import write_checkpoint
@@ -226,6 +226,15 @@ def parser() -> argparse.ArgumentParser:
         default=DEFAULT_TRANSFORM,
         help="fixed regressor preprocessing D (core/scaling.py); 'raw' = paper-literal",
     )
+    ap.add_argument(
+        "--orders",
+        nargs=4,
+        type=int,
+        default=None,
+        metavar=("THETA_R1", "THETA_R2", "PSI_R1", "PSI_R2"),
+        help="eq. (10) orders r1, r2 of θ then ψ (default: the committed checkpoints' for the sensors and Ts, "
+        "heli_estimator.core.narx.default_order); each checkpoint stores its own",
+    )
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument(
         "--summary-only",
@@ -300,7 +309,7 @@ def train_datasets(
     preset_tests = preset_tests or {}
     results = []
     for axis in axes:
-        order = default_order(axis, ts_s, sensor_preset)
+        order = _order(args, axis, ts_s, sensor_preset)
         fit_xy = axis_dataset(fit_sets, axis, order)
         val_xy = axis_dataset(val_sets, axis, order)
         test_xy = axis_dataset(test_sets, axis, order)
@@ -365,6 +374,17 @@ def train_datasets(
                 }
             )
     return results
+
+
+def _order(args: argparse.Namespace, axis: str, ts_s: float, sensor_preset: str) -> NarxOrder:
+    """The eq. (10) orders of ``axis``: ``--orders`` when given, else :func:`default_order`."""
+    given = getattr(args, "orders", None)
+    if not given:
+        return default_order(axis, ts_s, sensor_preset)
+    try:
+        return NarxOrder(*given[:2]) if axis == AXES[0] else NarxOrder(*given[2:])
+    except ValueError as exc:
+        raise SystemExit(f"--orders: {exc}") from None
 
 
 def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float) -> dict[str, NarxDataset]:
