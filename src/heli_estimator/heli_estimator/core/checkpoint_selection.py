@@ -284,12 +284,14 @@ def _nearest(
     key, family, directory, pair = best
     rig = _rig_note(_meta(pair[0]))
     own = family == sensors.preset
+    own_note = "; the run's own preset" if own else ""
+    rig_note = f", {rig}" if rig else ""
     why = (
         f"{'allow_ts_mismatch: ' if allow_ts else ''}the run's sensors {sensors.preset!r} "
         f"({_describe_sensors(sensors)}) have no checkpoints of their own at Ts = {ts_s:g} s in "
         f"{_where(directories[0])} and no randomised {kind} family there; the nearest preset family by encoder "
         f"resolution, then noise, then delay is {family!r} ({_describe_sensors(SENSOR_PRESETS[family])}"
-        f"{'; the run’s own preset' if own else ''}), in {_where(directory)}{f', {rig}' if rig else ''}"
+        f"{own_note}), in {_where(directory)}{rig_note}"
     )
     return CheckpointChoice(kind, pair[0], pair[1], family, rule, why, sensors_differ=not own)
 
@@ -303,7 +305,6 @@ def _by_rule(
     allow_ts: bool,
 ) -> CheckpointChoice:
     preset = sensors.preset
-    have = available_checkpoints(kind, directory)
     if family != FAMILY_AUTO:  # pinned: that family or a clear failure naming it
         options = [(ts_s, f"checkpoint_family = {family!r}")]
         if allow_ts:
@@ -315,7 +316,8 @@ def _by_rule(
         wanted = directory / checkpoint_file_name(kind, AXIS_THETA, family, ts_s)
         raise CheckpointSelectionError(
             f"estimator {kind!r}: checkpoint_family = {family!r} has no checkpoints at Ts = {ts_s:g} s in "
-            f"{_where(directory)} (checkpoints exist for: {_describe(have)}); train them ({TRAIN_COMMAND} "
+            f"{_where(directory)} (checkpoints exist for: {_describe(available_checkpoints(kind, directory))}); "
+            f"train them ({TRAIN_COMMAND} "
             f"--sensors {family} --ts {ts_s:g}) or leave checkpoint_family 'auto' (the rule then picks the nearest "
             f"family) [no {wanted}]"
         )
@@ -343,12 +345,13 @@ def _by_rule(
         if near is not None:
             return near
     wanted = directory / checkpoint_file_name(kind, AXIS_THETA, preset, ts_s)
+    shipped = " or the shipped models" if directory != default_model_dir() else ""
+    have = _describe(available_checkpoints(kind, directory))
     raise CheckpointSelectionError(
         f"estimator {kind!r}: no checkpoint at Ts = {ts_s:g} s for the run's sensors {preset!r}, nor a randomised "
-        f"family, nor any preset family, in {_where(directory)}"
-        + (" or the shipped models" if directory != default_model_dir() else "")
-        + f" (checkpoints exist for: {_describe(have)}); train one ({TRAIN_COMMAND} --ts {ts_s:g}, or on the rig's "
-        f"bags: heli-sil train --data BAG...) or pass allow_ts_mismatch=True [no {wanted}]"
+        f"family, nor any preset family, in {_where(directory)}{shipped} (checkpoints exist for: {have}); train "
+        f"one ({TRAIN_COMMAND} --ts {ts_s:g}, or on the rig's bags: heli-sil train --data BAG...) or pass "
+        f"allow_ts_mismatch=True [no {wanted}]"
     )
 
 
