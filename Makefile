@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study study-controllers study-sensors bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo publish-results compare study study-controllers study-sensors bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -32,8 +32,9 @@ test-loaded: setup
 demo: setup
 	@$(ENV) python bringup/demo.py
 
-# the README's results block and docs/results.json from a full demo: DEMO=runs/demo-<time> (default the newest)
-readme-results: setup
+# the results block of docs/results.md and docs/results.json from a full demo: DEMO=runs/demo-<time> (default
+# the newest)
+publish-results: setup
 	@$(ENV) python -m heli_analysis.readme_results $(or $(DEMO),$(lastword $(sort $(wildcard runs/demo-*))),runs/demo-none)
 
 # estimators x sensor/actuator conditions through the ROS graph: the sweep sweeps/compare.yaml (graph backend)
@@ -51,8 +52,8 @@ study: setup
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
-# the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1600 runs, batched engine), then the
-# README's headline block regenerated from it (and sweeps/results/sensor_generalisation.json)
+# the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1440 runs, batched engine), then the
+# headline block of docs/studies.md regenerated from it (and sweeps/results/sensor_generalisation.json)
 study-sensors: setup
 	@$(ENV) python -m heli_sweep run sweeps/sensor_generalisation.yaml --out runs/study-sensor_generalisation \
 	  && python -m heli_sweep.readme runs/study-sensor_generalisation \

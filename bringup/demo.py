@@ -6,14 +6,14 @@ scheme of the paper's [15], and the truth oracle (upper bound), each 120 s in lo
 bags; replays the case-2 and case-3 CNN bags into every estimator (CNN, MLP, DNN, reconstructor) to compare
 them on the same data; then writes report.md with Tables 2, 5–7 (ours beside the paper's), Figs. 5–10 and
 the paper's claims checked against our numbers. It writes under ``runs/`` only (the numbers in
-``report/results.json``, what it ran in ``demo.json``); ``make readme-results`` publishes a full demo's numbers
-(all cases, the scenarios' duration) to ``docs/results.json`` and the README's results block.
+``report/results.json``, what it ran in ``demo.json``); ``make publish-results`` publishes a full demo's numbers
+(all cases, the scenarios' duration) to ``docs/results.json`` and the results block of docs/results.md.
 
     python bringup/demo.py [--out runs/demo-<time>] [--duration 120] [--cases 1 2 3] [--jobs 2]
                            [--layout composed]
 
 Runs go two at a time (one per core) in the ``composed`` layout (every node of a run in one process and one
-executor): on this 2-core machine that is the fastest arrangement measured (README, "Process layouts");
+executor): on this 2-core machine that is the fastest arrangement measured (docs/performance.md, "Process layouts");
 the bags are equal to the ``separate`` layout's (tests/test_graph_layouts.py).
 """
 
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<40s} {r.n_steps:>7d} {r.wall_s:>8.1f} {r.real_time_factor:>12.1f}")
     print(f"report: {report.markdown_path}")
     print(
-        f"results: {report.markdown_path.parent / RESULTS_FILE}; `make readme-results DEMO={args.out}` publishes them"
+        f"results: {report.markdown_path.parent / RESULTS_FILE}; `make publish-results DEMO={args.out}` publishes them"
         if full
         else f"results: {report.markdown_path.parent / RESULTS_FILE} (a partial demo: --duration or --cases given)"
     )

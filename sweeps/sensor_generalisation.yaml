@@ -1,4 +1,4 @@
-# How far each estimator carries to sensors no checkpoint was trained on (README, "Sensor generalisation").
+# How far each estimator carries to sensors no checkpoint was trained on (docs/studies.md, "Sensor generalisation").
 # A held-out grid of sensor models: encoder resolution 3000 / 12000 counts per revolution on pitch (twice
 # that on yaw) x white noise 0 / 1 mrad (1 sigma, both axes), one sample of delay, no bias. None
 # of these settings can occur in the randomised training data (heli_sim.sensor_distribution: resolutions are

@@ -1,6 +1,6 @@
 """Fault-injection trials: SIGKILL each process of a run (and the bringup itself) at a seeded random moment,
 several times, and tabulate what happened — exit code, whether the cause was named, how long the rest took
-to stop, messages lost, processes left behind. The figures of the robustness claims in the README.
+to stop, messages lost, processes left behind. The figures of docs/faults.md.
 
     python -m heli_bringup.fault_trials [--trials 5] [--duration 20] [--seed 1]
 

@@ -9,7 +9,8 @@ node in the same ROS_DOMAIN_ID (the bringup prints it, `--domain-id` chooses it)
     heli-sil run examples/external_controller/case2_external.yaml --domain-id 43 &
     ROS_DOMAIN_ID=43 python examples/external_controller/external_controller_node.py
 
-What any node (rclpy, rclcpp, MATLAB/Simulink ROS Toolbox) must do: README, "A controller as your own node".
+What any node (rclpy, rclcpp, MATLAB/Simulink ROS Toolbox) must do:
+docs/controllers.md#a-controller-as-your-own-node.
 """
 
 import math

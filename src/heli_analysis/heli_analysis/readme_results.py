@@ -1,11 +1,12 @@
-"""The README's results block: the numbers it is rendered from (``results.json``, written by the report) and
-its Markdown (the table of Tables 5–7 numbers per case and the bullet points below it).
+"""The results block of docs/results.md: the numbers it is rendered from (``results.json``, written by the report)
+and its Markdown (the table of Tables 5–7 numbers per case and the bullet points below it).
 
 :func:`results_numbers` collects the numbers from the report's metrics; :func:`render_results_block` turns
-them into the block; :func:`replace_results_block` puts a block between the README's markers. ``make demo``
-writes under ``runs/`` only; ``make readme-results`` (``python -m heli_analysis.readme_results DEMO_DIR``,
-:func:`publish`) copies a full demo's ``report/results.json`` to ``docs/results.json`` and rewrites the README
-block from it; a test checks that the committed README block is the one rendered from ``docs/results.json``.
+them into the block; :func:`replace_results_block` puts a block between the page's markers. ``make demo``
+writes under ``runs/`` only; ``make publish-results`` (``python -m heli_analysis.readme_results DEMO_DIR``,
+:func:`publish`) copies a full demo's ``report/results.json`` to ``docs/results.json`` and rewrites the block of
+``docs/results.md`` from it (the block lived in the README until issue 27 gave it its own page, hence the
+module's name); a test checks that the committed block is the one rendered from ``docs/results.json``.
 The paper's values come from :mod:`heli_common.paper_tables`; every verdict is the one of the report's claims
 (:mod:`heli_analysis.paper`).
 
@@ -46,12 +47,13 @@ from heli_common.params import HeliParams
 from heli_common.record import RunRecord
 
 RESULTS_FILE = "results.json"
+RESULTS_PAGE = Path("docs") / "results.md"  # the page holding the block (relative to the repository root)
 DEMO_FILE = "demo.json"  # what a demo ran (bringup/demo.py): {"full": bool, "cases": [...], "duration_s": ...}
 BEGIN_MARKER = "<!-- results:begin -->"
 END_MARKER = "<!-- results:end -->"
 CLOSE_TO_ORACLE = 0.10  # "stays close to the truth oracle": whole-run IAE at most 10 % above the oracle's
 MINUS = "−"
-WRAP_COLUMNS = 110  # the README's prose width
+WRAP_COLUMNS = 110  # the docs' prose width
 _GLUE = "\x00"  # a space the wrapping must not break at
 
 Numbers = Mapping[str, Any]
@@ -154,7 +156,7 @@ def results_numbers(
     summary: Mapping[str, Any] | None,
     options: MetricOptions,
 ) -> dict[str, Any]:
-    """The numbers of the README block (JSON-ready; None = not measured)."""
+    """The numbers of the results block (JSON-ready; None = not measured)."""
     return {
         "window_start_s": options.window_start_s,
         "velocity_warmup_s": options.velocity_warmup_s,
@@ -447,7 +449,7 @@ def _wrap_bullet(text: str) -> str:
 
 
 def render_results_block(numbers: Numbers) -> str:
-    """The README block (without the markers): the table, a blank line, the bullet points (wrapped at
+    """The results block (without the markers): the table, a blank line, the bullet points (wrapped at
     ``WRAP_COLUMNS``)."""
     bullets = [
         _bullet_disturbed(numbers),
@@ -460,7 +462,7 @@ def render_results_block(numbers: Numbers) -> str:
 
 
 def readme_block(readme: str) -> str:
-    """The text between the README's markers (the lines in between, each ending with a newline)."""
+    """The text between the page's markers (the lines in between, each ending with a newline)."""
     start, end = readme.index(BEGIN_MARKER), readme.index(END_MARKER)
     return readme[start + len(BEGIN_MARKER) : end].removeprefix("\n")
 
@@ -471,24 +473,26 @@ def replace_results_block(readme: str, block: str) -> str:
     return readme[: start + len(BEGIN_MARKER)] + "\n" + block + readme[end:]
 
 
-def publish(report_dir: Path, readme_path: Path, results_path: Path) -> None:
-    """Copy ``report_dir/results.json`` to ``results_path`` and rewrite the block of ``readme_path`` from it."""
+def publish(report_dir: Path, page_path: Path, results_path: Path) -> None:
+    """Copy ``report_dir/results.json`` to ``results_path`` and rewrite the block of the page ``page_path``
+    (docs/results.md) from it."""
     text = (report_dir / RESULTS_FILE).read_text(encoding="utf-8")
     block = render_results_block(json.loads(text))
-    readme = readme_path.read_text(encoding="utf-8")
+    page = page_path.read_text(encoding="utf-8")
     results_path.parent.mkdir(parents=True, exist_ok=True)
     results_path.write_text(text, encoding="utf-8")
-    readme_path.write_text(replace_results_block(readme, block), encoding="utf-8")
+    page_path.write_text(replace_results_block(page, block), encoding="utf-8")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``make readme-results``: publish a full demo's numbers (the README block and docs/results.json)."""
+    """``make publish-results``: publish a full demo's numbers (the block of docs/results.md and
+    docs/results.json)."""
     ap = argparse.ArgumentParser(
         prog=prog("python -m heli_analysis.readme_results"),
-        description="Rewrite the README's results block and docs/results.json from a full `make demo` run.",
+        description="Rewrite the results block of docs/results.md and docs/results.json from a full `make demo` run.",
     )
     ap.add_argument("demo", type=Path, help="a demo directory (runs/demo-<time>, holding report/results.json)")
-    ap.add_argument("--readme", type=Path, default=Path("README.md"), help="the README to rewrite")
+    ap.add_argument("--page", type=Path, default=RESULTS_PAGE, help="the page whose block is rewritten")
     ap.add_argument("--json", type=Path, default=Path("docs") / RESULTS_FILE, help="where results.json goes")
     ap.add_argument("--partial", action="store_true", help="accept a partial demo (--duration / --cases given)")
     args = parse_args(ap, argv)
@@ -502,8 +506,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not ran.get("full") and not args.partial:
         print(f"error: {args.demo} is a partial demo ({ran}); publish a full one, or give --partial", file=sys.stderr)
         return 3
-    publish(report, args.readme, args.json)
-    print(f"published {report / RESULTS_FILE} to {args.json} and the results block of {args.readme}")
+    publish(report, args.page, args.json)
+    print(f"published {report / RESULTS_FILE} to {args.json} and the results block of {args.page}")
     return 0
 
 

@@ -3,8 +3,8 @@
     heli_report RUN_BAG_DIR [RUN_BAG_DIR ...] --out DIR [--table2-summary train_summary.json]
                 [--replay REPLAY_BAG_DIR ...]
 
-writes ``DIR/report.md``, PNG figures beside it and ``DIR/results.json`` (the numbers of the README's results
-block, :mod:`heli_analysis.readme_results`). Runs are grouped by (case, scheme[/estimator]) from each bag's
+writes ``DIR/report.md``, PNG figures beside it and ``DIR/results.json`` (the numbers of the results block of
+docs/results.md, :mod:`heli_analysis.readme_results`). Runs are grouped by (case, scheme[/estimator]) from each bag's
 ``scenario.yaml`` (:func:`heli_analysis.runs.run_group`); several runs in one cell are averaged (noted in the
 cell). Sections: runs; IE / IAE / MSE (Tables 5–7, whole run and tracking window); Table 2 (training summary,
 Fig. 5) when a summary is given; velocity estimates vs truth (Fig. 7) with convergence times; velocity and

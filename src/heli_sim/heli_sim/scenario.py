@@ -2,9 +2,9 @@
 
 A scenario names the run, its timing, the plant (same parameter names, units and ranges as the ``plant``
 node), what closes the loop (the scripted open-loop commander or the feedforward-GPI controller), the
-estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``; the
-README lists every field. Any unknown or ill-typed field fails with a message naming it, e.g.
-``scenario openloop.yaml: field 'plant.disturbance_case' = 4 is above its maximum 3``.
+estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``;
+docs/running.md ("Scenario files") lists every field. Any unknown or ill-typed field fails with a message
+naming it, e.g. ``scenario openloop.yaml: field 'plant.disturbance_case' = 4 is above its maximum 3``.
 """
 
 from __future__ import annotations

@@ -11,6 +11,6 @@ report. The modules, bottom up (none imports one above it):
   :mod:`heli_sweep.runner` (:func:`~heli_sweep.runner.run_sweep`);
 * the report: :mod:`heli_sweep.stats`, :mod:`heli_sweep.report_numbers`, :mod:`heli_sweep.report_markdown`,
   :mod:`heli_sweep.report_figures`, :mod:`heli_sweep.report`; the estimator comparison's report
-  :mod:`heli_sweep.compare_study`; a study's README block :mod:`heli_sweep.readme`.
+  :mod:`heli_sweep.compare_study`; a study's generated block of docs/studies.md :mod:`heli_sweep.readme`.
 
 Command line: ``python -m heli_sweep`` (:mod:`heli_sweep.cli`)."""

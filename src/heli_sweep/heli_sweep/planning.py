@@ -18,7 +18,7 @@ from heli_sweep.spec import Point, SweepSpec
 
 DEFAULT_BATCH = 250
 # The smallest batch a group of runs is split into to give every worker work: a batch's cost hardly depends
-# on its size up to a few hundred runs (README "Sweeps", batch size and workers).
+# on its size up to a few hundred runs (docs/sweeps.md#batch-size-and-workers).
 MIN_BATCH = 32
 
 

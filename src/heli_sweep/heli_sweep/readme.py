@@ -1,13 +1,14 @@
-"""``python -m heli_sweep.readme DIR``: a study's headline table into the README, generated, never hand-copied.
+"""``python -m heli_sweep.readme DIR``: a study's headline table into docs/studies.md, generated, never hand-copied.
 
-    python -m heli_sweep.readme runs/study-sensor_generalisation [--readme README.md] [--results FILE]
+    python -m heli_sweep.readme runs/study-sensor_generalisation [--page docs/studies.md] [--results FILE]
 
 reads the ratio analysis of ``DIR/report/summary.json`` (``report.ratio`` of the sweep file; ``heli-sil sweep
-report DIR`` writes it), stores it as ``sweeps/results/<sweep name>.json`` (committed: the data the README
-shows) and rewrites the README's block between ``<!-- sweep:<name>:begin -->`` and
-``<!-- sweep:<name>:end -->`` with :func:`heli_sweep.report_markdown.ratio_headline` of it. ``--check`` changes nothing
-and exits 1 when the README's block is not what the committed results give (``tests/test_sensor_generalisation.py``
-runs the same check).
+report DIR`` writes it), stores it as ``sweeps/results/<sweep name>.json`` (committed: the data the page
+shows) and rewrites the page's block between ``<!-- sweep:<name>:begin -->`` and ``<!-- sweep:<name>:end -->``
+with :func:`heli_sweep.report_markdown.ratio_headline` of it. The page is docs/studies.md (the block lived in
+the README until issue 27 gave the studies their own page, hence the module's name). ``--check`` changes
+nothing and exits 1 when the page's block is not what the committed results give
+(``tests/test_sensor_generalisation.py`` runs the same check).
 """
 
 from __future__ import annotations
@@ -22,9 +23,10 @@ from typing import Any
 from heli_sweep.directory import REPORT_DIR, SUMMARY_FILE, SWEEP_FILE
 from heli_sweep.report_markdown import ratio_headline
 
-__all__ = ["block_markers", "main", "read_block", "render_block", "replace_block", "results_path"]
+__all__ = ["STUDIES_PAGE", "block_markers", "main", "read_block", "render_block", "replace_block", "results_path"]
 
 RESULTS_DIR = "sweeps/results"  # relative to the repository root, where the command runs
+STUDIES_PAGE = Path("docs") / "studies.md"  # the page holding the studies' generated blocks (same root)
 
 
 def results_path(name: str, root: Path = Path(".")) -> Path:
@@ -37,7 +39,7 @@ def block_markers(name: str) -> tuple[str, str]:
 
 
 def render_block(results: Mapping[str, Any]) -> str:
-    """The README block of a study's results: where they come from, then the headline table."""
+    """The block of a study's results: where they come from, then the headline table."""
     ratio = results["ratio"]
     runs = results.get("runs", {})
     return (
@@ -59,7 +61,7 @@ def replace_block(text: str, name: str, block: str) -> str:
     """``text`` with the block of ``name`` replaced by ``block`` (the markers must exist)."""
     begin, end = block_markers(name)
     if begin not in text or end not in text:
-        raise ValueError(f"the README has no block {begin} ... {end}")
+        raise ValueError(f"the page has no block {begin} ... {end}")
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
     return f"{head}{begin}\n{block}\n{end}{tail}"
@@ -80,17 +82,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m heli_sweep.readme", description=__doc__.split("\n\n")[0])
     ap.add_argument("directory", type=Path, nargs="?", help="a reported sweep directory (omit with --check)")
     ap.add_argument("--name", default=None, help="the study (with --check; default: the directory's sweep name)")
-    ap.add_argument("--readme", type=Path, default=Path("README.md"))
+    ap.add_argument("--page", type=Path, default=STUDIES_PAGE, help="the page holding the block (docs/studies.md)")
     ap.add_argument("--results", type=Path, default=None, help="results file (default sweeps/results/<name>.json)")
-    ap.add_argument("--check", action="store_true", help="only compare the README's block with the results")
+    ap.add_argument("--check", action="store_true", help="only compare the page's block with the results")
     args = ap.parse_args(argv)
     if args.check:
         if not args.name:
             print("error: --check needs --name", file=sys.stderr)
             return 3
         results = json.loads((args.results or results_path(args.name)).read_text(encoding="utf-8"))
-        ok = read_block(args.readme.read_text(encoding="utf-8"), args.name) == render_block(results).strip()
-        print(f"{args.readme}: block {args.name} " + ("matches" if ok else "differs from") + " the results")
+        ok = read_block(args.page.read_text(encoding="utf-8"), args.name) == render_block(results).strip()
+        print(f"{args.page}: block {args.name} " + ("matches" if ok else "differs from") + " the results")
         return 0 if ok else 1
     if args.directory is None:
         print("error: give a sweep directory (or --check --name NAME)", file=sys.stderr)
@@ -103,9 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     path = args.results or results_path(results["name"])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    text = args.readme.read_text(encoding="utf-8")
-    args.readme.write_text(replace_block(text, results["name"], render_block(results)), encoding="utf-8")
-    print(f"{path}\n{args.readme}: block {results['name']} regenerated")
+    text = args.page.read_text(encoding="utf-8")
+    args.page.write_text(replace_block(text, results["name"], render_block(results)), encoding="utf-8")
+    print(f"{path}\n{args.page}: block {results['name']} regenerated")
     return 0
 
 

@@ -9,7 +9,8 @@ A third-party package declares, in its ``pyproject.toml``::
 
 where ``ENTRY`` is a :class:`~heli_controller.core.contract.ControllerEntry` (or a callable returning one)
 whose ``name`` is the entry point's name. After ``pip install``, ``--controller my_controller`` works in the
-graph and in process (README, "Adding a controller"); the batched sweep backend runs it in process.
+graph and in process (docs/controllers.md#adding-a-controller-without-editing-this-repository); the
+batched sweep backend runs it in process.
 """
 
 from __future__ import annotations

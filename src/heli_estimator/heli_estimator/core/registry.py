@@ -8,7 +8,8 @@ A third-party package declares, in its ``pyproject.toml``::
 
 where ``ENTRY`` is an :class:`~heli_estimator.core.base.EstimatorEntry` (or a callable returning one) whose
 ``name`` is the entry point's name. After ``pip install`` of that package, ``--estimator my_observer`` works
-in every run, in shadow and in replay, without editing this repository (README, "Adding an estimator").
+in every run, in shadow and in replay, without editing this repository
+(docs/estimators.md#adding-an-estimator-without-editing-this-repository).
 """
 
 from __future__ import annotations
