@@ -1,6 +1,6 @@
-"""The README's results block is the one rendered from the committed docs/results.json (published from a full
-`make demo` by `make readme-results`), so the README cannot drift from them; `make demo` itself writes under
-runs/ only. Pure: no bag, no ROS graph."""
+"""The results block of docs/results.md is the one rendered from the committed docs/results.json (published from
+a full `make demo` by `make publish-results`), so the page cannot drift from them; `make demo` itself writes
+under runs/ only. Pure: no bag, no ROS graph."""
 
 import json
 
@@ -14,8 +14,8 @@ def numbers(repo_root):
     return json.loads((repo_root / "docs" / rr.RESULTS_FILE).read_text(encoding="utf-8"))
 
 
-def test_readme_block_is_rendered_from_docs_results(repo_root, numbers):
-    readme = (repo_root / "README.md").read_text(encoding="utf-8")
+def test_results_block_is_rendered_from_docs_results(repo_root, numbers):
+    readme = (repo_root / rr.RESULTS_PAGE).read_text(encoding="utf-8")
     assert readme.count(rr.BEGIN_MARKER) == 1 and readme.count(rr.END_MARKER) == 1
     assert rr.readme_block(readme) == rr.render_results_block(numbers)
 
@@ -46,15 +46,15 @@ def _demo_dir(tmp_path, numbers, full=True):
     return demo
 
 
-def test_make_readme_results_publishes_a_full_demo(repo_root, tmp_path, numbers, capsys):
-    """`make readme-results` (not `make demo`) rewrites the README block and the JSON, from the demo's numbers."""
+def test_make_publish_results_publishes_a_full_demo(repo_root, tmp_path, numbers, capsys):
+    """`make publish-results` (not `make demo`) rewrites the page's block and the JSON, from the demo's numbers."""
     changed = json.loads(json.dumps(numbers))
     changed["tracking"]["whole"]["1"]["feedforward_estimates/cnn"]["theta"]["IAE"] = 9.8765
     demo = _demo_dir(tmp_path, changed)
-    readme, results = tmp_path / "README.md", tmp_path / "docs" / rr.RESULTS_FILE
-    original = (repo_root / "README.md").read_text(encoding="utf-8")
+    readme, results = tmp_path / "results.md", tmp_path / "docs" / rr.RESULTS_FILE
+    original = (repo_root / rr.RESULTS_PAGE).read_text(encoding="utf-8")
     readme.write_text(original, encoding="utf-8")
-    assert rr.main([str(demo), "--readme", str(readme), "--json", str(results)]) == 0
+    assert rr.main([str(demo), "--page", str(readme), "--json", str(results)]) == 0
     assert json.loads(results.read_text(encoding="utf-8")) == changed
     new = readme.read_text(encoding="utf-8")
     assert rr.readme_block(new) == rr.render_results_block(changed) and "| 1 | 9.877 / " in new
@@ -62,10 +62,10 @@ def test_make_readme_results_publishes_a_full_demo(repo_root, tmp_path, numbers,
     assert new.split(rr.END_MARKER)[1] == original.split(rr.END_MARKER)[1]
 
 
-def test_make_readme_results_refuses_a_partial_or_missing_demo(tmp_path, numbers, capsys):
-    readme = tmp_path / "README.md"
+def test_make_publish_results_refuses_a_partial_or_missing_demo(tmp_path, numbers, capsys):
+    readme = tmp_path / "results.md"
     readme.write_text(f"{rr.BEGIN_MARKER}\nold\n{rr.END_MARKER}\n", encoding="utf-8")
-    args = ["--readme", str(readme), "--json", str(tmp_path / "r.json")]
+    args = ["--page", str(readme), "--json", str(tmp_path / "r.json")]
     assert rr.main([str(_demo_dir(tmp_path, numbers, full=False))] + args) == 3
     assert rr.main([str(tmp_path / "nothing")] + args) == 3
     err = capsys.readouterr().err.strip().splitlines()
@@ -74,9 +74,10 @@ def test_make_readme_results_refuses_a_partial_or_missing_demo(tmp_path, numbers
 
 
 def test_make_demo_writes_no_tracked_file(repo_root):
-    """The demo names neither the README nor docs/: its outputs go under its --out directory (runs/)."""
+    """The demo names neither the README nor docs/ (nor the results page): its outputs go under its --out
+    directory (runs/)."""
     import ast
 
     tree = ast.parse((repo_root / "bringup" / "demo.py").read_text(encoding="utf-8"))
     strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
-    assert not [s for s in strings if s in ("README.md", "docs") or s.startswith("docs/")]
+    assert not [s for s in strings if s in ("README.md", "docs", "results.md") or s.startswith("docs/")]

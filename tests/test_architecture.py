@@ -2,7 +2,7 @@
 inside functions and under ``TYPE_CHECKING``; relative imports resolved; ``importlib.import_module("...")`` and
 any string that names a module of the project, such as the ``heli-sil`` dispatcher's verb table).
 
-The layer order is :data:`LAYER` below, the one table; the README draws it in "Layout" and
+The layer order is :data:`LAYER` below, the one table; the README draws it in "The layers" and
 :func:`test_the_readme_draws_the_layer_table` keeps the two equal. Arrows point one way: a package imports only
 packages of lower layers (heli_msgs, the interfaces, from any layer); packages of one layer never import each
 other (the three cores; the bringup and the sweeps, which meet only through the sweeps' graph-backend entry
@@ -331,7 +331,7 @@ def test_a_wrong_manifest_is_detected(tmp_path):
 
 
 def test_the_readme_draws_the_layer_table():
-    """The README's layer picture (the line ``heli_common <- ... <- heli_sil`` of "Layout") is :data:`LAYER`."""
+    """The README's layer picture (the line ``heli_common <- ... <- heli_sil`` of "The layers") is :data:`LAYER`."""
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     lines = [line for line in text.splitlines() if line.startswith("heli_common <- ")]
     assert len(lines) == 1, f"README.md: expected one layer line starting 'heli_common <- ', found {lines}"

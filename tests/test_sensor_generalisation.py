@@ -1,7 +1,7 @@
 """The sensor generalisation study (sweeps/sensor_generalisation.yaml): its held-out sensor settings lie off
 the randomised training distribution's support and are no preset, every method runs on the batched engine,
-the ratio-to-oracle statistics are right on hand-made rows, and the README's headline block is exactly what
-the committed results give (``python -m heli_sweep.readme --check``)."""
+the ratio-to-oracle statistics are right on hand-made rows, and the headline block of docs/studies.md is exactly
+what the committed results give (``python -m heli_sweep.readme --check``)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from heli_common.sensing import PRESET_CUSTOM, SENSOR_PRESETS, sensor_config
 from heli_sim.batched import unsupported_reason
 from heli_sim.sensor_distribution import DEFAULT_SENSOR_DISTRIBUTION
 from heli_sweep import stats
-from heli_sweep.readme import read_block, render_block, replace_block
+from heli_sweep.readme import STUDIES_PAGE, read_block, render_block, replace_block
 from heli_sweep.report_markdown import ratio_headline
 from heli_sweep.report_numbers import analyse_ratios
 from heli_sweep.spec import expand, load_sweep
@@ -119,12 +119,12 @@ def test_median_interval_covers_like_the_binomial_says():
     assert all(math.isnan(v) for v in stats.median_interval([1.0, 2.0, 3.0]))
 
 
-def test_readme_block_is_generated_from_the_committed_results():
+def test_studies_block_is_generated_from_the_committed_results():
     results = json.loads(RESULTS.read_text(encoding="utf-8"))
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    readme = (REPO / STUDIES_PAGE).read_text(encoding="utf-8")
     assert read_block(readme, NAME) == render_block(results).strip()
     assert read_block(replace_block(readme, NAME, "x"), NAME) == "x"
     methods = {c["method"] for c in results["ratio"]["cells"]}
     # Every method of the sweep but the reference; the CNN and DNN randomised families were not trained in
-    # time for the committed run (README, "Sensor generalisation").
+    # time for the committed run (docs/studies.md, "Sensor generalisation").
     assert {"mlp_randomised", "cnn_preset", "backward_difference", "kalman", "levant"} <= methods <= METHODS - {"truth"}
