@@ -109,10 +109,10 @@ def test_scenario_becomes_typed_configs_and_the_nodes_get_the_same_values(tmp_pa
     assert controller["scheme"] == "feedforward_estimates" and controller["theta_gains.k3"] == 11.0
     assert not any(isinstance(v, str) and "\n" in v for v in controller.values())  # no YAML strings
     choice = s.config.controller_choice
-    assert choice is not None and choice.node_parameters(s.ts_s).items() <= controller.items()
+    assert choice is not None and choice.node_parameters(s.ts_s, s.config.nominal).items() <= controller.items()
     assert ReferenceSpec.from_parameters(controller) == choice.reference
     assert {name: controller[name] for name in choice.options} == dict(choice.options)
-    assert choice.gpi_config(s.ts_s) == s.config.controller
+    assert choice.gpi_config(s.ts_s, s.config.nominal) == s.config.controller
     estimator = nodes["estimator"].params
     assert estimator["estimator"] == "cnn" and estimator["options.backend"] == "torch"
     assert estimator["options.warmup"] == "zero"

@@ -4,7 +4,9 @@ what this module plans.
 
 Every node is configured with ordinary ROS parameters (a parameters file per node): the plant with its
 physics and timing, the controller with one parameter per setting (``scheme``, ``theta_gains.k3``, ...),
-each estimator with ``estimator`` and ``options.<name>``. `ros2 param get` shows them all.
+each estimator with ``estimator`` and ``options.<name>``; the plant's true model under its own names
+(``j_eq_p_kgm2``, ``k_pp``, ...), the run's nominal model as ``nominal.*`` on every node that uses it
+(docs/decisions.md#plant-and-nominal-model). `ros2 param get` shows them all.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE, MODE_REALTIME
+from heli_common.model_file import RigModel
+from heli_common.model_params import nominal_parameters
 from heli_common.sensing import SensorConfig, flatten
 from heli_estimator.core.checkpoint_selection import (
     CheckpointChoice,
@@ -83,15 +87,25 @@ def estimator_node_name(estimator: str, shadow: bool) -> str:
 
 
 def estimator_process(
-    choice: EstimatorChoice, shadow: bool, ts_s: float, readers: int, sensors: SensorConfig | None = None
+    choice: EstimatorChoice,
+    shadow: bool,
+    ts_s: float,
+    readers: int,
+    sensors: SensorConfig | None = None,
+    nominal: RigModel | None = None,
 ) -> NodeProcess:
-    """An estimator node: in the loop on /heli/estimate, or in shadow on /heli/shadow/<name>/estimate. An
-    estimator that reads the sensor data sheet gets the run's ``sensors.*`` parameters (default: exact)."""
-    params = choice.node_parameters() | {
-        "output_topic": topics.shadow_estimate_topic(choice.name) if shadow else topics.ESTIMATE,
-        "ts_s": ts_s,
-        "min_subscribers.estimate": readers,
-    }
+    """An estimator node: in the loop on /heli/estimate, or in shadow on /heli/shadow/<name>/estimate, with the
+    run's nominal model (``nominal.*``; default Table 4). An estimator that reads the sensor data sheet gets
+    the run's ``sensors.*`` parameters (default: exact)."""
+    params = (
+        choice.node_parameters()
+        | nominal_parameters(nominal if nominal is not None else RigModel())
+        | {
+            "output_topic": topics.shadow_estimate_topic(choice.name) if shadow else topics.ESTIMATE,
+            "ts_s": ts_s,
+            "min_subscribers.estimate": readers,
+        }
+    )
     if estimator_entry(choice.name).uses_sensors:
         params |= flatten(sensors if sensors is not None else SensorConfig(), "sensors")
     return NodeProcess(estimator_node_name(choice.name, shadow), "heli_estimator.estimator_node", params)
@@ -193,6 +207,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             s.ts_s,
             readers=1 + (1 if (not shadow and controller_uses_estimate) else 0),
             sensors=config.plant.config.sensors,
+            nominal=config.nominal,
         )
         recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
         nodes.append(node)
@@ -201,7 +216,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             NodeProcess(
                 "scripted_commander",
                 "heli_controller.scripted_commander",
-                dict(config.scripted) | {"min_subscribers.command": 2},
+                dict(config.scripted) | config.nominal_parameters() | {"min_subscribers.command": 2},
             )
         )
     elif not external_controller:  # an external controller is the user's node: recorded, waited for, not started
@@ -210,7 +225,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             NodeProcess(
                 "controller",
                 "heli_controller.controller_node",
-                control.node_parameters(s.ts_s)
+                control.node_parameters(s.ts_s, config.nominal)
                 | {
                     "min_subscribers.command": 2,
                     "min_subscribers.tracking": 1,

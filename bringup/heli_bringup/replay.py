@@ -32,6 +32,7 @@ from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.registry import needs_truth
 from heli_sim.config import EstimatorChoice
 from heli_sim.scenario import TIMEOUT_SPECS, ScenarioError, merge_overrides, parse_replay_settings, parse_set
+from heli_sim.scenario_models import NOMINAL_SECTION, ModelSectionError, nominal_model
 
 
 def replay_plan(
@@ -53,14 +54,21 @@ def replay_plan(
         topics.MEASUREMENT: topics.MSG_TYPES[topics.MEASUREMENT],
         topics.PLANT_TRUTH: topics.MSG_TYPES[topics.PLANT_TRUTH],
     }
-    # The estimators see the recorded run's sensors (a learned estimator picks its checkpoint by them).
+    # The estimators see the recorded run's sensors (a learned estimator picks its checkpoint by them) and its
+    # nominal model (recorded with a model file's content: docs/decisions.md#plant-and-nominal-model).
     try:
         sensors = sensor_config(source_scenario(source_bag).get("sensors"))
     except ValueError as exc:
         raise ScenarioError(f"replay: {source_bag}: recorded sensors: {exc}") from exc
+    try:
+        nominal = nominal_model(source_scenario(source_bag).get(NOMINAL_SECTION))
+    except ModelSectionError as exc:
+        raise ScenarioError(f"replay: {source_bag}: recorded nominal model: {exc}") from exc
     est_nodes = []
     for i, choice in enumerate(estimators):
-        node = estimator_process(choice, shadow=i > 0, ts_s=ts_s, readers=2, sensors=sensors)  # recorder + player
+        node = estimator_process(  # readers: recorder + player
+            choice, shadow=i > 0, ts_s=ts_s, readers=2, sensors=sensors, nominal=nominal
+        )
         recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
         est_nodes.append(node)
     source_text = yaml.safe_dump(

@@ -36,7 +36,7 @@ from typing import Any
 import yaml
 
 from heli_common.params import HeliParams, PwmLimits
-from heli_common.sensing import ACTUATOR_PRESETS, ActuatorConfig
+from heli_common.sensing import ActuatorConfig, labelled_actuators
 
 FORMAT = "heli_sil.model/1"
 INPUT_UNITS = ("%PWM", "V")
@@ -81,9 +81,10 @@ class RigModel:
     """A rig's model: eq. (6)'s parameters, the actuators (rotor lag, slew limit) and the input limits, in the
     rig's input unit; ``intervals95`` and ``fixed`` say what was identified and how well."""
 
-    params: HeliParams = HeliParams()
-    actuators: ActuatorConfig = ActuatorConfig()
-    limits: PwmLimits = PwmLimits()
+    # Factories, not instances: a default is the class's default when the model is made (Table 4 today).
+    params: HeliParams = field(default_factory=HeliParams)
+    actuators: ActuatorConfig = field(default_factory=ActuatorConfig)
+    limits: PwmLimits = field(default_factory=PwmLimits)
     name: str = "table4"
     description: str = ""
     input_unit: str = "%PWM"
@@ -137,14 +138,6 @@ def _number(value: Any, where: str, key: str) -> float:
     return float(value)
 
 
-def _labelled(actuators: ActuatorConfig) -> ActuatorConfig:
-    """The actuators with the preset label their values have (``ideal``, ``realistic``), else ``custom``."""
-    for name, preset in ACTUATOR_PRESETS.items():
-        if dataclasses.replace(preset, preset=actuators.preset) == actuators:
-            return dataclasses.replace(actuators, preset=name)
-    return dataclasses.replace(actuators, preset="custom")
-
-
 def _build(values: Mapping[str, float], where: str, base: RigModel) -> RigModel:
     def part(cls: type, names: tuple[str, ...]) -> Any:
         try:
@@ -155,7 +148,7 @@ def _build(values: Mapping[str, float], where: str, base: RigModel) -> RigModel:
     return dataclasses.replace(
         base,
         params=part(HeliParams, MODEL_FIELDS),
-        actuators=_labelled(part(ActuatorConfig, ACTUATOR_FIELDS)),
+        actuators=labelled_actuators(part(ActuatorConfig, ACTUATOR_FIELDS)),
         limits=part(PwmLimits, LIMIT_FIELDS),
     )
 

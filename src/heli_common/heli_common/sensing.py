@@ -218,15 +218,27 @@ def sensor_config(values: Mapping[str, Any] | None, where: str = "sensors") -> S
     return config if config == base else replace(config, preset=PRESET_CUSTOM)
 
 
-def actuator_config(values: Mapping[str, Any] | None, where: str = "actuators") -> ActuatorConfig:
-    """A scenario's ``actuators`` mapping: ``preset`` (default ``ideal``) and fields overriding it."""
+def actuator_config(
+    values: Mapping[str, Any] | None, where: str = "actuators", base: ActuatorConfig | None = None
+) -> ActuatorConfig:
+    """A scenario's ``actuators`` mapping: ``preset`` (default: ``base``, else ``ideal``) and fields overriding
+    it."""
     values = dict(values or {})
-    name = values.pop("preset", ACTUATOR_PRESET_IDEAL)
-    if name not in ACTUATOR_PRESETS:
-        raise ValueError(f"field '{where}.preset' = {name!r} is not one of {sorted(ACTUATOR_PRESETS)}")
-    base = ACTUATOR_PRESETS[name]
+    if "preset" in values or base is None:
+        name = values.pop("preset", ACTUATOR_PRESET_IDEAL)
+        if name not in ACTUATOR_PRESETS:
+            raise ValueError(f"field '{where}.preset' = {name!r} is not one of {sorted(ACTUATOR_PRESETS)}")
+        base = ACTUATOR_PRESETS[name]
     config = _override(base, values, where) if values else base
     return config if config == base else replace(config, preset=PRESET_CUSTOM)
+
+
+def labelled_actuators(actuators: ActuatorConfig) -> ActuatorConfig:
+    """The actuators with the preset label their values have (``ideal``, ``realistic``), else ``custom``."""
+    for name, preset in ACTUATOR_PRESETS.items():
+        if replace(preset, preset=actuators.preset) == actuators:
+            return replace(actuators, preset=name)
+    return replace(actuators, preset=PRESET_CUSTOM)
 
 
 def flatten(config: Any, prefix: str) -> dict[str, Any]:

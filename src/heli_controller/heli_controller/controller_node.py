@@ -10,7 +10,8 @@ that step and the node stops with exit code 1 naming the cause (the lockstep pla
 either, so the run stops).
 
 Parameters: ``scheme`` (the controller's catalogue name), ``ts_s``, ``pwm_limits.*``, ``reference.*`` (the run's
-reference, :mod:`heli_controller.core.references`) and each option of the chosen controller under its own
+reference, :mod:`heli_controller.core.references`), ``nominal.*`` (the nominal model the controller is built
+from, :mod:`heli_common.model_params`; default Table 4) and each option of the chosen controller under its own
 name (``theta_gains.k3`` of the GPI schemes, ``omega_theta_rad_s`` of ``pid``, ...), each with a descriptor.
 
 Live tuning: the GPI gains (``theta_gains.k3`` ... ``psi_gains.k0``) of the paper's schemes can be changed while
@@ -29,7 +30,8 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 
 from heli_common import topics
-from heli_common.params import HeliParams, PwmLimits
+from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
+from heli_common.params import PwmLimits
 from heli_common.paramspec import ParamSpec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
@@ -63,6 +65,7 @@ COMMON_PARAMS = [
     ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
     *PWM_LIMIT_PARAMS,
     *reference_param_specs(),
+    *NOMINAL_PARAMS,
     ParamSpec(
         "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
     ),
@@ -96,7 +99,7 @@ def build_controller(entry: ControllerEntry, values: dict[str, Any]) -> tuple[An
     """The controller and the reference from the node's declared parameter values."""
     try:
         limits = PwmLimits(*(float(values[s.name]) for s in PWM_LIMIT_PARAMS))
-        setup = ControllerSetup(float(values["ts_s"]), HeliParams(), limits)
+        setup = ControllerSetup(float(values["ts_s"]), nominal_from_parameters(values).params, limits)
         reference = ReferenceSpec.from_parameters(values)
         return entry.build(setup, {s.name: values[s.name] for s in entry.options}), reference
     except ValueError as exc:

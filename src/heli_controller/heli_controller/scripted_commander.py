@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from heli_common import topics
-from heli_common.params import HeliParams
+from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.ros import (
     STEP_DATA_QOS,
     FinishableNode,
@@ -28,10 +28,10 @@ from heli_controller.scripted import COMMANDER_PARAMS, SOURCE, make_profile, scr
 class ScriptedCommander(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("scripted_commander", **node_kwargs)
-        self.p = declare_parameters(self, COMMANDER_PARAMS)
+        self.p = declare_parameters(self, COMMANDER_PARAMS + NOMINAL_PARAMS)
         self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.profile = make_profile(self.p)
-        self.params = HeliParams()
+        self.params = nominal_from_parameters(self.p).params  # the hover PWM's model
         from heli_msgs.msg import Command as CommandMsg
         from heli_msgs.msg import Measurement as MeasurementMsg
 

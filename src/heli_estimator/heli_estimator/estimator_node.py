@@ -13,7 +13,7 @@ from dataclasses import replace
 from typing import Any
 
 from heli_common import topics
-from heli_common.params import HeliParams
+from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.paramspec import ParamSpec, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
@@ -49,6 +49,7 @@ ESTIMATOR_PARAMS = [
     ParamSpec(
         "max_pending_steps", 1000, "measurements / truths buffered while waiting for their pair [samples]", 1, 1_000_000
     ),
+    *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
 ] + min_subscriber_specs(("estimate",))
 
 
@@ -56,6 +57,7 @@ class EstimatorNode(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("estimator", **node_kwargs)
         self.p = declare_parameters(self, ESTIMATOR_PARAMS)
+        nominal = nominal_from_parameters(self.p).params
         self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         name = self.p["estimator"]
         try:
@@ -69,7 +71,7 @@ class EstimatorNode(FinishableNode):
         # An estimator that reads the sensor data sheet gets the plant's sensors.* parameters too.
         sensors = sensor_from_parameters(declare_parameters(self, SENSOR_PARAMS)) if entry.uses_sensors else None
         try:
-            self.core = entry.build(ts_s=self.p["ts_s"], params=HeliParams(), options=self.options, sensors=sensors)
+            self.core = entry.build(ts_s=self.p["ts_s"], params=nominal, options=self.options, sensors=sensors)
         except (ValueError, TypeError) as exc:
             raise ParameterValidationError(f"parameter 'estimator' = {name!r}: {exc}") from exc
         except (OSError, RuntimeError) as exc:  # missing / corrupt weights and the like

@@ -9,7 +9,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from heli_common.execution import MODES
-from heli_common.params import DEFAULT_PWM_LIMIT, HeliParams
+from heli_common.model_file import MODEL_FIELDS
+from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters, plant_specs
+from heli_common.params import HeliParams
 from heli_common.paramspec import ParameterValidationError, ParamSpec, min_subscriber_specs
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_from_parameters, sensor_from_parameters
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_TS_S
@@ -123,18 +125,14 @@ PLANT_PARAMS = (
         ParamSpec("psi0_rad", INITIAL_PSI_RAD, "initial yaw angle [rad]", -math.pi, math.pi),
         ParamSpec("theta_dot0_rad_s", 0.0, "initial pitch rate [rad/s]", -50.0, 50.0),
         ParamSpec("psi_dot0_rad_s", 0.0, "initial yaw rate [rad/s]", -50.0, 50.0),
-        ParamSpec("u_theta_min_pwm", -DEFAULT_PWM_LIMIT, "main-rotor PWM lower saturation [%PWM]", -100.0, 100.0),
-        ParamSpec("u_theta_max_pwm", DEFAULT_PWM_LIMIT, "main-rotor PWM upper saturation [%PWM]", -100.0, 100.0),
-        ParamSpec("u_psi_min_pwm", -DEFAULT_PWM_LIMIT, "tail-rotor PWM lower saturation [%PWM]", -100.0, 100.0),
-        ParamSpec("u_psi_max_pwm", DEFAULT_PWM_LIMIT, "tail-rotor PWM upper saturation [%PWM]", -100.0, 100.0),
-        ParamSpec(
-            "b_theta_nms_rad", HeliParams.b_theta_nms_rad, "true pitch viscous friction B_theta [N*m*s/rad]", 0.0, 100.0
-        ),
-        ParamSpec("b_psi_nms_rad", HeliParams.b_psi_nms_rad, "true yaw viscous friction B_psi [N*m*s/rad]", 0.0, 100.0),
+        # The TRUE model (eq. (6), the input limits; the actuators below): the one table of heli_common.model_params.
+        *plant_specs(),
         ParamSpec("sensor_seed", 0, "seed of the sensor model's bias and noise draws", 0, 2**31 - 1),
     ]
     + SENSOR_PARAMS
     + ACTUATOR_PARAMS
+    # The nominal model: the measurement's nominal torques K̄(0)·U are the rig software's, computed with it.
+    + NOMINAL_PARAMS
     # Started by hand (autostart), the plant waits for a reader of what it measures only, as a ROS user expects
     # (`ros2 topic echo /heli/measurement` is enough); the bringup sets all three from the graph it starts.
     + min_subscriber_specs(("measurement",))
@@ -157,12 +155,15 @@ class PlantSetup:
     """Everything that decides the simulated physics of a run: the plant core is built from this alone, by
     the ``plant`` node and by the in-process simulation alike."""
 
-    params: HeliParams
+    params: HeliParams  # the TRUE model of eq. (6)
     config: PlantConfig
     disturbance_case: int
     disturbance_seed: int
     n_steps: int
     disturbance_options: tuple[tuple[str, Any], ...] = ()  # make_disturbance options (disturbance_options())
+    # The nominal model the measurement's nominal torques K̄(0)·U are computed with (None: the true one);
+    # docs/decisions.md#plant-and-nominal-model.
+    nominal: HeliParams | None = None
 
     @classmethod
     def from_parameters(cls, p: Mapping[str, Any]) -> PlantSetup:
@@ -181,11 +182,14 @@ class PlantSetup:
                 actuators=actuator_from_parameters(p),
                 sensor_seed=int(p["sensor_seed"]),
             )
-            params = HeliParams(b_theta_nms_rad=p["b_theta_nms_rad"], b_psi_nms_rad=p["b_psi_nms_rad"])
+            params = HeliParams(**{f: float(p[f]) for f in MODEL_FIELDS})
+            nominal = nominal_from_parameters(p).params
             shape = disturbance_options(p)
         except ValueError as exc:  # ParameterValidationError is one
             raise ParameterValidationError(f"plant parameters: {exc}") from exc
-        return cls(params, config, int(p["disturbance_case"]), int(p["disturbance_seed"]), int(p["n_steps"]), shape)
+        return cls(
+            params, config, int(p["disturbance_case"]), int(p["disturbance_seed"]), int(p["n_steps"]), shape, nominal
+        )
 
     def simulator(self) -> PlantSimulator:
         """A fresh plant core at its initial state."""
@@ -197,4 +201,4 @@ class PlantSetup:
             dt_s=self.config.dt_s,
             options=dict(self.disturbance_options),
         )
-        return PlantSimulator(self.params, self.config, disturbance)
+        return PlantSimulator(self.params, self.config, disturbance, self.nominal)

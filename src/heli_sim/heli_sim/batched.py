@@ -6,11 +6,12 @@ run (:func:`heli_sim.scenario_run.run_inprocess`, and so to the graph) to 1e-9.
 Each run is a :class:`~heli_sim.config.RunConfig`; its seeds are its own (the case-2 schedule from its
 ``disturbance_seed``, the sensor draws from its ``sensor_seed``, both set from the scenario's ``seed``), so run
 i of a batch is the same run whatever else is in the batch. Runs that can share a batch — same Ts, dt,
-length, scheme, estimator (and checkpoints), shadows, with or without rotor lag — are stepped together
-(:func:`batch_key`); :func:`run_batched` splits any list into such batches. Per step the work is one compiled
-batch kernel per part (the plant in :mod:`heli_sim.batched_plant`, the controller in
-:mod:`heli_sim.batched_control`, the estimators and one network forward pass per axis in
-:mod:`heli_sim.batched_estimators`), so the Python cost per run falls with N.
+length, scheme, estimator (and checkpoints), shadows, nominal model, with or without rotor lag — are stepped
+together (:func:`batch_key`; the plant's model — inertias, torque constants, friction — is per run, the
+nominal model per batch: docs/decisions.md#plant-and-nominal-model); :func:`run_batched` splits any list into
+such batches. Per step the work is one compiled batch kernel per part (the plant in
+:mod:`heli_sim.batched_plant`, the controller in :mod:`heli_sim.batched_control`, the estimators and one
+network forward pass per axis in :mod:`heli_sim.batched_estimators`), so the Python cost per run falls with N.
 
 What a run returns (:class:`BatchResult`): its metrics (streamed, :mod:`heli_sim.batched_metrics`), the
 error of a run that failed (a non-finite estimate or command, a diverging plant — the exception the scalar
@@ -34,7 +35,6 @@ from typing import Any
 
 import numpy as np
 
-from heli_common.params import HeliParams
 from heli_common.record import RunRecord, Table
 from heli_common.signals import Command, Estimate, Measurement, PlantTruth, Tracking
 from heli_estimator.core.learned import LEARNED_KINDS
@@ -42,7 +42,7 @@ from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
 from heli_sim.batched_control import BatchedController
 from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
 from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
-from heli_sim.batched_plant import BatchedPlant, shared_params_key
+from heli_sim.batched_plant import BatchedPlant
 from heli_sim.config import LOOP_CONTROLLER, EstimatorChoice, RunConfig
 
 PHASES = ("plant", "controller", "estimator", "metrics")  # the phases of phase_times
@@ -96,8 +96,14 @@ def _estimator_key(choice: EstimatorChoice | None, config: RunConfig) -> tuple[A
     if choice is None:
         return None
     if choice.name in LEARNED_KINDS:  # the checkpoints depend on the run's sensors and Ts
-        return ("learned", learned_identity(choice, config.ts_s, HeliParams(), config.plant.config.sensors))
+        return ("learned", learned_identity(choice, config.ts_s, config.nominal.params, config.plant.config.sensors))
     return _options_key(choice)
+
+
+def nominal_key(config: RunConfig) -> tuple[tuple[str, float], ...]:
+    """The nominal model's values: runs of one batch share it (the controller and estimators are built from it
+    once per batch, an LQR gain schedule included; docs/decisions.md#plant-and-nominal-model)."""
+    return tuple(config.nominal.values().items())
 
 
 def batch_key(config: RunConfig) -> tuple[Any, ...]:
@@ -120,7 +126,7 @@ def batch_key(config: RunConfig) -> tuple[Any, ...]:
         config.ts_s,
         plant.config.dt_s,
         config.n_steps,
-        shared_params_key(plant.params),
+        nominal_key(config),
         controller_key,
         _estimator_key(config.estimator, config),
         tuple(_estimator_key(c, config) for c in config.shadows),
@@ -232,7 +238,7 @@ def run_batch(
     c0 = configs[0]
     n = len(configs)
     keep = np.array([trajectories] * n if isinstance(trajectories, bool) else list(trajectories), dtype=bool)
-    nominal = HeliParams()
+    nominal = c0.nominal.params  # one per batch (batch_key)
     plant = BatchedPlant([c.plant for c in configs])
     sensors = [c.plant.config.sensors for c in configs]
     controller: BatchedController | BatchedBaseline

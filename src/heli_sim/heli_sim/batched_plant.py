@@ -1,9 +1,11 @@
 """N sampled plants stepped together: the plant kernels of :mod:`heli_plant.core.kernels` over a run axis —
 the batch form of :class:`heli_plant.core.simulator.PlantSimulator`, with no arithmetic of its own.
 
-Every run of a batch is built from its own :class:`~heli_plant.plant_config.PlantSetup` (friction, initial
-state, saturation, sensor and actuator models, disturbance case and seed may all differ); the batch shares
-Ts, dt, the number of steps and the model constants other than the friction. Per control period one call
+Every run of a batch is built from its own :class:`~heli_plant.plant_config.PlantSetup` (the whole model of
+eq. (6) — inertias, mass, arm, torque constants, friction —, initial state, saturation, sensor and actuator
+models, disturbance case and seed may all differ: the constants are an (N, 8) array, the friction (N, 2), and
+the nominal model of the measurement's nominal torques (N, 8)); the batch shares Ts, dt and the number of
+steps. Per control period one call
 of :func:`~heli_plant.core.kernels.advance_batch` saturates, slew-limits and integrates every run (the same
 per-run functions the scalar simulator calls, so the same bits), with each run's disturbance φ(t) sampled
 by :func:`~heli_plant.core.kernels.phi_at` from its own case-2 schedule (padded to a common width),
@@ -14,25 +16,16 @@ sinusoid or zero. The sensors draw from one ``numpy`` Generator per run, seeded 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import fields
 
 import numpy as np
 
-from heli_common.params import HeliParams
 from heli_plant.core.kernels import advance_batch, truth_batch
 from heli_plant.core.sensors import SensorBank
 from heli_plant.plant_config import PlantSetup
 
-FRICTION_FIELDS = ("b_theta_nms_rad", "b_psi_nms_rad")
-
 
 class BatchCompatibilityError(ValueError):
-    """Runs that cannot share one batch (different Ts, dt, length or model constants)."""
-
-
-def shared_params_key(params: HeliParams) -> tuple[float, ...]:
-    """The model constants every run of a batch must share (all but the friction, which is per run)."""
-    return tuple(getattr(params, f.name) for f in fields(params) if f.name not in FRICTION_FIELDS)
+    """Runs that cannot share one batch (different Ts, dt or length)."""
 
 
 BatchedSensors = SensorBank  # the sensors of N runs: heli_plant.core.sensors, the one implementation
@@ -53,13 +46,13 @@ class BatchedPlant:
             c = s.config
             if (c.ts_s, c.dt_s, s.n_steps) != (c0.ts_s, c0.dt_s, first.n_steps):
                 raise BatchCompatibilityError(f"run {j}: Ts, dt or n_steps differ from run 0")
-            if shared_params_key(s.params) != shared_params_key(first.params):
-                raise BatchCompatibilityError(f"run {j}: model constants other than the friction differ from run 0")
         self.n = n = len(setups)
         self.setups = list(setups)
         self.ts_s, self.dt_s, self.substeps, self.n_steps = c0.ts_s, c0.dt_s, c0.substeps, first.n_steps
-        self.params = first.params  # constants shared by every run (the friction is per run, below)
-        self.constants = first.params.constants
+        # eq. (6)'s constants per run: the true model, and the nominal one of the measurement's K̄(0)·U
+        self.constants = np.ascontiguousarray(np.stack([s.params.constants for s in setups]))
+        nominal = [s.nominal if s.nominal is not None else s.params for s in setups]
+        self.nominal_constants = np.ascontiguousarray(np.stack([p.constants for p in nominal]))
         self.b_theta = np.array([s.params.b_theta_nms_rad for s in setups])
         self.b_psi = np.array([s.params.b_psi_nms_rad for s in setups])
         self._friction = np.ascontiguousarray(np.stack((self.b_theta, self.b_psi), axis=1))
@@ -108,14 +101,16 @@ class BatchedPlant:
         return self.step * self.ts_s
 
     def nominal_torques(self) -> tuple[np.ndarray, np.ndarray]:
-        """K(0)·U of the applied PWM (the measurement's nominal torques), as :func:`nominal_torques_nm`."""
+        """K̄(0)·U of the applied PWM with each run's nominal model (the measurement's nominal torques), as
+        :func:`nominal_torques_nm`."""
         out = self._truth_at(0.0, self._u_applied, nominal=True)
         return out[:, 1].copy(), out[:, 2].copy()
 
     def _truth_at(self, t: float, u: np.ndarray, nominal: bool = False) -> np.ndarray:
         out = np.empty((self.n, 3))
         kind = np.ones(self.n, dtype=np.int64) if nominal else self._kind  # case 1: φ ≡ 0
-        truth_batch(t, self.constants, u, kind, self._sine, self._starts, self._ends, self._amps, self._n_edges, out)
+        c = self.nominal_constants if nominal else self.constants
+        truth_batch(t, c, u, kind, self._sine, self._starts, self._ends, self._amps, self._n_edges, out)
         return out
 
     def _truth_now(self) -> np.ndarray:

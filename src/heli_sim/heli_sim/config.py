@@ -11,6 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from heli_common.model_file import RigModel
+from heli_common.model_params import nominal_parameters
 from heli_common.params import PwmLimits
 from heli_common.schemes import SCHEMES
 from heli_controller.core.contract import ControllerSetup
@@ -55,21 +57,27 @@ class ControllerChoice:
         """One of the paper's two schemes (what :class:`ControllerConfig` describes)."""
         return self.name in SCHEMES and not self.external
 
-    def setup(self, ts_s: float) -> ControllerSetup:
-        from heli_common.params import HeliParams
+    def setup(self, ts_s: float, nominal: RigModel) -> ControllerSetup:
+        """Ts, the run's nominal model (docs/decisions.md#plant-and-nominal-model) and the PWM limits."""
+        return ControllerSetup(ts_s, nominal.params, self.pwm_limits)
 
-        return ControllerSetup(ts_s, HeliParams(), self.pwm_limits)
-
-    def gpi_config(self, ts_s: float) -> ControllerConfig:
+    def gpi_config(self, ts_s: float, nominal: RigModel) -> ControllerConfig:
         """The scheme's :class:`ControllerConfig` (Table 3 reference unless the reference is another Bezier)."""
         reference = self.reference.bezier if self.reference.kind == KIND_BEZIER else None
-        return gpi_config(self.name, self.setup(ts_s), self.options, reference)
+        return gpi_config(self.name, self.setup(ts_s, nominal), self.options, reference)
 
-    def node_parameters(self, ts_s: float) -> dict[str, Any]:
+    def node_parameters(self, ts_s: float, nominal: RigModel) -> dict[str, Any]:
         """The controller node's parameters: ``scheme`` (the name), ``ts_s``, ``pwm_limits.*``,
-        ``reference.*`` and each option under its own name (``theta_gains.k3``, ``omega_theta_rad_s``)."""
+        ``reference.*``, ``nominal.*`` (the nominal model) and each option under its own name
+        (``theta_gains.k3``, ``omega_theta_rad_s``)."""
         limits = {f"pwm_limits.{k}": getattr(self.pwm_limits, k) for k in PwmLimits.__dataclass_fields__}
-        return {"scheme": self.name, "ts_s": ts_s} | limits | self.reference.to_parameters() | dict(self.options)
+        return (
+            {"scheme": self.name, "ts_s": ts_s}
+            | limits
+            | self.reference.to_parameters()
+            | nominal_parameters(nominal)
+            | dict(self.options)
+        )
 
     @classmethod
     def from_gpi_config(cls, config: ControllerConfig) -> ControllerChoice:
@@ -99,19 +107,28 @@ class RunConfig:
     estimator: EstimatorChoice | None = None
     shadows: tuple[EstimatorChoice, ...] = ()
     controller_choice: ControllerChoice | None = None  # the controller (any); derived from ``controller`` if None
+    # The model the controller and every estimator use (feedforward (25), reconstructor, LQR, Kalman, PID's
+    # gravity feedforward, B̄ of eq. (7)); default Table 4 (docs/decisions.md#plant-and-nominal-model).
+    nominal: RigModel = field(default_factory=RigModel)
 
     def __post_init__(self) -> None:
         if self.loop not in LOOP_TYPES:
             raise ValueError(f"RunConfig.loop must be one of {list(LOOP_TYPES)}, got {self.loop!r}")
+        if self.plant.nominal is not None and self.plant.nominal != self.nominal.params:
+            raise ValueError("RunConfig: the plant's nominal model (its measurement's K̄(0)·U) is not the run's nominal")
         if self.controller_choice is None and self.controller is not None:
             object.__setattr__(self, "controller_choice", ControllerChoice.from_gpi_config(self.controller))
         choice = self.controller_choice
         if choice is not None and choice.is_gpi and self.controller is None:
-            object.__setattr__(self, "controller", choice.gpi_config(self.ts_s))
+            object.__setattr__(self, "controller", choice.gpi_config(self.ts_s, self.nominal))
         if self.loop == LOOP_CONTROLLER and choice is None:
             raise ValueError("RunConfig: loop 'controller' needs a controller")
         if choice is not None and choice.reads_estimate and not choice.external and self.estimator is None:
             raise ValueError(f"controller {choice.name!r} needs an estimator")
+
+    def nominal_parameters(self) -> dict[str, float]:
+        """The ``nominal.*`` parameters of every node that uses the nominal model."""
+        return nominal_parameters(self.nominal)
 
     def estimators(self) -> list[tuple[EstimatorChoice, bool]]:
         """(choice, in shadow) for the estimator in the loop and each shadow."""

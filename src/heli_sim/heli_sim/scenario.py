@@ -22,10 +22,12 @@ from typing import Any
 import yaml
 
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
+from heli_common.model_file import RigModel
+from heli_common.model_params import NOMINAL_PARAMS, NOMINAL_PREFIX, nominal_parameters, plant_parameters
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
-from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
+from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
 from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry
@@ -36,6 +38,15 @@ from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
 from heli_plant.plant_config import PLANT_PARAMS, PlantSetup
 from heli_sim.config import LOOP_CONTROLLER, LOOP_TYPES, ControllerChoice, EstimatorChoice, RunConfig
+from heli_sim.scenario_models import (
+    NOMINAL_SECTION,
+    PLANT_MODEL_KEY,
+    ModelSectionError,
+    embed_model_files,
+    names_a_file,
+    nominal_model,
+    plant_model,
+)
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 ESTIMATOR_NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -51,7 +62,7 @@ PLANT_FIELDS_FROM_TOP = (
     "sensor_seed",
     "command_timeout_s",
     "min_publishers.command",
-    *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS),
+    *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS + NOMINAL_PARAMS),
 )
 COMMANDER_FIELDS_FROM_TOP = ("ts_s",)
 
@@ -82,6 +93,7 @@ TOP_LEVEL_KEYS = {
     "plant",
     "sensors",
     "actuators",
+    NOMINAL_SECTION,
     "loop",
     "scripted",
     "controller",
@@ -204,6 +216,8 @@ def _validate_section(
     by_name = {s.name: s for s in specs}
     out = {}
     for key, value in values.items():
+        if key.startswith(NOMINAL_PREFIX) and key in reserved:
+            raise _fail(where, f"field '{section}.{key}' is set from the top-level field '{NOMINAL_SECTION}'")
         if key in reserved:
             raise _fail(where, f"field '{section}.{key}' is set by the bringup from the top-level fields")
         if key not in by_name or key.startswith("min_subscribers."):
@@ -390,10 +404,12 @@ def upgrade_controller(data: Mapping[str, Any], where: str = "<memory>", source_
     return out
 
 
-def _pwm_limits(value: Any, where: str) -> PwmLimits:
+def _pwm_limits(value: Any, where: str, default: PwmLimits) -> PwmLimits:
+    """``controller.pwm_limits``: each field not given is the nominal model's limit (±100 by default)."""
+    given = mapping_field(value, where, "controller.pwm_limits")
     try:
         return ControllerConfig.from_mapping(
-            {"pwm_limits": mapping_field(value, where, "controller.pwm_limits")}, where="field 'controller'"
+            {"pwm_limits": dataclasses.asdict(default) | given}, where="field 'controller'"
         ).pwm_limits
     except ValueError as exc:
         raise _fail(where, str(exc)) from exc
@@ -419,10 +435,11 @@ def _controller_options(value: Any, where: str) -> dict[str, Any]:
     return out
 
 
-def _controller_choice(data: Mapping[str, Any], where: str) -> ControllerChoice:
+def _controller_choice(data: Mapping[str, Any], where: str, nominal: RigModel) -> ControllerChoice:
     """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry; no section: the
     paper's scheme, :data:`DEFAULT_CONTROLLER`), or ``controller: {external: true, name}`` (a node the user
-    starts); the legacy form is converted before (:func:`upgrade_controller`). Plus the top-level ``reference``."""
+    starts); the legacy form is converted before (:func:`upgrade_controller`). Plus the top-level ``reference``.
+    The PWM limits not given are the nominal model's (docs/decisions.md#plant-and-nominal-model)."""
     raw = data.get("controller")
     controller = {"name": raw} if isinstance(raw, str) else mapping_field(raw, where, "controller")
     if not controller:
@@ -440,7 +457,7 @@ def _controller_choice(data: Mapping[str, Any], where: str) -> ControllerChoice:
     name = controller.get("name", EXTERNAL_CONTROLLER_NAME if external else None)
     if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
         raise _fail(where, f"field 'controller.name' must be a controller name like 'lqr', got {name!r}")
-    limits = _pwm_limits(controller.get("pwm_limits"), where)
+    limits = _pwm_limits(controller.get("pwm_limits"), where, nominal.limits)
     if external:
         if controller.get("options"):
             raise _fail(where, "field 'controller.options': an external controller takes its options itself")
@@ -532,6 +549,14 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     if note and source_text:
         source_text = yaml.safe_dump(data, sort_keys=False)
     name, description = document_header(data, where, TOP_LEVEL_KEYS)
+    base_dir = Path(where).parent if Path(where).is_file() else None  # of model files named by a relative path
+    if names_a_file(data):  # recorded with the files' content, so that a bag stands alone
+        try:
+            data = embed_model_files(data, base_dir)
+        except ModelSectionError as exc:
+            raise _fail(where, str(exc)) from exc
+        if source_text:
+            source_text = yaml.safe_dump(data, sort_keys=False)
     top: dict[str, Any] = {}
     for key, spec in TOP_SPECS.items():
         try:
@@ -546,18 +571,30 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
 
     timeouts = _timeouts(data, where)
 
+    plant_section = mapping_field(data.get("plant"), where, "plant")
     plant = _validate_section(
-        mapping_field(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant", PLANT_FIELDS_FROM_TOP
+        {k: v for k, v in plant_section.items() if k != PLANT_MODEL_KEY},
+        PLANT_PARAMS,
+        where,
+        "plant",
+        PLANT_FIELDS_FROM_TOP,
     )
+    try:  # the two models (docs/decisions.md#plant-and-nominal-model)
+        true_model = plant_model(
+            plant | {PLANT_MODEL_KEY: plant_section.get(PLANT_MODEL_KEY)}, data.get("actuators"), base_dir
+        )
+        nominal = nominal_model(data.get(NOMINAL_SECTION), base_dir)
+    except ModelSectionError as exc:
+        raise _fail(where, str(exc)) from exc
     plant_node = spec_defaults(PLANT_PARAMS)
     plant_node["disturbance_seed"] = top["seed"]
     plant_node["sensor_seed"] = top["seed"]
-    for key, build in (("sensors", sensor_config), ("actuators", actuator_config)):
-        try:
-            plant_node.update(flatten(build(mapping_field(data.get(key), where, key), where=key), key))
-        except ValueError as exc:
-            raise _fail(where, str(exc)) from exc
+    try:
+        plant_node.update(flatten(sensor_config(mapping_field(data.get("sensors"), where, "sensors")), "sensors"))
+    except ValueError as exc:
+        raise _fail(where, str(exc)) from exc
     plant_node.update(plant)
+    plant_node.update(plant_parameters(true_model) | nominal_parameters(nominal))
     plant_node.update(
         n_steps=n_steps,
         ts_s=top["ts_s"],
@@ -566,9 +603,6 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         autostart=False,
         command_timeout_s=timeouts["command_s"],
     )
-    for lo, hi in (("u_theta_min_pwm", "u_theta_max_pwm"), ("u_psi_min_pwm", "u_psi_max_pwm")):
-        if not plant_node[lo] < plant_node[hi]:
-            raise _fail(where, f"field 'plant.{lo}' must be below 'plant.{hi}'")
     try:
         plant_setup = PlantSetup.from_parameters(plant_node)
     except ParameterValidationError as exc:
@@ -588,7 +622,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     scripted_full.update(scripted, ts_s=top["ts_s"])
     controller = None
     if loop == LOOP_CONTROLLER:
-        controller = _controller_choice(data, where)
+        controller = _controller_choice(data, where, nominal)
     else:
         for key in ("controller", "reference"):
             if key in data:
@@ -623,6 +657,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         scripted=scripted_full,
         estimator=estimator,
         shadows=shadows,
+        nominal=nominal,
     )
     if note:
         _deprecated(note, where, written_text)

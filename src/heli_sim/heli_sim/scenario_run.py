@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from heli_common.params import HeliParams
 from heli_common.record import RunRecord
 from heli_common.signals import Command, Measurement
 from heli_controller.core.catalogue import make_controller
@@ -26,7 +25,7 @@ def run_inprocess(config: RunConfig, scenario: Mapping[str, Any] | None = None) 
     estimators are fed the same measurements (they never influence the loop) and land in ``shadows``."""
     plant = config.plant.simulator()
     sensors = config.plant.config.sensors
-    nominal = HeliParams()
+    nominal = config.nominal.params  # docs/decisions.md#plant-and-nominal-model
     if config.loop == LOOP_SCRIPTED:
         profile = make_profile(config.scripted)
 
@@ -50,7 +49,7 @@ def run_inprocess(config: RunConfig, scenario: Mapping[str, Any] | None = None) 
                 options=config.estimator.options,
                 sensors=sensors,
             )
-        controller = make_controller(control.name, control.setup(config.ts_s), control.options)
+        controller = make_controller(control.name, control.setup(config.ts_s, config.nominal), control.options)
         record = run_closed_loop(plant, estimator, controller, config.n_steps, control.reference)
         for choice in config.shadows:
             shadow = make_estimator(

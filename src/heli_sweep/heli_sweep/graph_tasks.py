@@ -126,7 +126,6 @@ def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[st
     options, the run's sensor model), before any graph starts: ``(scenario, cannot_start, excluded)`` — the
     estimator in the loop that cannot start fails the run with its message; a shadow estimator that cannot
     start is left out of the run's scenario (``excluded``: name → message), so the other shadows still run."""
-    from heli_common.params import HeliParams
     from heli_estimator.core.registry import estimator_entry
 
     parsed = parse_point(scenario)
@@ -138,7 +137,7 @@ def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[st
             return ""
         try:
             estimator_entry(choice.name).build(
-                ts_s=config.ts_s, params=HeliParams(), options=dict(choice.options), sensors=sensors
+                ts_s=config.ts_s, params=config.nominal.params, options=dict(choice.options), sensors=sensors
             )
         except (ValueError, RuntimeError, OSError, KeyError, TypeError) as exc:
             return (

@@ -19,6 +19,7 @@ mistake one line naming the file and the field.
       axes:
         plant.theta0_rad: {uniform: [0.8, 1.0]}        # uniform, loguniform, normal [mean, stddev],
         sensors.preset: {choice: [exact, realistic]}   # integers [low, high] (both included), choice
+        plant.model.j_eq_p_kgm2: {relative: [0.8, 1.2], distribution: uniform}   # x the base's value
     repeats: 100                           # seeds per point (or seeds: [1, 2, 3])
     seed: 1                                # the seed of repeat r: derived from (seed, r), the same for every point
     keep: {trajectories: 2, bags: none}    # none | all | N (the first N runs) | {where: {axis: label}, first: N}
@@ -31,7 +32,15 @@ mistake one line naming the file and the field.
 
 An axis is a scenario field (dotted), the virtual ``friction_scale`` (the TRUE plant friction B_θ, B_ψ as a
 multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller keep B̄), or a choice axis whose
-labels stand for override mappings. Every point of the product × random samples × repeats is a resolved
+labels stand for override mappings. A model parameter of the plant (``plant.model.<field>``, ``plant.<field>``,
+``actuators.<field>``) or of the nominal model (``nominal_model.<field>``) can be a RELATIVE axis: ``{relative:
+[0.8, 1.0, 1.2]}`` in the grid (or ``{relative: {linspace: [...]}}``), ``{relative: [low, high], distribution:
+uniform | loguniform | normal}`` among the random axes (normal: [mean, stddev]); each value is the factor (the
+label the results show) times that parameter's value in the base scenario with ``set`` applied — the base's
+plant for a plant field, its nominal model for a nominal one (Table 4 unless the base says otherwise;
+docs/decisions.md#plant-and-nominal-model). Model files named by a path are read relative to the base
+scenario's file (those in ``set`` and the axes: relative to the sweep file) and inlined into every point, so
+that run ids and bags hold the values. Every point of the product × random samples × repeats is a resolved
 scenario (base ← set ← axes ← seed), validated by :func:`heli_sim.scenario.parse_scenario` before
 anything runs, with a stable run id: the SHA-256 of its canonical JSON (name and description excluded). Runs
 that differ only in the control method (``controller``, ``estimator``, ``shadow_estimators``) share a
@@ -53,6 +62,8 @@ from typing import Any
 
 import numpy as np
 
+from heli_common.model_file import ACTUATOR_FIELDS, PARAMETER_NAMES, RigModel
+from heli_common.model_params import PLANT_FLAT_FIELDS
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_sim.batched_metrics import MetricSettings
 from heli_sim.scenario import (
@@ -66,6 +77,14 @@ from heli_sim.scenario import (
     read_text,
     upgrade_controller,
 )
+from heli_sim.scenario_models import (
+    NOMINAL_SECTION,
+    PLANT_MODEL_KEY,
+    PLANT_SECTION,
+    ModelSectionError,
+    embed_model_files,
+    scenario_models,
+)
 from heli_sim.shipped import scenario_source
 from heli_sweep.report_settings import ReportSpec, parse_report
 
@@ -75,6 +94,8 @@ FRICTION_SCALE = "friction_scale"
 METHOD_FIELDS = ("controller", "estimator", "shadow_estimators")
 NUMERIC_SPECS = ("range", "linspace", "values")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
+RELATIVE = "relative"
+RELATIVE_DISTRIBUTIONS = ("uniform", "loguniform", "normal")
 TOP_LEVEL = {
     "name",
     "description",
@@ -117,6 +138,7 @@ class RandomAxis:
     distribution: str
     args: tuple[Any, ...]
     choice_overrides: tuple[dict[str, Any], ...] = ()
+    reference: float | None = None  # a relative axis: the drawn factor times this value
 
 
 @dataclass(frozen=True)
@@ -156,6 +178,7 @@ class SweepSpec:
     backend: str | None
     source: dict[str, Any] = field(default_factory=dict)
     exact_learned: bool = False  # engine.exact_learned: the batched learned forward bitwise the scalar one
+    files_dir: Path | None = None  # model files named in ``set`` and the axes are relative to it (the sweep's)
 
     @property
     def axis_names(self) -> list[str]:
@@ -244,6 +267,36 @@ def value_overrides(axis: str, value: Any) -> dict[str, Any]:
     return {axis: value}
 
 
+def relative_reference(axis: str, models: tuple[RigModel, RigModel]) -> float | None:
+    """The value a relative axis multiplies — the parameter of the base's plant (``plant.model.<f>``,
+    ``plant.<f>``, ``actuators.<f>``) or nominal model (``nominal_model.<f>``) — or None for an axis that is
+    no model parameter."""
+    plant, nominal = models
+    head, _, rest = axis.partition(".")
+    if head == NOMINAL_SECTION and rest in PARAMETER_NAMES:
+        return nominal.values()[rest]
+    if head == PLANT_SECTION and rest.startswith(f"{PLANT_MODEL_KEY}.") and rest[6:] in PARAMETER_NAMES:
+        return plant.values()[rest[6:]]
+    if (head == PLANT_SECTION and rest in PLANT_FLAT_FIELDS) or (head == "actuators" and rest in ACTUATOR_FIELDS):
+        return plant.values()[rest]
+    return None
+
+
+def _reference(axis: str, models: tuple[RigModel, RigModel] | None, where: str, field_name: str) -> float:
+    value = None if models is None else relative_reference(axis, models)
+    if value is None:
+        raise _fail(
+            where,
+            f"field '{field_name}': a relative axis must be a model parameter (plant.model.<p>, plant.<p>, "
+            f"actuators.<p>, {NOMINAL_SECTION}.<p>; p one of {list(PARAMETER_NAMES)}), got {axis!r}",
+        )
+    return value
+
+
+def _scaled(axis: str, factor: float, reference: float) -> dict[str, Any]:
+    return {axis: float(factor) * reference}
+
+
 def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: str) -> Axis:
     labels, overrides = [], []
     for label, ov in value.items():
@@ -285,11 +338,28 @@ def _values(spec: Any, where: str, name: str) -> list[Any]:
     return [float(v) for v in np.linspace(start, stop, count)]
 
 
-def _grid(value: Any, where: str) -> list[Axis]:
+def _grid(value: Any, where: str, models: tuple[RigModel, RigModel] | None = None) -> list[Axis]:
     axes = []
     for name, spec in _mapping(value, where, "grid").items():
         field_name = f"grid.{name}"
         _axis_name(name, where, field_name)
+        if isinstance(spec, Mapping) and set(spec) == {RELATIVE}:
+            reference = _reference(name, models, where, field_name)
+            raw = spec[RELATIVE]
+            if not isinstance(raw, list) and not (
+                isinstance(raw, Mapping) and len(raw) == 1 and next(iter(raw)) in NUMERIC_SPECS
+            ):
+                raise _fail(
+                    where,
+                    f"field '{field_name}.{RELATIVE}' must be a list of factors, {{range: ...}} or {{linspace: ...}}, "
+                    f"got {raw!r}",
+                )
+            factors = _values(raw if isinstance(raw, list) else dict(raw), where, f"{field_name}.{RELATIVE}")
+            for i, v in enumerate(factors):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise _fail(where, f"field '{field_name}.{RELATIVE}[{i}]' must be a number (a factor), got {v!r}")
+            axes.append(Axis(name, tuple(factors), tuple(_scaled(name, f, reference) for f in factors)))
+            continue
         if isinstance(spec, Mapping) and len(spec) == 1 and next(iter(spec)) in NUMERIC_SPECS:
             values = _values(dict(spec), where, field_name)
         elif isinstance(spec, Mapping):
@@ -311,7 +381,34 @@ def _grid(value: Any, where: str) -> list[Axis]:
     return axes
 
 
-def _random(value: Any, where: str) -> tuple[list[RandomAxis], int, int]:
+def _relative_random(
+    name: str, spec: Mapping[str, Any], where: str, field_name: str, models: tuple[RigModel, RigModel] | None
+) -> RandomAxis:
+    """``{relative: [a, b], distribution: uniform | loguniform | normal}``: a factor drawn per run."""
+    unknown = sorted(set(spec) - {RELATIVE, "distribution"})
+    if unknown:
+        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: relative, distribution")
+    dist = spec.get("distribution", "uniform")
+    if dist not in RELATIVE_DISTRIBUTIONS:
+        raise _fail(
+            where, f"field '{field_name}.distribution' must be one of {list(RELATIVE_DISTRIBUTIONS)}, got {dist!r}"
+        )
+    args = spec[RELATIVE]
+    if not isinstance(args, list) or len(args) != 2:
+        raise _fail(where, f"field '{field_name}.{RELATIVE}' must be a list of two numbers, got {args!r}")
+    a, b = (_number(v, where, f"{field_name}.{RELATIVE}[{i}]") for i, v in enumerate(args))
+    if dist in ("uniform", "loguniform") and not a <= b:
+        raise _fail(where, f"field '{field_name}.{RELATIVE}' needs low <= high, got {args}")
+    if dist == "loguniform" and a <= 0.0:
+        raise _fail(where, f"field '{field_name}.{RELATIVE}' needs low > 0 for loguniform, got {args}")
+    if dist == "normal" and b < 0.0:
+        raise _fail(where, f"field '{field_name}.{RELATIVE}' needs stddev >= 0 for normal, got {args}")
+    return RandomAxis(name, dist, (a, b), reference=_reference(name, models, where, field_name))
+
+
+def _random(
+    value: Any, where: str, models: tuple[RigModel, RigModel] | None = None
+) -> tuple[list[RandomAxis], int, int]:
     data = _mapping(value, where, "random")
     if not data:
         return [], 1, 0
@@ -324,11 +421,14 @@ def _random(value: Any, where: str) -> tuple[list[RandomAxis], int, int]:
     for name, spec in _mapping(data.get("axes"), where, "random.axes").items():
         field_name = f"random.axes.{name}"
         _axis_name(name, where, field_name)
+        if isinstance(spec, Mapping) and RELATIVE in spec:
+            axes.append(_relative_random(name, spec, where, field_name, models))
+            continue
         if not isinstance(spec, Mapping) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
             raise _fail(
                 where,
-                f"field '{field_name}' must be one of {{{', '.join(f'{d}: ...' for d in DISTRIBUTIONS)}}}, "
-                f"got {spec!r}",
+                f"field '{field_name}' must be one of {{{', '.join(f'{d}: ...' for d in DISTRIBUTIONS)}}} "
+                f"or {{{RELATIVE}: [low, high], distribution: ...}}, got {spec!r}",
             )
         dist, args = next(iter(spec.items()))
         if dist == "choice":
@@ -424,17 +524,24 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         base = _mapping(base, where, "base")
         base_source = str(path.resolve())
         where_base = str(path)
+        base_files: Path | None = path.parent
     elif isinstance(base_value, Mapping):
         base, text, where_base = _mapping(base_value, where, "base"), "", f"{where}: base"
+        base_files = base_dir
     else:
         raise _fail(where, f"field 'base' is required: a scenario file or a scenario mapping, got {base_value!r}")
     try:  # the legacy controller form as the {name, options} form, with its deprecation note
         base = upgrade_controller(base, where_base, text)
     except ScenarioError as exc:
         raise _fail(where, f"field 'base': {exc}") from exc
+    try:  # the base's model files, read from its directory and inlined (docs/decisions.md#plant-and-nominal-model)
+        base = embed_model_files(base, base_files)
+    except ModelSectionError as exc:
+        raise _fail(where, f"field 'base': {exc}") from exc
     overrides = _mapping(data.get("set"), where, "set")
-    grid = _grid(data.get("grid"), where)
-    random_axes, samples, random_seed = _random(data.get("random"), where)
+    models = _base_models(base, overrides, where, base_dir) if _has_relative(data) else None
+    grid = _grid(data.get("grid"), where, models)
+    random_axes, samples, random_seed = _random(data.get("random"), where, models)
     names = [a.name for a in grid] + [a.name for a in random_axes]
     if len(set(names)) != len(names):
         raise _fail(where, f"an axis appears twice: {names}")
@@ -482,11 +589,33 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         backend,
         source=copy.deepcopy(data),
         exact_learned=exact_learned,
+        files_dir=base_dir,
     )
     total = max(1, math.prod(len(a.labels) for a in grid)) * samples * len(seeds)
     if total > MAX_POINTS:
         raise _fail(where, f"the sweep has {total} runs (more than {MAX_POINTS})")
     return spec
+
+
+def _has_relative(data: Mapping[str, Any]) -> bool:
+    """Whether the sweep document has a relative axis (only then is the base's model resolved at parse)."""
+    grid = data.get("grid")
+    random = data.get("random")
+    axes = list(grid.values()) if isinstance(grid, Mapping) else []
+    if isinstance(random, Mapping) and isinstance(random.get("axes"), Mapping):
+        axes += list(random["axes"].values())
+    return any(isinstance(a, Mapping) and RELATIVE in a for a in axes)
+
+
+def _base_models(
+    base: Mapping[str, Any], overrides: Mapping[str, Any], where: str, files_dir: Path | None
+) -> tuple[RigModel, RigModel]:
+    """The plant's and the nominal model of the base scenario with ``set`` applied: what relative axes multiply."""
+    try:
+        resolved = embed_model_files(merge_overrides(base, overrides), files_dir)
+        return scenario_models(resolved)
+    except (ModelSectionError, ScenarioError) as exc:
+        raise _fail(where, f"relative axes: the base scenario with 'set': {exc}") from exc
 
 
 def with_base_overrides(spec: SweepSpec, overrides: Mapping[str, Any], overrides_from: str = "--set") -> SweepSpec:
@@ -569,6 +698,8 @@ def _sample(rng: np.random.Generator, axis: RandomAxis) -> tuple[Any, dict[str, 
         value = float(rng.normal(args[0], args[1]))
     else:
         value = int(rng.integers(args[0], args[1] + 1))
+    if axis.reference is not None:  # a relative axis: the label is the factor
+        return value, _scaled(axis.name, value, axis.reference)
     return value, value_overrides(axis.name, value)
 
 
@@ -580,6 +711,7 @@ def expand(spec: SweepSpec, validate: bool = True) -> list[Point]:
     for _ in range(spec.random_samples if spec.random_axes else 1):
         samples.append([_sample(rng, a) for a in spec.random_axes])
     base = merge_overrides(spec.base, spec.set) if spec.set else copy.deepcopy(spec.base)
+    base = _inlined(base, spec.files_dir, spec.where, "set")
     points: list[Point] = []
     seen: dict[str, int] = {}
     combos = itertools.product(*[range(len(a.labels)) for a in spec.grid])
@@ -591,6 +723,7 @@ def expand(spec: SweepSpec, validate: bool = True) -> list[Point]:
             scenario = base
             for ov in grid_over + [ov for _, ov in sample]:
                 scenario = merge_overrides(scenario, ov)
+            scenario = _inlined(scenario, spec.files_dir, spec.where, describe_labels(labels))
             for repeat, seed in enumerate(spec.seeds):
                 resolved = merge_overrides(scenario, {"seed": seed})
                 resolved.pop("name", None)
@@ -611,6 +744,15 @@ def expand(spec: SweepSpec, validate: bool = True) -> list[Point]:
                         raise SweepError(f"sweep {where}: {exc}") from exc
                 points.append(point)
     return points
+
+
+def _inlined(scenario: dict[str, Any], files_dir: Path | None, where: str, what: str) -> dict[str, Any]:
+    """The scenario with model files named by a path (in ``set`` or an axis: relative to the sweep file)
+    inlined, so that a point's run id and its bag hold the values."""
+    try:
+        return embed_model_files(scenario, files_dir)
+    except ModelSectionError as exc:
+        raise SweepError(f"sweep {where}: {what}: {exc}") from exc
 
 
 def describe_labels(labels: Mapping[str, Any], repeat: int | None = None) -> str:

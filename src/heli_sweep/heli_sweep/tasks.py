@@ -50,7 +50,6 @@ def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
     """The metrics of a whole run record (in-process or from a bag), by the batched engine's accumulator. The
     loop's velocities: the estimate (paper's scheme) or the integral reconstructor's, replayed on the
     measurements exactly as the controller computed them (comparison scheme)."""
-    from heli_common.params import HeliParams
     from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
     from heli_estimator.core.registry import make_estimator
     from heli_sim.batched_metrics import LOOP_SOURCE, metrics_from_arrays
@@ -61,7 +60,7 @@ def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
         rec = make_estimator(
             "reconstructor",
             ts_s=config.ts_s,
-            params=HeliParams(),
+            params=config.nominal.params,
             options={
                 "theta_dot0_rad_s": config.controller.theta_dot0_rad_s,
                 "psi_dot0_rad_s": config.controller.psi_dot0_rad_s,

@@ -1,8 +1,8 @@
 """The controller contract: what every controller of a run implements, built-in or a user's own (pure).
 
 A controller is configured once with a :class:`ControllerSetup` — the control period Ts, the PWM limits, the
-nominal model parameters (Table 4) — and its own options (validated against its entry's
-:class:`~heli_common.paramspec.ParamSpec` table), then stepped once per sample k:
+run's nominal model (Table 4 by default; docs/decisions.md#plant-and-nominal-model) — and its own options
+(validated against its entry's :class:`~heli_common.paramspec.ParamSpec` table), then stepped once per sample k:
 
 * ``reads_estimate``: True when ``step`` needs Estimate(k) (the loop then pairs it by step, as the paper's
   scheme does); False when it uses the measurement alone (the integral-reconstructor scheme);
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, Protocol
 
 from heli_common.params import HeliParams, PwmLimits
@@ -36,7 +36,16 @@ from heli_controller.core.reference import ReferencePoint
 from heli_controller.core.references import ReferenceSpec
 
 # Node parameters every controller has; a controller's options may not reuse these names.
-COMMON_PARAMETER_PREFIXES = ("scheme", "ts_s", "pwm_limits.", "reference.", "min_", "max_pending_steps", "fault_")
+COMMON_PARAMETER_PREFIXES = (
+    "scheme",
+    "ts_s",
+    "pwm_limits.",
+    "reference.",
+    "nominal.",
+    "min_",
+    "max_pending_steps",
+    "fault_",
+)
 
 
 class ControllerFault(ValueError):
@@ -48,8 +57,8 @@ class ControllerSetup:
     """What every controller is configured with besides its own options."""
 
     ts_s: float
-    params: HeliParams = HeliParams()
-    pwm_limits: PwmLimits = PwmLimits()
+    params: HeliParams = field(default_factory=HeliParams)  # the nominal model
+    pwm_limits: PwmLimits = field(default_factory=PwmLimits)
 
     def __post_init__(self) -> None:
         if not (self.ts_s > 0.0 and math.isfinite(self.ts_s)):

@@ -222,9 +222,10 @@ def advance_batch(
 ) -> None:
     """One control period of N runs, in place: x (N, 6) = (θ, ψ, θ̇, ψ̇, lag states), ``u_applied`` (N, 2)
     the last applied PWM (in: previous period's, out: this one's), ``u_effective`` (N, 2) out; per run the
-    friction (N, 2), limits (N, 4) = (lo θ, hi θ, lo ψ, hi ψ), slew steps (N, 2), lag constants (N, 2), the
-    disturbance (kind (N,), sine (N, 2) = (amplitude, frequency), case-2 steps padded to (N, M) with
-    ``n_edges`` (N,) valid entries)."""
+    model constants of eq. (6) ``c`` (N, 8) (:func:`heli_common.model.model_constants`), the friction (N, 2),
+    limits (N, 4) = (lo θ, hi θ, lo ψ, hi ψ), slew steps (N, 2), lag constants (N, 2), the disturbance
+    (kind (N,), sine (N, 2) = (amplitude, frequency), case-2 steps padded to (N, M) with ``n_edges`` (N,)
+    valid entries)."""
     for r in range(x.shape[0]):
         a, b = limit_command(
             u_cmd[r, 0],
@@ -251,7 +252,7 @@ def advance_batch(
             n,
             a,
             b,
-            c,
+            c[r],
             friction[r, 0],
             friction[r, 1],
             tau_lag[r, 0],
@@ -282,12 +283,13 @@ def truth_batch(
     n_edges: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """φ(t) and the true torques K(φ(t))·u_eff of N runs into ``out`` (N, 3) = (φ, τ_θ, τ_ψ)."""
+    """φ(t) and the torques K(φ(t))·u_eff of N runs into ``out`` (N, 3) = (φ, τ_θ, τ_ψ), K of each run's
+    constants ``c`` (N, 8)."""
     for r in range(out.shape[0]):
         m = n_edges[r]
         phi = phi_at(kind[r], sine[r, 0], sine[r, 1], starts[r, :m], ends[r, :m], amps[r, :m], t)
         out[r, 0] = phi
-        out[r, 1], out[r, 2] = torques(c, u_effective[r, 0], u_effective[r, 1], phi)
+        out[r, 1], out[r, 2] = torques(c[r], u_effective[r, 0], u_effective[r, 1], phi)
 
 
 __all__ = [

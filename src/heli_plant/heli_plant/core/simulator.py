@@ -59,8 +59,16 @@ class PlantSimulator:
     """Sampled plant. Call :meth:`measurement`/:meth:`truth` for sample k, then :meth:`advance` with the
     command for sample k to move to k + 1."""
 
-    def __init__(self, params: HeliParams, config: PlantConfig, disturbance: Disturbance | None = None):
-        self.params = params
+    def __init__(
+        self,
+        params: HeliParams,
+        config: PlantConfig,
+        disturbance: Disturbance | None = None,
+        nominal: HeliParams | None = None,
+    ):
+        self.params = params  # the true model
+        # the model of the measurement's nominal torques K̄(0)·U (docs/decisions.md#plant-and-nominal-model)
+        self.nominal = nominal if nominal is not None else params
         self.config = config
         self.disturbance = disturbance if disturbance is not None else NoDisturbance()
         self.sensors = SensorModel(config.sensors, config.sensor_seed)
@@ -92,9 +100,10 @@ class PlantSimulator:
         return self.step * self.config.ts_s
 
     def measurement(self) -> Measurement:
-        """What a real rig measures at t_k: the sensor's angles and the PWM applied over the last period."""
+        """What a real rig measures at t_k: the sensor's angles and the PWM applied over the last period, with
+        the nominal torques K̄(0)·U its software computes from the PWM (the nominal model's K, not the true)."""
         u_theta, u_psi = self.u_applied_pwm
-        tau_theta, tau_psi = nominal_torques_nm(u_theta, u_psi, self.params)
+        tau_theta, tau_psi = nominal_torques_nm(u_theta, u_psi, self.nominal)
         return Measurement(
             self.step, self.t_s, self._measured[0], self._measured[1], u_theta, u_psi, tau_theta, tau_psi
         )
