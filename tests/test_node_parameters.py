@@ -42,6 +42,20 @@ CALL_ATTEMPTS = 5
             "omega_theta_rad_s",
         ),
         ("heli_controller.controller_node", ["-p", "theta_gains.k3:=-1.0"], "theta_gains"),
+        # the models (heli_common.model_params): impossible values and a singular nominal K(0)
+        ("heli_plant.plant_node", ["-p", "j_eq_p_kgm2:=0.0"], "j_eq_p_kgm2"),
+        ("heli_plant.plant_node", ["-p", "nominal.m_h_kg:=-1.0"], "nominal.m_h_kg"),
+        (
+            "heli_controller.controller_node",
+            ["-p", "nominal.k_yy:=0.0", "-p", "nominal.k_py:=0.0"],
+            "'nominal.k_yy' = 0.0: det K(0)",
+        ),
+        ("heli_estimator.estimator_node", ["-p", "nominal.l_cm_m:=0.0"], "nominal.l_cm_m"),
+        (
+            "heli_controller.scripted_commander",
+            ["-p", "nominal.u_psi_min_pwm:=50.0", "-p", "nominal.u_psi_max_pwm:=10.0"],
+            "'nominal.u_psi_min_pwm' (50.0) must be below 'nominal.u_psi_max_pwm'",
+        ),
     ],
 )
 def test_bad_parameter_fails_start_up_naming_it(module, args, needle):
@@ -117,8 +131,26 @@ def _get_parameters(node_name: str, names: list[str], timeout_s: float = 30.0) -
         (
             "heli_estimator.estimator_node",
             "estimator",
-            ["-p", "estimator:=reconstructor", "-p", "options.theta_dot0_rad_s:=0.25"],
-            {"estimator": "reconstructor", "options.theta_dot0_rad_s": 0.25, "options.psi_dot0_rad_s": 0.0},
+            ["-p", "estimator:=reconstructor", "-p", "options.theta_dot0_rad_s:=0.25", "-p", "nominal.k_pp:=0.75"],
+            {
+                "estimator": "reconstructor",
+                "options.theta_dot0_rad_s": 0.25,
+                "options.psi_dot0_rad_s": 0.0,
+                "nominal.k_pp": 0.75,
+                "nominal.b_theta_nms_rad": 0.8,
+            },
+        ),
+        (  # `ros2 param get /controller nominal.k_pp`: the nominal model, one parameter per field
+            "heli_controller.controller_node",
+            "controller",
+            ["-p", "scheme:=lqr", "-p", "nominal.k_pp:=0.75", "-p", "nominal.j_eq_p_kgm2:=0.1"],
+            {"scheme": "lqr", "nominal.k_pp": 0.75, "nominal.j_eq_p_kgm2": 0.1, "nominal.tau_theta_s": 0.0},
+        ),
+        (  # the plant's true model under its own names, and the nominal its measurement uses
+            "heli_plant.plant_node",
+            "plant",
+            ["-p", "k_pp:=0.7", "-p", "m_h_kg:=1.1", "-p", "nominal.k_pp:=0.75"],
+            {"k_pp": 0.7, "m_h_kg": 1.1, "j_eq_y_kgm2": 0.0947, "nominal.k_pp": 0.75, "actuators.tau_psi_s": 0.0},
         ),
     ],
 )

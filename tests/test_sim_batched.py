@@ -141,6 +141,57 @@ def test_20_s_runs_across_case_2_edges_with_lag_slew_and_noisy_delayed_encoders_
         assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.config.estimator
 
 
+# Per-run plant models in one batch, and a nominal model the plant does not have (shared by the batch):
+# inertias, torque constants, mass and arm of the plant differ run to run (docs/decisions.md#plant-and-nominal-model).
+NOMINAL = {"nominal_model": {"j_eq_p_kgm2": 0.1, "k_pp": 0.76, "k_yy": -0.53, "b_theta_nms_rad": 0.75}}
+PLANTS = (
+    {"plant.model.j_eq_p_kgm2": 0.085, "plant.model.k_pp": 0.82, "seed": 1},
+    {"plant.model.j_eq_y_kgm2": 0.11, "plant.model.k_yy": -0.45, "plant.model.k_yp": 0.16, "seed": 2},
+    {"plant.model.m_h_kg": 1.1, "plant.model.l_cm_m": 0.17, "plant.model.k_py": 0.04, "seed": 3},
+    {"plant.model.j_eq_p_kgm2": 0.1, "plant.model.k_pp": 0.76, "plant.model.k_yy": -0.53, "seed": 4},
+)
+
+
+@pytest.mark.parametrize(
+    "method", ["truth", "reconstructor", "kalman", "levant", "backward_difference", "cnn", "integral_reconstructor"]
+)
+def test_per_run_plant_models_with_a_nominal_model_in_one_batch_are_bitwise_the_scalar_loop(method):
+    scenarios = [
+        _scenario(method, {"plant.disturbance_case": 2 + i % 2, **plant, **NOMINAL}, 2.0)
+        for i, plant in enumerate(PLANTS)
+    ]
+    assert len({batch_key(s.config) for s in scenarios}) == 1  # one batch: the plants differ, the nominal not
+    assert len({s.config.plant.params for s in scenarios}) == len(PLANTS)
+    assert all(s.config.plant.nominal == s.config.nominal.params != s.config.plant.params for s in scenarios)
+    results = run_batch([s.config for s in scenarios], trajectories=True, exact_learned=True)
+    for s, r in zip(scenarios, results, strict=True):
+        assert r.ok, (s.name, r.error)
+        assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0, s.mapping().get("plant")
+
+
+@pytest.mark.parametrize("controller", ["pid", "lqr"])
+def test_the_baselines_with_per_run_plants_and_a_nominal_model_are_bitwise_the_scalar_loop(controller):
+    scenarios = [
+        _scenario("kalman", {"plant.disturbance_case": 2, **plant, **NOMINAL, "controller": controller}, 2.0)
+        for plant in PLANTS
+    ]
+    results = run_batch([s.config for s in scenarios], trajectories=True)
+    for s, r in zip(scenarios, results, strict=True):
+        assert r.ok, (s.name, r.error)
+        assert _max_diff(run_inprocess(s.config, s.mapping()), r.record) == 0.0
+
+
+def test_runs_of_another_nominal_model_are_another_batch():
+    a = _scenario("kalman", {"plant.disturbance_case": 2, **NOMINAL}, 1.0)
+    b = _scenario("kalman", {"plant.disturbance_case": 2, "nominal_model": {"k_pp": 0.7}}, 1.0)
+    c = _scenario("kalman", {"plant.disturbance_case": 2, "plant.model.k_pp": 0.7}, 1.0)
+    assert len({batch_key(x.config) for x in (a, b, c)}) == 3
+    assert batch_key(c.config) == batch_key(_scenario("kalman", {"plant.disturbance_case": 2}, 1.0).config)
+    results = run_batched([x.config for x in (a, b, c)], trajectories=True)
+    for x, r in zip((a, b, c), results, strict=True):
+        assert _max_diff(run_inprocess(x.config, x.mapping()), r.record) == 0.0
+
+
 @pytest.mark.parametrize(("method", "tol"), [("truth", 0.0), ("cnn", 0.0), ("dnn", TOL)])
 def test_a_run_does_not_depend_on_its_batch(method, tol):
     """Bitwise for every kernel looped over runs, the CNN's included; the DNN's BLAS product of 5 rows rounds
