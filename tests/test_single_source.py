@@ -47,11 +47,11 @@ OVERRIDES = {
 }
 
 
-def _scenarios(duration_s: float) -> list:
+def _scenarios(duration_s: float, extra: dict | None = None) -> list:
     return [
         load_scenario(
             str(ROOT / "bringup/scenarios/case2_feedforward_cnn.yaml"),
-            {**OVERRIDES, "seed": seed, "duration_s": duration_s},
+            {**OVERRIDES, "seed": seed, "duration_s": duration_s, **(extra or {})},
         )
         for seed in (5, 6)
     ]
@@ -73,8 +73,8 @@ def _max_diff(a, b) -> float:
     return max(float(np.max(np.abs(ca[k] - cb[k]))) if ca[k].size else 0.0 for k in ca)
 
 
-def _engines(duration_s: float) -> tuple[list, list]:
-    scenarios = _scenarios(duration_s)
+def _engines(duration_s: float, extra: dict | None = None) -> tuple[list, list]:
+    scenarios = _scenarios(duration_s, extra)
     scalar = [run_inprocess(s.config, s.mapping()) for s in scenarios]
     batched = [r.record for r in run_batch([s.config for s in scenarios], trajectories=True)]
     return scalar, batched
@@ -97,6 +97,19 @@ def test_a_perturbed_model_constant_moves_every_engine_identically(monkeypatch):
         assert _max_diff(scalar[i], base_scalar[i]) > 1e-3  # the constant matters ...
         assert _max_diff(batched[i], base_batched[i]) > 1e-3
         assert _max_diff(scalar[i], batched[i]) == 0.0  # ... and both engines see the same one
+
+
+@pytest.mark.parametrize("model", ["plant.model", "nominal_model"])
+def test_a_model_constant_of_the_scenario_moves_every_engine_identically(model):
+    """The mass in a scenario's plant model (what both engines' plants integrate) or in its nominal model (the
+    m L², m g L and inertias of the controller's feedforward and the Kalman filter's model): both engines
+    move, bitwise together (docs/decisions.md#plant-and-nominal-model)."""
+    base_scalar, base_batched = _engines(1.5)
+    scalar, batched = _engines(1.5, {f"{model}.m_h_kg": 1.10})
+    for i in range(2):
+        assert _max_diff(scalar[i], base_scalar[i]) > 1e-3
+        assert _max_diff(batched[i], base_batched[i]) > 1e-3
+        assert _max_diff(scalar[i], batched[i]) == 0.0
 
 
 PERTURB = """

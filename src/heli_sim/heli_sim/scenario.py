@@ -1,8 +1,9 @@
 """Scenario files (YAML): one run of the testbed, validated field by field before anything starts.
 
 A scenario names the run, its timing, the plant (same parameter names, units and ranges as the ``plant``
-node), what closes the loop (the scripted open-loop commander or the feedforward-GPI controller), the
-estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``; the
+node; its true model, and the nominal model the controller and estimators use, from fields or model files:
+:mod:`heli_sim.scenario_models`), what closes the loop (the scripted open-loop commander or the feedforward-GPI
+controller), the estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``; the
 README lists every field. Any unknown or ill-typed field fails with a message naming it, e.g.
 ``scenario openloop.yaml: field 'plant.disturbance_case' = 4 is above its maximum 3``.
 """

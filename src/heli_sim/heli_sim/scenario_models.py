@@ -11,9 +11,9 @@ says otherwise, each optionally from a model file (:mod:`heli_common.model_file`
 Precedence, per model: Table 4 / ideal / ±100 ← the file ← (plant only) ``actuators.preset`` ← the explicit
 fields. A parameter given twice explicitly (``plant.model.b_theta_nms_rad`` and ``plant.b_theta_nms_rad``,
 ``plant.model.tau_theta_s`` and ``actuators.tau_theta_s``) is a mistake naming both. A file path is relative to
-the scenario file; :func:`embed_model_files` replaces it by the file's content (its every value, name,
-intervals and provenance, and the path as written), which is what a bag records, so that it stands alone. A
-``file`` given as such a mapping is read as the file would be.
+the scenario file (to the working directory for a scenario built in code); :func:`embed_model_files` replaces
+it by the file's content (its every value, name, intervals and provenance, and the path as written), which is
+what a bag records, so that it stands alone. A ``file`` given as such a mapping is read as the file would be.
 
 Pure: a mistake raises :class:`ModelSectionError`, one line naming the field (the scenario adds its file).
 """
