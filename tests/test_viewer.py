@@ -81,7 +81,7 @@ def test_view_field_and_its_errors(tmp_path):
         ({"view": {"colour": 1}}, "view.colour"),
         ({"view": {"enabled": "yes"}}, "field 'view.enabled' must be of type bool"),
         ({"controller": {"theta_gains": {"k3": -1.0}}}, "GpiGains.k3 must be > 0"),
-        ({"controller": {"theta_gains": {"k3": 1e5}}}, "field 'controller.theta_gains.k3' = 100000.0 is above"),
+        ({"controller": {"theta_gains": {"k3": 1e8}}}, "field 'controller.theta_gains.k3' = 100000000.0 is above"),
     ):
         with pytest.raises(ScenarioError, match=re.escape(words)):
             load_scenario(shipped_scenario("case2_feedforward_truth"), bad)

@@ -51,6 +51,7 @@ from heli_common.signals import Command, Tracking
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry, known_controllers
 from heli_controller.core.contract import ControllerEntry, ControllerFault, ControllerSetup, control_step
 from heli_controller.core.controller import ControllerConfig, EstimateFault
+from heli_controller.core.gpi_poles import roots, unstable_roots
 from heli_controller.core.gpi_schemes import GpiScheme
 from heli_controller.core.references import ReferenceSpec, reference_param_specs
 
@@ -171,12 +172,11 @@ class ControllerNode(FinishableNode):
             return SetParametersResult(successful=False, reason=str(exc))
         if config is not None:
             for axis, gains in (("theta_gains", config.theta_gains), ("psi_gains", config.psi_gains)):
-                roots = np.roots(gains.characteristic_polynomial())
-                if not np.all(roots.real < 0.0):
+                if unstable_roots(gains):
                     return SetParametersResult(
                         successful=False,
                         reason=f"{axis}: s^4 + k3 s^3 + k2 s^2 + k1 s + k0 of eq. (33) has roots "
-                        f"{np.round(roots, 3).tolist()} not in the left half-plane",
+                        f"{np.round(roots(gains), 3).tolist()} not in the left half-plane",
                     )
         return SetParametersResult(successful=True)
 

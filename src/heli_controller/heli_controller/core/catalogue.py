@@ -21,6 +21,7 @@ from typing import Any
 from heli_common.plugins import discover_entries, lookup_entry
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_controller.core.contract import ControllerEntry, ControllerSetup, LoopController
+from heli_controller.core.gpi_poles import GPI_POLES
 from heli_controller.core.gpi_schemes import gpi_option_specs, make_feedforward_estimates, make_integral_reconstructor
 from heli_controller.core.lqr import LQR_OPTIONS, make_lqr
 from heli_controller.core.pid import PID_OPTIONS, make_pid
@@ -37,6 +38,7 @@ BUILTIN_CONTROLLERS: dict[str, ControllerEntry] = {
             reads_estimate=True,
             options=gpi_option_specs(SCHEME_FEEDFORWARD_ESTIMATES),
             batched=True,
+            parametrisations=(GPI_POLES,),
         ),
         ControllerEntry(
             SCHEME_INTEGRAL_RECONSTRUCTOR,
@@ -45,6 +47,7 @@ BUILTIN_CONTROLLERS: dict[str, ControllerEntry] = {
             reads_estimate=False,
             options=gpi_option_specs(SCHEME_INTEGRAL_RECONSTRUCTOR),
             batched=True,
+            parametrisations=(GPI_POLES,),
         ),
         ControllerEntry(
             "pid",

@@ -18,8 +18,10 @@ the one place the loop (node, in-process) calls a controller: it evaluates the r
 checks the result and builds Tracking(k).
 
 A :class:`ControllerEntry` names a controller in a run: its factory ``f(setup, **options)``, whether it reads
-an estimate, its options. The built-ins are the explicit table of :mod:`heli_controller.core.catalogue`;
-third parties come through the entry-point group ``heli_sil.controllers``.
+an estimate, its options, and any :class:`Parametrisation` of them for tuning (``heli-sil tune``: other
+coordinates for some options, e.g. the GPI's gains by the poles of (33)). The built-ins are the explicit table
+of :mod:`heli_controller.core.catalogue`; third parties come through the entry-point group
+``heli_sil.controllers``.
 """
 
 from __future__ import annotations
@@ -71,6 +73,19 @@ ControllerFactory = Callable[..., LoopController]
 
 
 @dataclass(frozen=True)
+class Parametrisation:
+    """Other coordinates for some of a controller's options, for tuning: parameters with their ranges
+    (:class:`ParamSpec`, min and max given) and the map ``to_options(values) -> options`` (a parameter
+    missing from ``values`` takes its default). Example: the GPI's gains by the poles of (33),
+    :data:`heli_controller.core.gpi_poles.GPI_POLES`, where every value of the parameters is a Hurwitz (33)."""
+
+    name: str
+    description: str
+    params: tuple[ParamSpec, ...]
+    to_options: Callable[[Mapping[str, Any]], dict[str, Any]]
+
+
+@dataclass(frozen=True)
 class ControllerEntry:
     """One controller a run can name: ``factory(setup, **options) -> LoopController``."""
 
@@ -80,11 +95,20 @@ class ControllerEntry:
     reads_estimate: bool
     options: tuple[ParamSpec, ...] = ()
     batched: bool = False  # the batched engine steps it (heli_sim.batched); else a sweep runs it in process
+    parametrisations: tuple[Parametrisation, ...] = ()  # for tuning (heli-sil tune), by name
 
     def __post_init__(self) -> None:
         for spec in self.options:
             if spec.name.startswith(COMMON_PARAMETER_PREFIXES):
                 raise ValueError(f"controller {self.name!r}: option {spec.name!r} reuses a common parameter name")
+
+    def parametrisation(self, name: str) -> Parametrisation:
+        """The parametrisation called ``name``; an unknown one is a ValueError listing the known ones."""
+        for p in self.parametrisations:
+            if p.name == name:
+                return p
+        known = [p.name for p in self.parametrisations]
+        raise ValueError(f"controller {self.name!r} has no parametrisation {name!r}; known: {known}")
 
     def resolve_options(self, options: Mapping[str, Any] | None, where: str = "options") -> dict[str, Any]:
         """Every option of this controller, validated, defaults filled in

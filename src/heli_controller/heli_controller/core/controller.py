@@ -103,9 +103,10 @@ class ControllerConfig:
 
 # The gains can change during a run (the controller node swaps them in at the next step); their range is what
 # the descriptor advertises and `ros2 param set` enforces: positive (a necessary condition of Hurwitz (33)),
-# at most 1e4.
+# at most 1e7 (room for the tuner's poles up to 50 rad/s, heli_controller.core.gpi_poles; (33) itself is
+# checked by the node on a live change).
 LIVE_GAIN_PREFIXES = ("theta_gains.", "psi_gains.")
-GAIN_RANGE = (1e-6, 1e4)
+GAIN_RANGE = (1e-6, 1e7)
 
 
 def controller_param_specs() -> list[ParamSpec]:
