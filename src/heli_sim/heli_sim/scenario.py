@@ -599,6 +599,45 @@ def scenario_from_mapping(
     return parse_scenario(merged, where=where, source_text=yaml.safe_dump(merged, sort_keys=False))
 
 
+INCLUDE_KEY = "include"
+
+
+def resolve_include(
+    value: Mapping[str, Any],
+    base_dir: Path | None,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+) -> dict[str, Any]:
+    """A mapping of scenario fields with its ``include: FILE`` (if any) replaced by that scenario fragment's
+    fields, the mapping's own merged over them (:func:`merge_overrides`); FILE relative to ``base_dir`` (the
+    including file's directory). A fragment is a YAML mapping of scenario fields (nested or dotted keys, e.g.
+    the best options ``heli-sil tune`` writes) and includes no other. Scenario files include at their top
+    level (:func:`load_scenario`), sweep files in ``set``, ``base`` and the choices of choice axes
+    (docs/decisions.md#scenario-fragments). A mistake raises ``fail(where, message)`` naming
+    ``field_name.include`` and the file."""
+    if INCLUDE_KEY not in value:
+        return dict(value)
+    name = f"{field_name}.{INCLUDE_KEY}" if field_name else INCLUDE_KEY
+    target = value[INCLUDE_KEY]
+    if not isinstance(target, str) or not target:
+        raise fail(where, f"field '{name}' must be the path of a scenario fragment (a YAML file), got {target!r}")
+    path = Path(target)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        fragment = load_yaml(read_text(path, ScenarioError, "fragment"), str(path))
+    except ScenarioError as exc:
+        raise fail(where, f"field '{name}': {str(exc).removeprefix('scenario ')}") from exc
+    if fragment is None:
+        fragment = {}
+    if not isinstance(fragment, Mapping) or not all(isinstance(k, str) for k in fragment):
+        raise fail(where, f"field '{name}': fragment {path} must hold a mapping of scenario fields")
+    if INCLUDE_KEY in fragment:
+        raise fail(where, f"field '{name}': fragment {path} includes another fragment (one level only)")
+    return merge_overrides(dict(fragment), {k: v for k, v in value.items() if k != INCLUDE_KEY})
+
+
 def load_scenario(
     path: str | Path,
     overrides: Mapping[str, Any] | None = None,
@@ -612,6 +651,9 @@ def load_scenario(
     path = Path(path)
     text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
+    if isinstance(data, Mapping) and INCLUDE_KEY in data:
+        data = resolve_include(data, path.parent, str(path), "")
+        text = yaml.safe_dump(data, sort_keys=False)
     if replace:
         if data is not None and not isinstance(data, Mapping):
             raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")

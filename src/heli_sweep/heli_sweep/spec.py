@@ -28,6 +28,10 @@ mistake one line naming the file and the field.
     backend: batched                       # batched | inprocess | graph (the command line wins)
     engine: {exact_learned: false}         # true: the batched learned forward pass bitwise the scalar one
 
+Any mapping of overrides (``set``, ``base``, a choice of a choice axis) may name a scenario fragment with
+``include: FILE`` (relative to this file), e.g. a tuned controller ``{include: tuned/pid_kalman.yaml}``: the
+fragment's fields, the mapping's own merged over them (:func:`heli_sim.scenario.resolve_include`).
+
 An axis is a scenario field (dotted), the virtual ``friction_scale`` (the TRUE plant friction B_θ, B_ψ as a
 multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller keep B̄), or a choice axis whose
 labels stand for override mappings. Every point of the product × random samples × repeats is a resolved
@@ -45,7 +49,7 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -63,6 +67,7 @@ from heli_sim.scenario import (
     merge_overrides,
     parse_scenario,
     read_text,
+    resolve_include,
 )
 from heli_sweep.report_settings import ReportSpec, parse_report
 
@@ -194,17 +199,26 @@ def _mapping(value: Any, where: str, name: str) -> dict[str, Any]:
     return mapping_field(value, where, name, _fail)
 
 
-def _number(value: Any, where: str, name: str) -> float:
+def number_field(value: Any, where: str, name: str, fail: Callable[[str, str], Exception] = _fail) -> float:
+    """A finite number (a sweep file's, or a tune file's with its ``fail``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(where, f"field '{name}' must be a finite number, got {value!r}")
+        raise fail(where, f"field '{name}' must be a finite number, got {value!r}")
     return float(value)
 
 
-def _integer(value: Any, where: str, name: str, low: int = 0, high: int | None = None) -> int:
+def integer_field(
+    value: Any,
+    where: str,
+    name: str,
+    low: int = 0,
+    high: int | None = None,
+    fail: Callable[[str, str], Exception] = _fail,
+) -> int:
+    """An integer in [low, high] (a sweep file's, or a tune file's with its ``fail``)."""
     if isinstance(value, bool) or not isinstance(value, int):
-        raise _fail(where, f"field '{name}' must be an integer, got {value!r}")
+        raise fail(where, f"field '{name}' must be an integer, got {value!r}")
     if value < low or (high is not None and value > high):
-        raise _fail(where, f"field '{name}' = {value} must be in [{low}, {high if high is not None else '∞'}]")
+        raise fail(where, f"field '{name}' = {value} must be in [{low}, {high if high is not None else '∞'}]")
     return int(value)
 
 
@@ -241,7 +255,12 @@ def value_overrides(axis: str, value: Any) -> dict[str, Any]:
     return {axis: value}
 
 
-def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: str) -> Axis:
+def _overrides(value: Any, where: str, name: str, base_dir: Path | None) -> dict[str, Any]:
+    """A mapping of scenario overrides, its ``include: FILE`` resolved (:func:`heli_sim.scenario.resolve_include`)."""
+    return resolve_include(_mapping(value, where, name), base_dir, where, name, _fail)
+
+
+def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: str, base_dir: Path | None) -> Axis:
     labels, overrides = [], []
     for label, ov in value.items():
         if not isinstance(ov, Mapping):
@@ -250,7 +269,7 @@ def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: st
                 f"field '{field_name}.{label}' must be a mapping of scenario overrides (a choice axis), got {ov!r}",
             )
         labels.append(label)
-        overrides.append(_mapping(ov, where, f"{field_name}.{label}"))
+        overrides.append(_overrides(ov, where, f"{field_name}.{label}", base_dir))
     if not labels:
         raise _fail(where, f"field '{field_name}' has no choices")
     return Axis(name, tuple(labels), tuple(overrides), choice=True)
@@ -269,20 +288,20 @@ def _values(spec: Any, where: str, name: str) -> list[Any]:
         raise _fail(
             where, f"field '{name}.{kind}' must be a list [start, stop, {'step' if kind == 'range' else 'count'}]"
         )
-    start, stop = _number(args[0], where, f"{name}.{kind}[0]"), _number(args[1], where, f"{name}.{kind}[1]")
+    start, stop = number_field(args[0], where, f"{name}.{kind}[0]"), number_field(args[1], where, f"{name}.{kind}[1]")
     if kind == "range":
-        step = _number(args[2], where, f"{name}.range[2]")
+        step = number_field(args[2], where, f"{name}.range[2]")
         if step <= 0.0 or stop < start:
             raise _fail(where, f"field '{name}.range' needs start <= stop and step > 0, got {args}")
         count = int(math.floor((stop - start) / step + 1e-9)) + 1
         if count > MAX_POINTS:
             raise _fail(where, f"field '{name}.range' has {count} values (more than {MAX_POINTS})")
         return [round(start + i * step, 12) for i in range(count)]
-    count = _integer(args[2], where, f"{name}.linspace[2]", 1, MAX_POINTS)
+    count = integer_field(args[2], where, f"{name}.linspace[2]", 1, MAX_POINTS)
     return [float(v) for v in np.linspace(start, stop, count)]
 
 
-def _grid(value: Any, where: str) -> list[Axis]:
+def _grid(value: Any, where: str, base_dir: Path | None) -> list[Axis]:
     axes = []
     for name, spec in _mapping(value, where, "grid").items():
         field_name = f"grid.{name}"
@@ -290,7 +309,7 @@ def _grid(value: Any, where: str) -> list[Axis]:
         if isinstance(spec, Mapping) and len(spec) == 1 and next(iter(spec)) in NUMERIC_SPECS:
             values = _values(dict(spec), where, field_name)
         elif isinstance(spec, Mapping):
-            axes.append(_choice_axis(name, spec, where, field_name))
+            axes.append(_choice_axis(name, spec, where, field_name, base_dir))
             continue
         elif isinstance(spec, list):
             values = _values(spec, where, field_name)
@@ -308,15 +327,15 @@ def _grid(value: Any, where: str) -> list[Axis]:
     return axes
 
 
-def _random(value: Any, where: str) -> tuple[list[RandomAxis], int, int]:
+def _random(value: Any, where: str, base_dir: Path | None) -> tuple[list[RandomAxis], int, int]:
     data = _mapping(value, where, "random")
     if not data:
         return [], 1, 0
     unknown = sorted(set(data) - {"samples", "seed", "axes"})
     if unknown:
         raise _fail(where, f"unknown field(s) {[f'random.{k}' for k in unknown]}; known: samples, seed, axes")
-    samples = _integer(data.get("samples", 1), where, "random.samples", 1, MAX_POINTS)
-    seed = _integer(data.get("seed", 0), where, "random.seed", 0, 2**63 - 1)
+    samples = integer_field(data.get("samples", 1), where, "random.samples", 1, MAX_POINTS)
+    seed = integer_field(data.get("seed", 0), where, "random.seed", 0, 2**63 - 1)
     axes = []
     for name, spec in _mapping(data.get("axes"), where, "random.axes").items():
         field_name = f"random.axes.{name}"
@@ -330,14 +349,17 @@ def _random(value: Any, where: str) -> tuple[list[RandomAxis], int, int]:
         dist, args = next(iter(spec.items()))
         if dist == "choice":
             if isinstance(args, Mapping):
-                axis = _choice_axis(name, args, where, f"{field_name}.choice")
+                axis = _choice_axis(name, args, where, f"{field_name}.choice", base_dir)
                 axes.append(RandomAxis(name, dist, axis.labels, axis.overrides))
             else:
                 axes.append(RandomAxis(name, dist, tuple(_values(args, where, f"{field_name}.choice"))))
             continue
         if not isinstance(args, list) or len(args) != 2:
             raise _fail(where, f"field '{field_name}.{dist}' must be a list of two numbers, got {args!r}")
-        a, b = _number(args[0], where, f"{field_name}.{dist}[0]"), _number(args[1], where, f"{field_name}.{dist}[1]")
+        a, b = (
+            number_field(args[0], where, f"{field_name}.{dist}[0]"),
+            number_field(args[1], where, f"{field_name}.{dist}[1]"),
+        )
         if dist in ("uniform", "loguniform", "integers") and not a <= b:
             raise _fail(where, f"field '{field_name}.{dist}' needs low <= high, got {args}")
         if dist == "loguniform" and a <= 0.0:
@@ -346,8 +368,8 @@ def _random(value: Any, where: str) -> tuple[list[RandomAxis], int, int]:
             raise _fail(where, f"field '{field_name}.normal' needs stddev >= 0, got {args}")
         if dist == "integers":
             a, b = (
-                _integer(args[0], where, f"{field_name}.integers[0]", -(2**62)),
-                _integer(args[1], where, f"{field_name}.integers[1]", -(2**62)),
+                integer_field(args[0], where, f"{field_name}.integers[0]", -(2**62)),
+                integer_field(args[1], where, f"{field_name}.integers[1]", -(2**62)),
             )
         axes.append(RandomAxis(name, dist, (a, b)))
     if not axes:
@@ -361,13 +383,13 @@ def _selector(value: Any, where: str, name: str) -> Selector:
     if value == "all" or value is True:
         return Selector("all")
     if isinstance(value, int) and not isinstance(value, bool):
-        return Selector("first", _integer(value, where, name))
+        return Selector("first", integer_field(value, where, name))
     if isinstance(value, Mapping):
         data = _mapping(value, where, name)
         unknown = sorted(set(data) - {"where", "first"})
         if unknown:
             raise _fail(where, f"unknown field(s) {[f'{name}.{k}' for k in unknown]}; known: where, first")
-        first = _integer(data["first"], where, f"{name}.first") if "first" in data else None
+        first = integer_field(data["first"], where, f"{name}.first") if "first" in data else None
         cond = tuple(
             (k, _plain(v, where, f"{name}.where.{k}"))
             for k, v in _mapping(data.get("where"), where, f"{name}.where").items()
@@ -382,7 +404,7 @@ def _metrics(value: Any, where: str) -> MetricSettings:
     unknown = sorted(set(data) - known)
     if unknown:
         raise _fail(where, f"unknown field(s) {[f'metrics.{k}' for k in unknown]}; known: {sorted(known)}")
-    values = {k: _number(v, where, f"metrics.{k}") for k, v in data.items()}
+    values = {k: number_field(v, where, f"metrics.{k}") for k, v in data.items()}
     for k, v in values.items():
         if v < 0.0:
             raise _fail(where, f"field 'metrics.{k}' must be >= 0, got {v}")
@@ -417,15 +439,15 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
             base = load_yaml(text, str(path))
         except ScenarioError as exc:
             raise _fail(where, f"field 'base': {exc}") from exc
-        base = _mapping(base, where, "base")
+        base = resolve_include(_mapping(base, where, "base"), path.parent, where, "base", _fail)
         base_source = str(path.resolve())
     elif isinstance(base_value, Mapping):
-        base = _mapping(base_value, where, "base")
+        base = _overrides(base_value, where, "base", base_dir)
     else:
         raise _fail(where, f"field 'base' is required: a scenario file or a scenario mapping, got {base_value!r}")
-    overrides = _mapping(data.get("set"), where, "set")
-    grid = _grid(data.get("grid"), where)
-    random_axes, samples, random_seed = _random(data.get("random"), where)
+    overrides = _overrides(data.get("set"), where, "set", base_dir)
+    grid = _grid(data.get("grid"), where, base_dir)
+    random_axes, samples, random_seed = _random(data.get("random"), where, base_dir)
     names = [a.name for a in grid] + [a.name for a in random_axes]
     if len(set(names)) != len(names):
         raise _fail(where, f"an axis appears twice: {names}")
@@ -435,10 +457,10 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         raw = data["seeds"]
         if not isinstance(raw, list) or not raw:
             raise _fail(where, "field 'seeds' must be a non-empty list of integers")
-        seeds = [_integer(s, where, f"seeds[{i}]", 0, 2**31 - 1) for i, s in enumerate(raw)]
+        seeds = [integer_field(s, where, f"seeds[{i}]", 0, 2**31 - 1) for i, s in enumerate(raw)]
     else:
-        repeats = _integer(data.get("repeats", 1), where, "repeats", 1, MAX_POINTS)
-        sweep_seed = _integer(data.get("seed", 0), where, "seed", 0, 2**63 - 1)
+        repeats = integer_field(data.get("repeats", 1), where, "repeats", 1, MAX_POINTS)
+        sweep_seed = integer_field(data.get("seed", 0), where, "seed", 0, 2**63 - 1)
         seeds = [derive_seed(sweep_seed, r) for r in range(repeats)]
     keep = _mapping(data.get("keep"), where, "keep")
     bad = sorted(set(keep) - {"trajectories", "bags"})
