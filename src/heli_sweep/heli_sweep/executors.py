@@ -1,9 +1,9 @@
 """Where a sweep's tasks run: what a worker runs (:func:`run_task`, a task by its kind), and the executors that
 run it — a local pool (:class:`LocalExecutor`: processes for in-process work, threads driving subprocesses for
-graph runs) or Dask distributed (:class:`DaskExecutor`; ``scheduler='local'``: a LocalCluster sized to the
-machine; ``'tcp://host:8786'``: an existing cluster). Each yields every task with its results (or the exception
-it raised) as they finish; what the machinery loses beyond its retries is an
-:class:`~heli_sweep.failures.InfrastructureError`.
+graph runs), this process (:class:`SerialExecutor`) or Dask distributed (:class:`DaskExecutor`;
+``scheduler='local'``: a LocalCluster sized to the machine; ``'tcp://host:8786'``: an existing cluster). Each
+yields every task with its results (or the exception it raised) as they finish; what the machinery loses beyond
+its retries is an :class:`~heli_sweep.failures.InfrastructureError`.
 """
 
 from __future__ import annotations
@@ -282,6 +282,33 @@ class DaskExecutor:
                     pass
 
 
-def make_executor(scheduler: str | None, jobs: int) -> LocalExecutor | DaskExecutor:
-    """Dask at ``scheduler`` ('local' or 'tcp://…'), else the local pool; ``jobs`` workers."""
-    return DaskExecutor(scheduler, jobs) if scheduler else LocalExecutor(jobs)
+class SerialExecutor:
+    """Every task in this process, one after the other (``heli-sil tune --jobs 1``: no worker processes to
+    start, which dominates a tiny tuning; a plug-in found on this process' path is found by its tasks). A
+    task's exception is its result, as with the pools; nothing survives this process' own death."""
+
+    workers = 1
+
+    def run(self, task_list: Sequence[Task]) -> Iterator[TaskOutcome]:
+        for task in task_list:
+            try:
+                results = TASKS[task.payload["kind"]](task.payload)
+            except Exception as exc:  # a task's failure is its result (its runs become failed rows)
+                yield task, exc
+                continue
+            yield task, results
+
+    def shutdown(self, cancel: bool = False) -> None:
+        if cancel:
+            stop_active_runs()
+
+
+Executor = LocalExecutor | DaskExecutor | SerialExecutor
+
+
+def make_executor(scheduler: str | None, jobs: int, serial: bool = False) -> Executor:
+    """Dask at ``scheduler`` ('local' or 'tcp://…'), else the local pool; ``jobs`` workers; ``serial`` (without
+    a scheduler): this process (:class:`SerialExecutor`)."""
+    if scheduler:
+        return DaskExecutor(scheduler, jobs)
+    return SerialExecutor() if serial else LocalExecutor(jobs)

@@ -14,14 +14,14 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from heli_common.execution import STATUS_FAILED, STATUS_OK
 from heli_sweep.directory import check_directory, make_row, write_plan, write_trajectory
-from heli_sweep.executors import make_executor
+from heli_sweep.executors import Executor, make_executor
 from heli_sweep.failures import EXIT_NO_SPACE, NO_SPACE_KEY, InfrastructureError, no_space, no_space_error
 from heli_sweep.graph_tasks import GraphBackendError, graph_runner
 from heli_sweep.planning import DEFAULT_BATCH, plan_tasks
@@ -164,43 +164,11 @@ def _run_pending(
 ) -> None:
     """Run the pending points and stream their rows into the table (a task's rows are written before the
     next task's); an infrastructure failure propagates after the executor is shut down."""
-    out = Path(opts.out)
-    by_id = {p.run_id: p for p in pending}
     executor = make_executor(opts.scheduler, opts.jobs)
     progress = _Progress(len(pending), opts.progress)
     cancel = True
     try:
-        task_list = plan_tasks(
-            spec,
-            pending,
-            backend,
-            workers=executor.workers,
-            batch_size=opts.batch_size,
-            graph_root=opts.worker_dir or opts.out,
-            env=opts.env,
-            run_timeout_s=opts.run_timeout_s,
-        )
-        for task, results in executor.run(task_list):
-            if isinstance(results, BaseException):
-                if no_space(results):
-                    raise results
-                results = [
-                    {
-                        "run_id": p.run_id,
-                        "status": STATUS_FAILED,
-                        "error": f"task failed: {type(results).__name__}: {results}",
-                    }
-                    for p in task.points
-                ]
-            if any(r.get(NO_SPACE_KEY) for r in results):
-                raise InfrastructureError(next(str(r["error"]) for r in results if r.get(NO_SPACE_KEY)), EXIT_NO_SPACE)
-            rows = []
-            for result in results:
-                point = by_id[result["run_id"]]
-                if result.get("trajectory"):
-                    result = dict(result) | {"artifact": write_trajectory(out, point.run_id, result["trajectory"])}
-                rows.append(make_row(spec, point, result, task.backend))
-            table.append(rows)
+        for rows in stream_rows(spec, pending, backend, opts, executor, table):
             if on_rows is not None:
                 on_rows(rows)
             n_failed = sum(1 for r in rows if r["status"] != STATUS_OK)
@@ -213,3 +181,46 @@ def _run_pending(
     finally:
         progress.close()
         executor.shutdown(cancel=cancel)
+
+
+def stream_rows(
+    spec: SweepSpec, points: Sequence[Point], backend: str, opts: SweepOptions, executor: Executor, table: ResultsTable
+) -> Iterator[list[dict[str, Any]]]:
+    """Plan ``points`` into tasks (:func:`heli_sweep.planning.plan_tasks`, for ``executor``'s workers), run them
+    on ``executor`` and yield each task's rows once they are in ``table`` (its trajectories written): the one
+    path from points to rows of the sweep runner and of the tuner (:mod:`heli_sweep.tune_study`). A task that
+    raised gives failed rows; a full disk or a lost machinery raises :class:`InfrastructureError`."""
+    out = Path(opts.out)
+    by_id = {p.run_id: p for p in points}
+    task_list = plan_tasks(
+        spec,
+        points,
+        backend,
+        workers=executor.workers,
+        batch_size=opts.batch_size,
+        graph_root=opts.worker_dir or opts.out,
+        env=opts.env,
+        run_timeout_s=opts.run_timeout_s,
+    )
+    for task, results in executor.run(task_list):
+        if isinstance(results, BaseException):
+            if no_space(results):
+                raise results
+            results = [
+                {
+                    "run_id": p.run_id,
+                    "status": STATUS_FAILED,
+                    "error": f"task failed: {type(results).__name__}: {results}",
+                }
+                for p in task.points
+            ]
+        if any(r.get(NO_SPACE_KEY) for r in results):
+            raise InfrastructureError(next(str(r["error"]) for r in results if r.get(NO_SPACE_KEY)), EXIT_NO_SPACE)
+        rows = []
+        for result in results:
+            point = by_id[result["run_id"]]
+            if result.get("trajectory"):
+                result = dict(result) | {"artifact": write_trajectory(out, point.run_id, result["trajectory"])}
+            rows.append(make_row(spec, point, result, task.backend))
+        table.append(rows)
+        yield rows
