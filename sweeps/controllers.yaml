@@ -39,3 +39,4 @@ report:
   curve: ""
   compare: {a: cnn, b: integral_reconstructor}
   pairwise: [cnn, kalman, integral_reconstructor, pid+kalman, lqr+kalman]
+  tails: true               # median, P95, CVaR 10 %, failure rate, each with a 95 % interval

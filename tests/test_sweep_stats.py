@@ -113,3 +113,51 @@ def test_curve_per_axis_value():
     a = c[("A",)]
     assert [p.x for p in a] == [0.7, 0.8]
     assert a[0].n == 10 and a[0].median == pytest.approx(np.median([1, 3, 5, 7, 9] * 2))
+
+
+def test_tail_statistics_know_their_answers():
+    values = [float(v) for v in range(1, 101)]
+    t = stats.tail_statistics(values, failures=3)
+    assert t["n"] == 100
+    assert t["median"]["value"] == pytest.approx(50.5) and t["p95"]["value"] == pytest.approx(95.05)
+    assert t["cvar"]["value"] == pytest.approx(95.5)  # the mean of the 10 largest
+    for name in ("median", "p95", "cvar"):
+        lo, hi = t[name]["ci95"]
+        assert lo <= t[name]["value"] <= hi and lo < hi
+    assert t["failure_rate"]["value"] == 0.03
+    assert t["failure_rate"]["ci95"] == pytest.approx(list(stats.clopper_pearson(3, 100)))
+    assert stats.tail_statistics(values, failures=3) == t  # seeded: the same rows, the same intervals
+    assert stats.cvar([1.0, 2.0, 3.0, 4.0], 0.5) == 3.5 and stats.cvar([1.0, 2.0, 3.0], 0.1) == 3.0
+    assert stats.cvar_count(50, 0.1) == 5 and stats.cvar_count(7, 0.1) == 1
+
+
+def test_a_run_that_did_not_finish_weighs_in_the_tails_as_infinity():
+    values = [float(v) for v in range(1, 91)] + [math.inf] * 10  # 10 % did not finish
+    t = stats.tail_statistics(values, failures=10)
+    assert math.isfinite(t["median"]["value"]) and t["median"]["value"] == pytest.approx(50.5)
+    assert t["p95"]["value"] == math.inf and t["cvar"]["value"] == math.inf
+    assert all(not math.isnan(v) for name in ("median", "p95", "cvar") for v in t[name]["ci95"])
+    assert t["failure_rate"]["value"] == 0.1
+
+
+def test_the_report_tails_count_stopped_diverged_and_saturated_runs():
+    from heli_sweep.report_markdown import tails_markdown
+    from heli_sweep.report_numbers import analyse_tails, failure_kind
+    from heli_sweep.report_settings import TailsSpec
+
+    tails = vars(TailsSpec())
+    ok = {"status": "ok", "iae_theta_window": 1.0, "iae_psi_window": 1.0, "maxabs_e_theta_window": 0.1,
+          "maxabs_e_psi_window": 0.1, "u_theta_sat_fraction": 0.0, "u_psi_sat_fraction": 0.0,
+          "method": "a"}  # fmt: skip
+    rows = [dict(ok, iae_theta_window=float(i)) for i in range(1, 18)]
+    rows.append(dict(ok, maxabs_e_theta_window=1.5))
+    rows.append(dict(ok, u_psi_sat_fraction=0.6))
+    rows.append({"status": "failed", "method": "a"})
+    assert [failure_kind(r, tails) for r in rows[-3:]] == ["diverged", "saturated", "stopped"]
+    out = analyse_tails(rows, ["method"], tails)
+    (group,) = out["groups"]
+    assert group["n"] == 20 and group["failures"] == {"stopped": 1, "diverged": 1, "saturated": 1}
+    iae = group["metrics"]["iae_theta_window"]
+    assert iae["failure_rate"]["value"] == pytest.approx(3 / 20) and iae["cvar"]["value"] == math.inf
+    text = "\n".join(tails_markdown(out))
+    assert "## Tails and failures" in text and "| a | 20 | 0.15 [" in text and "(1 / 1 / 1)" in text and "∞" in text

@@ -50,6 +50,52 @@ def _pairwise_markdown(entries: Sequence[Mapping[str, Any]]) -> list[str]:
     return [*lines, ""]
 
 
+def _value_or_inf(value: Any) -> str:
+    return "∞" if isinstance(value, float) and math.isinf(value) else _fmt(value)
+
+
+def tails_markdown(tails: Mapping[str, Any]) -> list[str]:
+    """The tails-and-failures section: per metric, a table of every group."""
+    pct = f"{tails['cvar_fraction']:.0%}"
+    lines = [
+        "## Tails and failures",
+        "",
+        f"Per group, over every run (a run that did not finish counts as ∞): median, P95, CVaR of the worst {pct} "
+        f"(the mean of the ⌈{tails['cvar_fraction']:g}·n⌉ largest), each with a percentile-bootstrap 95 % interval "
+        f"({tails['resamples']} resamples, seed {tails['seed']}), and the failure rate with its Clopper–Pearson 95 % "
+        f"interval. A run fails when it did not finish (stopped), its max |e| from the window start exceeds "
+        f"{tails['diverged_rad']:g} rad on either axis (diverged), or its PWM is at a limit in more than "
+        f"{tails['saturated_fraction']:.0%} of its samples on either axis (saturated).",
+        "",
+    ]
+    for m in tails["metrics"]:
+        lines += [
+            f"**{METRIC_LABELS.get(m, m)}**",
+            "",
+            f"| group | runs | failure rate [95 %] (stopped / diverged / saturated) | median [95 %] | P95 [95 %] | "
+            f"CVaR {pct} [95 %] |",
+            "|---|---|---|---|---|---|",
+        ]
+        for g in tails["groups"]:
+            t = g["metrics"][m]
+            f = g["failures"]
+            lo, hi = t["failure_rate"]["ci95"]
+            kinds = f"({f['stopped']} / {f['diverged']} / {f['saturated']})"
+            rate = f"{_fmt(t['failure_rate']['value'])} [{_fmt(lo)}, {_fmt(hi)}] {kinds}"
+            cells = [
+                " ".join(
+                    [
+                        _value_or_inf(t[k]["value"]),
+                        f"[{_value_or_inf(t[k]['ci95'][0])}, {_value_or_inf(t[k]['ci95'][1])}]",
+                    ]
+                )
+                for k in ("median", "p95", "cvar")
+            ]
+            lines.append(f"| {group_name(g['group'])} | {g['n']} | {rate} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 RATIO_SYMBOLS = {"iae_theta_window": "θ", "iae_psi_window": "ψ", "mse_theta_window": "θ MSE", "mse_psi_window": "ψ MSE"}
 
 
@@ -230,6 +276,8 @@ def markdown(
         lines.append("")
     if numbers.get("pairwise"):
         lines += _pairwise_markdown(numbers["pairwise"])
+    if numbers.get("tails"):
+        lines += tails_markdown(numbers["tails"])
     if numbers.get("curve"):
         x = numbers["curve"]["x"]
         lines += [f"## Robustness against {x}", "", f"Median of each metric per value of `{x}`:", ""]

@@ -1,14 +1,17 @@
 """Every number of a sweep's report, from the rows of its directory (:func:`analyse`): per group the
 statistics of each metric, the paired comparison of two methods, the pairwise comparison of a list of methods
-(:func:`pairwise_comparisons`), the robustness curves, and the ratios to a reference method
-(:func:`analyse_ratios`). What ``summary.json`` holds; the Markdown and the figures only show it.
+(:func:`pairwise_comparisons`), the tails and failures of each group (:func:`analyse_tails`), the robustness
+curves, and the ratios to a reference method (:func:`analyse_ratios`). What ``summary.json`` holds; the
+Markdown and the figures only show it.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from heli_common.execution import STATUS_OK
 from heli_sweep import stats
 from heli_sweep.report_settings import ALL_METRICS, COMPARE_METRICS
 from heli_sweep.table import column, label
@@ -48,7 +51,11 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
         )
         out["comparison"] = _pair_entries(rows, a, b, split)
     if len(settings.get("pairwise") or ()) >= 2:
-        out["pairwise"] = pairwise_comparisons(rows, settings["pairwise"], group_by)
+        out["pairwise"] = pairwise_comparisons(
+            rows, settings["pairwise"], group_by, settings.get("method_column", "method")
+        )
+    if settings.get("tails"):
+        out["tails"] = analyse_tails(rows, group_by, settings["tails"])
     if settings["curve"]:
         curve_by = [c for c in group_by if c != settings["curve"]]
         curves = {}
@@ -65,23 +72,34 @@ def analyse(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> d
 
 
 def pairwise_comparisons(
-    rows: Sequence[Mapping[str, Any]], methods: Sequence[str], group_by: Sequence[str]
+    rows: Sequence[Mapping[str, Any]],
+    methods: Sequence[str],
+    group_by: Sequence[str],
+    method_column: str = "method",
 ) -> list[dict[str, Any]]:
-    """Every pair (A, B) of ``methods`` (A listed first): P(A beats B on the same seed) per metric and on all
-    four at once, per condition (the group-by columns constant within a pair) and pooled."""
-    chosen = [r for r in rows if r.get("method") in methods]
-    split = _pair_constant(chosen, [c for c in group_by if c not in ("method", "scheme", "estimator")])
+    """Every pair (A, B) of ``methods`` (A listed first; the values of ``method_column``): P(A beats B on the
+    same seed) per metric and on all four at once, per condition (the group-by columns constant within a pair)
+    and pooled."""
+    chosen = [r for r in rows if r.get(method_column) in methods]
+    split = _pair_constant(chosen, [c for c in group_by if c not in ("method", "scheme", "estimator", method_column)])
     return [
-        entry for i, a in enumerate(methods) for b in methods[i + 1 :] for entry in _pair_entries(chosen, a, b, split)
+        entry
+        for i, a in enumerate(methods)
+        for b in methods[i + 1 :]
+        for entry in _pair_entries(chosen, a, b, split, method_column)
     ]
 
 
-def _pair_entries(rows: Sequence[Mapping[str, Any]], a: str, b: str, split: list[str]) -> list[dict[str, Any]]:
+def _pair_entries(
+    rows: Sequence[Mapping[str, Any]], a: str, b: str, split: list[str], method_column: str = "method"
+) -> list[dict[str, Any]]:
     """P(A beats B on the same seed) per metric and on all four at once, per condition (``split``: the columns
     constant within a pair; none: pooled only) and pooled, as the report's JSON entries."""
     entries = []
     for by in ([split] if split else []) + [[]]:
-        for res in stats.paired_comparison(rows, a, b, COMPARE_METRICS, by=by, all_metrics=ALL_METRICS):
+        for res in stats.paired_comparison(
+            rows, a, b, COMPARE_METRICS, by=by, method_column=method_column, all_metrics=ALL_METRICS
+        ):
             entries.append(
                 {
                     "a": a,
@@ -96,6 +114,58 @@ def _pair_entries(rows: Sequence[Mapping[str, Any]], a: str, b: str, split: list
                 }
             )
     return entries
+
+
+def failure_kind(row: Mapping[str, Any], tails: Mapping[str, Any]) -> str:
+    """Why a run failed (docs/decisions.md#tails-and-failures): ``stopped`` (it did not finish), ``diverged``
+    (max |e| from the window start above ``diverged_rad`` on either axis), ``saturated`` (the PWM at a limit in
+    more than ``saturated_fraction`` of its samples on either axis); ``""`` when it did not."""
+    if row.get("status") != STATUS_OK:
+        return "stopped"
+
+    def above(name: str, limit: float) -> bool:
+        value = row.get(name)
+        return value is None or not math.isfinite(value) or value > limit
+
+    if any(above(f"maxabs_e_{axis}_window", tails["diverged_rad"]) for axis in ("theta", "psi")):
+        return "diverged"
+    if any(above(f"u_{axis}_sat_fraction", tails["saturated_fraction"]) for axis in ("theta", "psi")):
+        return "saturated"
+    return ""
+
+
+def analyse_tails(
+    rows: Sequence[Mapping[str, Any]], group_by: Sequence[str], tails: Mapping[str, Any]
+) -> dict[str, Any]:
+    """``report.tails``: per group and metric, median, P95 and CVaR of the worst ``cvar_fraction`` over every
+    run of the group (a run that did not finish counts as +∞) with percentile-bootstrap 95 % intervals, and the
+    failure rate (:func:`failure_kind`) with its Clopper–Pearson interval."""
+    groups = []
+    for key, members in stats.group_rows(rows, group_by).items():
+        kinds = [failure_kind(r, tails) for r in members]
+        entry: dict[str, Any] = {
+            "group": dict(zip([label(c) for c in group_by], key, strict=True)),
+            "n": len(members),
+            "failures": {k: kinds.count(k) for k in ("stopped", "diverged", "saturated")},
+            "metrics": {},
+        }
+        for m in tails["metrics"]:
+            values = [
+                float(r[m]) if r.get("status") == STATUS_OK and r.get(m) is not None else math.inf for r in members
+            ]
+            entry["metrics"][m] = stats.tail_statistics(
+                values, sum(1 for k in kinds if k), cvar_fraction=float(tails["cvar_fraction"])
+            )
+        groups.append(entry)
+    return {
+        "metrics": list(tails["metrics"]),
+        "cvar_fraction": float(tails["cvar_fraction"]),
+        "diverged_rad": float(tails["diverged_rad"]),
+        "saturated_fraction": float(tails["saturated_fraction"]),
+        "resamples": stats.BOOTSTRAP_RESAMPLES,
+        "seed": stats.BOOTSTRAP_SEED,
+        "groups": groups,
+    }
 
 
 def analyse_ratios(

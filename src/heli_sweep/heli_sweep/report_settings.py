@@ -1,5 +1,5 @@
 """The report section of a sweep file and what it resolves to: ``report: {group_by, curve, compare, metrics,
-kind, pairwise, ratio}`` validated with the sweep file (:func:`parse_report`, called by
+kind, pairwise, method, tails, ratio}`` validated with the sweep file (:func:`parse_report`, called by
 :func:`heli_sweep.spec.parse_sweep`, every mistake one line naming the field), and the settings a report
 uses on a directory's rows (:func:`analysis_settings`: the section of its stored ``sweep.yaml`` or the
 defaults); the metrics reported and their labels.
@@ -31,6 +31,20 @@ class RatioSpec:
 
 
 @dataclass(frozen=True)
+class TailsSpec:
+    """``report.tails``: per group, the median, P95, CVaR of the worst ``cvar_fraction`` and the failure rate
+    of ``metrics``, each with a 95 % interval (:func:`heli_sweep.stats.tail_statistics`). A run fails when it
+    did not finish, or it diverged (max |e| from the window start above ``diverged_rad`` on either axis), or it
+    saturated (the PWM at a limit in more than ``saturated_fraction`` of its samples on either axis)
+    (docs/decisions.md#tails-and-failures)."""
+
+    metrics: tuple[str, ...] = ("iae_theta_window", "iae_psi_window")
+    cvar_fraction: float = 0.1
+    diverged_rad: float = 1.0
+    saturated_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
 class ReportSpec:
     """The ``report`` section of a sweep file, validated."""
 
@@ -42,18 +56,17 @@ class ReportSpec:
     kind: str = "study"
     pairwise: tuple[str, ...] | None = None  # methods compared pair by pair on the same seed (report)
     ratio: RatioSpec | None = None
+    method: str | None = None  # the column that names a method (default 'method'; e.g. a choice axis' label)
+    tails: TailsSpec | None = None
 
 
 def parse_report(value: Any, where: str, fail: Callable[[str, str], Exception]) -> ReportSpec:
     """The ``report`` section of a sweep file (``where``); a mistake raises ``fail(where, message)``."""
     data = mapping_field(value, where, "report", fail)
-    unknown = sorted(set(data) - {"group_by", "curve", "compare", "metrics", "kind", "pairwise", "ratio"})
+    known = {"group_by", "curve", "compare", "metrics", "kind", "pairwise", "ratio", "method", "tails"}
+    unknown = sorted(set(data) - known)
     if unknown:
-        raise fail(
-            where,
-            f"unknown field(s) {[f'report.{k}' for k in unknown]}; "
-            "known: compare, curve, group_by, kind, metrics, pairwise, ratio",
-        )
+        raise fail(where, f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: {', '.join(sorted(known))}")
     kind = data.get("kind", REPORT_KINDS[0])
     if kind not in REPORT_KINDS:
         raise fail(where, f"field 'report.kind' must be one of {list(REPORT_KINDS)}, got {kind!r}")
@@ -78,9 +91,49 @@ def parse_report(value: Any, where: str, fail: Callable[[str, str], Exception]) 
             "'integral_reconstructor' for the comparison scheme)",
         )
     ratio = _ratio(data.get("ratio"), where, fail) if data.get("ratio") is not None else None
+    method = data.get("method")
+    if method is not None and not isinstance(method, str):
+        raise fail(where, f"field 'report.method' must be a column name (e.g. a choice axis), got {method!r}")
+    tails = _tails(data["tails"], where, fail) if data.get("tails") is not None else None
     return ReportSpec(
-        names("group_by"), curve, compare.get("a"), compare.get("b"), names("metrics"), kind, names("pairwise"), ratio
+        names("group_by"),
+        curve,
+        compare.get("a"),
+        compare.get("b"),
+        names("metrics"),
+        kind,
+        names("pairwise"),
+        ratio,
+        method,
+        tails,
     )
+
+
+def _tails(value: Any, where: str, fail: Callable[[str, str], Exception]) -> TailsSpec:
+    """``report.tails: {metrics: [...], cvar_fraction: F, diverged_rad: E, saturated_fraction: S}`` (or
+    ``true``: the defaults)."""
+    if value is True:
+        return TailsSpec()
+    data = mapping_field(value, where, "report.tails", fail)
+    default = TailsSpec()
+    known = {"metrics", "cvar_fraction", "diverged_rad", "saturated_fraction"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise fail(where, f"unknown field(s) {[f'report.tails.{k}' for k in unknown]}; known: {sorted(known)}")
+    metrics = data.get("metrics", list(default.metrics))
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        raise fail(where, f"field 'report.tails.metrics' must be a non-empty list of metric names, got {metrics!r}")
+    values = {}
+    for key, low, high in (
+        ("cvar_fraction", 0.0, 1.0),
+        ("diverged_rad", 0.0, math.inf),
+        ("saturated_fraction", 0.0, 1.0),
+    ):
+        v = data.get(key, getattr(default, key))
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (low < v <= high):
+            raise fail(where, f"field 'report.tails.{key}' must be a number in ({low:g}, {high:g}], got {v!r}")
+        values[key] = float(v)
+    return TailsSpec(tuple(metrics), **values)
 
 
 def _ratio(value: Any, where: str, fail: Callable[[str, str], Exception]) -> RatioSpec:
@@ -170,13 +223,18 @@ def analysis_settings(rows: Sequence[Mapping[str, Any]], doc: Mapping[str, Any])
     methods = {r.get("method") for r in rows}
     a, b = compare.get("a", DEFAULT_A), compare.get("b", DEFAULT_B)
     metrics = list(rep.get("metrics") or DEFAULT_METRICS)
+    method_col = column(rep["method"], rows) if rep.get("method") else "method"
+    named = {r.get(method_col) for r in rows}
+    tails = rep.get("tails")
     return {
         "group_by": group_by,
         "curve": curve_col,
         "compare": (a, b) if a in methods and b in methods else None,
         "metrics": metrics,
-        "pairwise": [m for m in rep.get("pairwise") or () if m in methods],
+        "pairwise": [m for m in rep.get("pairwise") or () if m in named],
+        "method_column": method_col,
         "ratio": dict(rep["ratio"]) if rep.get("ratio") else None,
+        "tails": vars(TailsSpec()) if tails is True else (vars(TailsSpec()) | dict(tails) if tails else None),
     }
 
 

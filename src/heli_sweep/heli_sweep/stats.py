@@ -270,3 +270,74 @@ def paired_ratios(
                     )
                 )
     return out
+
+
+# --- The tails of a group and its failures (controller studies, heli-sil tune) -------------------------------
+
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 26  # fixed: the same rows give the same intervals
+DEFAULT_CVAR_FRACTION = 0.1
+
+
+def _type7(sorted_rows: np.ndarray, q: float) -> np.ndarray:
+    """The q-quantile of each row of an ascending (rows, n) array, linear between order statistics (type 7,
+    as :func:`quantiles`), where +inf (a run that did not finish) stays +inf instead of becoming NaN."""
+    n = sorted_rows.shape[1]
+    h = (n - 1) * q
+    lo, hi = int(math.floor(h)), int(math.ceil(h))
+    frac = h - lo
+    a, b = sorted_rows[:, lo], sorted_rows[:, hi]
+    with np.errstate(invalid="ignore"):
+        out = a + frac * (b - a)
+    return np.where(np.isinf(b) & (frac > 0.0), np.inf, np.where(frac == 0.0, a, out))
+
+
+def cvar_count(n: int, fraction: float) -> int:
+    """How many of n values the worst ``fraction`` is: ⌈fraction · n⌉ (at least 1)."""
+    return max(1, int(math.ceil(fraction * n - 1e-9)))
+
+
+def _cvar_rows(sorted_rows: np.ndarray, fraction: float) -> np.ndarray:
+    k = cvar_count(sorted_rows.shape[1], fraction)
+    return sorted_rows[:, -k:].mean(axis=1)
+
+
+def cvar(values: Sequence[float], fraction: float = DEFAULT_CVAR_FRACTION) -> float:
+    """CVaR of the worst ``fraction``: the mean of the ⌈fraction · n⌉ largest values (every value here is an
+    error or a cost, larger is worse); +inf when one of them is; NaN for no values."""
+    a = np.sort(np.asarray([v for v in values if v is not None and not math.isnan(v)], dtype=float))
+    return float(_cvar_rows(a[None, :], fraction)[0]) if a.size else math.nan
+
+
+def tail_statistics(
+    values: Sequence[float],
+    failures: int,
+    *,
+    cvar_fraction: float = DEFAULT_CVAR_FRACTION,
+    alpha: float = DEFAULT_ALPHA,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+) -> dict[str, Any]:
+    """Median, P95 and CVaR of the worst ``cvar_fraction`` of ``values`` (one per run; +inf for a run that did
+    not finish, so that the tail sees it), each with a (1 − α) percentile-bootstrap interval (``resamples``
+    resamples of the runs, seeded), and the failure rate ``failures`` / n with its Clopper–Pearson interval."""
+    a = np.asarray([v for v in values if v is not None and not math.isnan(v)], dtype=float)
+    n = int(a.size)
+    nan = math.nan
+    if n == 0:
+        empty = {"value": nan, "ci95": [nan, nan]}
+        return {"n": 0, "median": empty, "p95": empty, "cvar": empty, "failure_rate": empty, "failures": failures}
+    rng = np.random.default_rng(seed)
+    boot = np.sort(a[rng.integers(0, n, size=(resamples, n))], axis=1)
+    whole = np.sort(a)[None, :]
+    out: dict[str, Any] = {"n": n, "failures": failures, "cvar_fraction": cvar_fraction}
+    for name, stat in (
+        ("median", lambda rows: _type7(rows, 0.5)),
+        ("p95", lambda rows: _type7(rows, 0.95)),
+        ("cvar", lambda rows: _cvar_rows(rows, cvar_fraction)),
+    ):
+        dist = np.sort(stat(boot))[None, :]
+        lo, hi = _type7(dist, alpha / 2.0)[0], _type7(dist, 1.0 - alpha / 2.0)[0]
+        out[name] = {"value": float(stat(whole)[0]), "ci95": [float(lo), float(hi)]}
+    out["failure_rate"] = {"value": failures / n, "ci95": list(clopper_pearson(failures, n, alpha))}
+    return out
