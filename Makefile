@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study study-controllers study-sensors bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo readme-results compare study study-controllers study-controllers-tuned tune study-sensors bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -50,6 +50,19 @@ study: setup
 # the controller study (sweeps/controllers.yaml, 1000 runs, batched engine) -> runs/study-controllers/report
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
+
+# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 200 trials x 24 validation plants
+# each, heli-sil tune) into runs/tune-<method>/, each best published as sweeps/tuned/<method>.yaml; resumable
+# (run it again after an interruption); TUNE_ARGS passes tune options, e.g. TUNE_ARGS="--trials 20" for a try
+TUNE_FILES := $(sort $(wildcard sweeps/tune_*.yaml))
+tune: setup
+	@$(ENV) for f in $(TUNE_FILES); do m=$${f#sweeps/tune_}; m=$${m%.yaml}; \
+	  python -m heli_sweep.tune $$f --out runs/tune-$$m --publish sweeps/tuned/$$m.yaml $(TUNE_ARGS) || exit $$?; done
+
+# the controller study with the tuned methods (make tune first) and the paper's Table 1 gains as one more row
+# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report
+study-controllers-tuned: tune
+	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned
 
 # the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1600 runs, batched engine), then the
 # README's headline block regenerated from it (and sweeps/results/sensor_generalisation.json)

@@ -154,7 +154,12 @@ def test_not_yaml_and_not_found(tmp_path):
 
 
 def test_the_shipped_sweeps_are_valid():
-    files = sorted((ROOT / "sweeps").glob("*.yaml"))
+    # not sweep files: the tune files and their plants (tests/test_tune_files.py), and the study of the tuned
+    # methods, which includes the fragments `make tune` publishes (tested there with fragments of its own)
+    others = {"validation_plants.yaml", "controllers_tuned.yaml"}
+    files = [
+        p for p in sorted((ROOT / "sweeps").glob("*.yaml")) if not p.name.startswith("tune_") and p.name not in others
+    ]
     assert files
     for path in files:
         spec = load_sweep(path)

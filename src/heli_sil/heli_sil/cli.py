@@ -7,6 +7,7 @@
     heli-sil data [--out DIR] ...                    generate the identification data sets
     heli-sil bench [--steps N]                       lockstep speed against the transport floor
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
+    heli-sil tune TUNE.yaml [--out DIR] [--trials N]  tune a controller on validation plants (Optuna)
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
     heli-sil param get | set | describe NODE NAME    a node's parameters, live (ros2cli stand-in)
@@ -52,6 +53,7 @@ VERBS: dict[str, Verb] = {
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
     "param": Verb("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
     "view": Verb("heli_bringup.view", "serve a recorded bag to Foxglove / PlotJuggler (Foxglove WebSocket)"),
+    "tune": Verb("heli_sweep.tune", "tune a controller's options on validation plants (Optuna TPE, resumable)"),
 }
 # Verbs with verbs of their own.
 GROUPS: dict[str, tuple[str, dict[str, Verb]]] = {
