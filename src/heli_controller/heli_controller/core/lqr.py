@@ -41,7 +41,7 @@ NAME = "lqr"
 SCHEDULE_THETA_RAD = tuple(np.linspace(-1.4, 1.4, 29))
 N_STATES = 6  # e_θ, e_ψ, ė_θ, ė_ψ, I_θ, I_ψ
 JACOBIAN_STEP = 1e-6
-# Tuned on validation seeds (docs/decisions.md#baseline-controllers, python -m heli_bringup.controller_tuning).
+# From a 14-setting grid on validation seeds (docs/decisions.md#baseline-controllers); heli-sil tune tunes them now.
 DEFAULT_Q_THETA = 1e7
 DEFAULT_Q_PSI = 1e7
 

@@ -12,8 +12,8 @@ Control law, one definition over a run axis (:func:`pid_law`: every argument a f
 Gains are torques per radian, set from one closed-loop bandwidth ω per axis: on the nominal axis
 J γ̈ + B̄ γ̇ = τ − (gravity, compensated) the PID gives J s³ + (B̄ + Kd) s² + Kp s + Ki; placing all three
 poles at −ω gives Kd = 3 J ω − B̄, Kp = 3 J ω², Ki = J ω³ (:func:`pid_gains_from_bandwidth`, J the axis
-inertia at θ = 0). The defaults of ω come from ``python -m heli_bringup.controller_tuning``
-(docs/decisions.md#baseline-controllers).
+inertia at θ = 0). The defaults of ω come from a 14-setting grid (docs/decisions.md#baseline-controllers);
+``heli-sil tune sweeps/tune_pid_kalman.yaml`` tunes them now (docs/decisions.md#controller-tuning).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from heli_controller.core.kernels import error_integrals_next
 from heli_controller.core.reference import ReferencePoint
 
 NAME = "pid"
-# Tuned on validation seeds (docs/decisions.md#baseline-controllers, python -m heli_bringup.controller_tuning).
+# From a 14-setting grid on validation seeds (docs/decisions.md#baseline-controllers); heli-sil tune tunes them now.
 DEFAULT_OMEGA_THETA_RAD_S = 12.0
 DEFAULT_OMEGA_PSI_RAD_S = 12.0
 
