@@ -152,7 +152,7 @@ def test_the_report_tails_count_stopped_diverged_and_saturated_runs():
     rows = [dict(ok, iae_theta_window=float(i)) for i in range(1, 18)]
     rows.append(dict(ok, maxabs_e_theta_window=1.5))
     rows.append(dict(ok, u_psi_sat_fraction=0.6))
-    rows.append({"status": "failed", "method": "a"})
+    rows.append({"status": "failed", "method": "a", "run_id": "r-stopped"})
     assert [failure_kind(r, tails) for r in rows[-3:]] == ["diverged", "saturated", "stopped"]
     out = analyse_tails(rows, ["method"], tails)
     (group,) = out["groups"]
@@ -161,3 +161,14 @@ def test_the_report_tails_count_stopped_diverged_and_saturated_runs():
     assert iae["failure_rate"]["value"] == pytest.approx(3 / 20) and iae["cvar"]["value"] == math.inf
     text = "\n".join(tails_markdown(out))
     assert "## Tails and failures" in text and "| a | 20 | 0.15 [" in text and "(1 / 1 / 1)" in text and "∞" in text
+    # from a sweep file's report section (tails: true) through the report's numbers and Markdown
+    from pathlib import Path
+
+    from heli_sweep.report_markdown import markdown
+    from heli_sweep.report_numbers import analyse
+    from heli_sweep.report_settings import analysis_settings
+
+    settings = analysis_settings(rows, {"report": {"tails": True, "metrics": ["iae_theta_window"]}})
+    numbers = analyse(rows, settings)
+    assert numbers["tails"]["groups"][0]["failures"] == group["failures"]
+    assert "## Tails and failures" in markdown(numbers, rows, {"name": "t"}, len(rows), Path("d"), [])

@@ -162,6 +162,7 @@ def test_ranges_default_to_the_paramspec_bounds_log_when_positive_and_wide(tmp_p
 # --- resume after SIGKILL -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # three tuning processes, each importing the stack (~3 s idle, ~10 s under load)
 def test_a_killed_tuning_resumes_and_counts_no_trial_twice(tmp_path):
     path, out = tiny(tmp_path), tmp_path / "out"
     env = dict(os.environ, HELI_SIL_TUNE_FAULT_KILL="1")  # SIGKILL once trial 1 runs and its runs are stored
@@ -194,6 +195,7 @@ def test_a_killed_tuning_resumes_and_counts_no_trial_twice(tmp_path):
 # --- a plug-in controller --------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # two tuning processes
 def test_the_example_plugin_with_declared_ranges_is_tuned(tmp_path):
     dist = tmp_path / "site" / "heli_controller_plugin_example-0.1.0.dist-info"
     dist.mkdir(parents=True)
