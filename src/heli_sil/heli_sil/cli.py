@@ -5,6 +5,7 @@
     heli-sil report BAG... --out DIR                 metrics, tables and figures from bags
     heli-sil train [--model cnn] ...                 train the learned estimators
     heli-sil data [--out DIR] ...                    generate the identification data sets
+    heli-sil identify BAG... --out MODEL.yaml        a rig's model (eq. (6) + rotor lag) from its bags
     heli-sil bench [--steps N]                       lockstep speed against the transport floor
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
@@ -48,6 +49,7 @@ VERBS: dict[str, Verb] = {
     "report": Verb("heli_analysis.report", "metrics, tables and figures from bags"),
     "train": Verb("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
     "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
+    "identify": Verb("heli_sim.identify_cli", "fit eq. (6) and the rotor lag to recorded bags: a rig's model file"),
     "bench": Verb("heli_bringup.bench", "lockstep speed against the bare transport"),
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
     "param": Verb("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
