@@ -291,7 +291,10 @@ def run(args: argparse.Namespace) -> int:
         "wall_time_s": time.perf_counter() - t0,
     }
     existed = report_dir.exists()
-    write_report(report_dir, _renamed(result, model), validation, start, meta)
+    try:
+        write_report(report_dir, _renamed(result, model), validation, start, meta)
+    except OSError as exc:
+        raise IdentificationError(f"cannot write the report {report_dir}: {exc}") from exc
     try:
         write_model(model, args.out)
     except OSError as exc:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from heli_common.model_file import RigModel
-from heli_sim.grey_box import NOT_IDENTIFIED_RELATIVE, Z95, FitResult
+from heli_sim.grey_box import NOT_IDENTIFIED_RELATIVE, FitResult
 
 MAX_LAG = 25
 Z99 = 2.5758293035489004
@@ -154,6 +154,10 @@ def _fmt(v: float) -> str:
     return "∞" if not math.isfinite(v) else f"{v:.5g}"
 
 
+def _pct(v: float) -> str:
+    return "∞" if not math.isfinite(v) else f"{v:.3g}"
+
+
 def not_identified_line(result: FitResult) -> str:
     """The one line naming the parameters this data does not identify ('' when it identifies them all)."""
     if not result.not_identified:
@@ -218,7 +222,7 @@ def _markdown(
             flag += " (at its bound)"
         lines.append(
             f"| {row['name']} | {row['unit']} | {_fmt(row['start'])} | {_fmt(row['value'])} | "
-            f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(row['relative_halfwidth_percent'])} | {flag} |"
+            f"[{_fmt(lo)}, {_fmt(hi)}] | {_pct(row['relative_halfwidth_percent'])} | {flag} |"
         )
     line = not_identified_line(result)
     lines += [
@@ -405,7 +409,6 @@ def write_report(
 
 
 __all__ = [
-    "Z95",
     "autocorrelation",
     "correlation_band",
     "cross_correlation",
