@@ -31,21 +31,22 @@ RECORDS = {
 SERVICE_WAIT_S = 60.0
 
 
-def get_parameters(wanted: dict[str, list[str]], deadline: float) -> dict[str, dict[str, Any]]:
-    """{node: {name: value}}: each node's GetParameters service (what `ros2 param get` calls), once the node
-    has declared its parameters (its ~/ready service, created after them, exists)."""
+def get_parameters(probe: Any, wanted: dict[str, list[str]], deadline: float) -> dict[str, dict[str, Any]]:
+    """{node: {name: value}}: each node's GetParameters service (what `ros2 param get` calls), asked from
+    ``probe`` (the bringup's own node) once every node has declared its parameters (its ~/ready service,
+    created after them, exists)."""
     import rclpy
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
     from std_srvs.srv import Trigger
 
-    rclpy.init(args=[])
-    probe = rclpy.create_node("param_probe")
+    clients = []
     try:
         out: dict[str, dict[str, Any]] = {}
         for node, names in wanted.items():
             ready = probe.create_client(Trigger, f"/{node}/ready")
             getter = probe.create_client(GetParameters, f"/{node}/get_parameters")
+            clients += [ready, getter]
             assert ready.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())), node
             assert getter.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())), node
             values = None
@@ -58,8 +59,8 @@ def get_parameters(wanted: dict[str, list[str]], deadline: float) -> dict[str, d
             out[node] = {n: parameter_value_to_python(v) for n, v in zip(names, values, strict=True)}
         return out
     finally:
-        probe.destroy_node()
-        rclpy.try_shutdown()
+        for client in clients:
+            probe.destroy_client(client)
 
 
 class ProbingRunner(Runner):
@@ -70,9 +71,8 @@ class ProbingRunner(Runner):
         self.wanted = wanted
         self.got: dict[str, dict[str, Any]] = {}
 
-    def _wait_ready_and_start(self, deadline: float) -> None:
-        self.got = get_parameters(self.wanted, min(deadline, time.monotonic() + SERVICE_WAIT_S))
-        super()._wait_ready_and_start(deadline)
+    def _graph_ready(self, node: Any, deadline: float) -> None:
+        self.got = get_parameters(node, self.wanted, min(deadline, time.monotonic() + SERVICE_WAIT_S))
 
 
 def test_a_plant_model_file_and_another_nominal_reach_the_nodes_and_the_bag_equals_in_process(tmp_path: Path):

@@ -352,6 +352,7 @@ class Runner:
                     )
                 rclpy.spin_once(node, timeout_sec=max(0.0, deadline - time.monotonic()))
                 pending = [name for name in gates if f"/{name}" not in announced]
+            self._graph_ready(node, deadline)
             while not start.service_is_ready():
                 self._fail_dead(" while the graph was starting")
                 if time.monotonic() >= deadline:
@@ -372,6 +373,11 @@ class Runner:
                 watch.close()
             node.destroy_node()
             rclpy.try_shutdown()
+
+    def _graph_ready(self, node: Any, deadline: float) -> None:
+        """Called once every gated node has announced its gate open, before the driver's ``~/start``, with
+        the bringup's node: nothing has stepped yet. Does nothing here; a subclass may inspect the graph
+        (the tests ask the nodes for their parameters through it)."""
 
     def _gate_reason(self, node: Any, client: Any) -> str:
         """Why a gate is not open, from its ``~/ready`` (one call, bounded): for the start-up failure line."""
