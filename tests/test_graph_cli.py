@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 
@@ -110,5 +111,10 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
         assert 50.0 < rate < 200.0, hz.stdout  # real time at Ts = 10 ms: 100 Hz
         assert "window: 119" in hz.stdout
     finally:
-        run.terminate()
-        run.wait(timeout=60)
+        # Ctrl-C, the bringup's stop (it stops in about a second; SIGTERM would let the 40 s run finish)
+        run.send_signal(signal.SIGINT)
+        try:
+            run.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            run.kill()
+            run.wait()

@@ -1,7 +1,6 @@
 """Training (Algorithm 1) on generated data, the train CLI, the tuning budget (validation split of DTR, early
-stopping, learning-rate grid; DTE only for the test MSE), reproduction (bitwise on one machine; of a committed
-checkpoint within a tolerance, bitwise only where the machine fingerprints match), and the learned estimators
-on a simulated run."""
+stopping, learning-rate grid; DTE only for the test MSE), reproduction (bitwise on one machine, of a committed
+checkpoint within a tolerance), and the learned estimators on a simulated run."""
 
 from __future__ import annotations
 
@@ -249,67 +248,68 @@ def test_train_cli_writes_checkpoint_summary_and_figure(tmp_path):
     assert json.loads((out / "train_summary.json").read_text())["table2"] == summary["table2"]
 
 
+def _train_mlp_theta(out, *extra: str):
+    """The MLP θ of exact / 10 ms (the cheapest) through the train CLI with ``make train``'s defaults (``extra``
+    options on top); returns its checkpoint."""
+    main(
+        [
+            "--model",
+            "mlp",
+            "--axis",
+            "theta",
+            "--data-dir",
+            str(source_resource_dir("data")),
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-plot",
+            *extra,
+        ]
+    )
+    return out / "mlp_theta.pt"
+
+
+# A budget of a few hundred steps: the whole path of `make train` (data sets, validation split, the
+# learning-rate grid, selection, checkpoint and metadata, test metrics), in a fraction of a second.
+SHORT_MAX_STEPS = 300
+
+
 @pytest.fixture(scope="module")
-def make_train_twice(tmp_path_factory):
-    """The MLP θ of exact / 10 ms (the cheapest) trained twice with the defaults of ``make train``."""
-    paths = []
-    for i in range(2):
-        out = tmp_path_factory.mktemp(f"make_train_{i}")
-        main(
-            [
-                "--model",
-                "mlp",
-                "--axis",
-                "theta",
-                "--data-dir",
-                str(source_resource_dir("data")),
-                "--out",
-                str(out),
-                "--no-progress",
-                "--no-plot",
-            ]
-        )
-        paths.append(out / "mlp_theta.pt")
-    return paths
-
-
-# The fixture's two trainings take ~25 s of CPU each, several times that on a loaded 2-core machine.
-MAKE_TRAIN_TIMEOUT_S = 900
+def short_train_twice(tmp_path_factory):
+    """The MLP θ trained twice with ``make train``'s settings but ``SHORT_MAX_STEPS`` optimiser steps."""
+    return [
+        _train_mlp_theta(tmp_path_factory.mktemp(f"short_train_{i}"), "--max-steps", str(SHORT_MAX_STEPS))
+        for i in range(2)
+    ]
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
-def test_make_train_is_bitwise_reproducible_on_one_machine(make_train_twice):
-    """Two trainings on this machine: every tensor and all metadata but time stamps and durations equal, and
-    both record this machine's fingerprint."""
-    first, second = make_train_twice
+def test_make_train_is_bitwise_reproducible_on_one_machine(short_train_twice):
+    """Two trainings on this machine (make train's path, a short budget): every tensor and all metadata but
+    time stamps and durations equal, and both record this machine's fingerprint."""
+    first, second = short_train_twice
+    assert load_checkpoint(first).meta["train_config"]["max_steps"] == SHORT_MAX_STEPS
     assert compare_checkpoints(first, second) == []
     assert machine_differences(first, second) == []
     assert load_checkpoint(first).machine == machine_fingerprint(threads=1)
 
 
+# One full training takes ~20 s of CPU, several times that on a loaded 2-core machine.
+MAKE_TRAIN_TIMEOUT_S = 900
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
-def test_make_train_reproduces_the_committed_checkpoint_within_tolerance(make_train_twice):
-    """On any machine: test MSE and β̂ on DTE within the stated tolerance of the committed checkpoint."""
-    result = check_reproduction(make_train_twice[0], MODELS_DIR / "mlp_theta.pt")
+def test_make_train_reproduces_the_committed_checkpoint_within_tolerance(tmp_path):
+    """On any machine: ``make train``'s MLP θ (the full budget) has test MSE and β̂ on DTE within the stated
+    tolerance of the committed checkpoint. (Bitwise equality with it is not tested: the committed networks
+    were trained before machine fingerprints were recorded, so no machine is known to match them.)"""
+    trained = _train_mlp_theta(tmp_path / "make_train")
+    result = check_reproduction(trained, MODELS_DIR / "mlp_theta.pt")
     print(result.describe())
     assert result.within_tolerance, result.describe()
     assert result.reproduced, result.describe()
     assert load_checkpoint(MODELS_DIR / "mlp_theta.pt").meta["train_config"]["lr_grid"] == list(DEFAULT_LR_GRID)
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(MAKE_TRAIN_TIMEOUT_S)
-def test_make_train_reproduces_the_committed_checkpoint_bitwise_where_the_fingerprint_matches(make_train_twice):
-    why = machine_differences(make_train_twice[0], MODELS_DIR / "mlp_theta.pt")
-    if why:
-        pytest.skip(
-            "the committed mlp_theta.pt was trained on another machine or its fingerprint is unknown ("
-            + "; ".join(why)
-            + "): bitwise equality is not expected here; the tolerance test covers it"
-        )
-    assert compare_checkpoints(make_train_twice[0], MODELS_DIR / "mlp_theta.pt") == []
 
 
 def test_a_checkpoint_without_a_fingerprint_loads_and_matches_no_machine(tmp_path):
