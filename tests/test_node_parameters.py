@@ -1,8 +1,11 @@
 """Nodes validate their parameters at start-up: an out-of-range or inconsistent value fails with exit code 2
-and a message naming the parameter (before any topic is created)."""
+and a message naming the parameter (before any topic is created); every setting is a declared ROS parameter.
+Each case runs through the node's ``main`` in this process; one process per node shows the same from outside
+(the plant's exit code, the estimator's and controller's parameter services)."""
 
 from __future__ import annotations
 
+import importlib
 import os
 import subprocess
 import sys
@@ -17,52 +20,94 @@ START_TIMEOUT_S = 60
 CALL_ATTEMPTS = 5
 
 
-@pytest.mark.parametrize(
-    "module, args, needle",
-    [
-        ("heli_plant.plant_node", ["-p", "ts_s:=5.0"], "parameter 'ts_s'"),
-        ("heli_plant.plant_node", ["-p", "disturbance_case:=0"], "parameter 'disturbance_case'"),
-        ("heli_plant.plant_node", ["-p", "mode:=fast"], "parameter 'mode' = 'fast' is not one of"),
-        ("heli_plant.plant_node", ["-p", "ts_s:=0.0105"], "whole multiple"),
-        ("heli_plant.plant_node", ["-p", "u_theta_min_pwm:=50.0", "-p", "u_theta_max_pwm:=10.0"], "u_theta_min_pwm"),
-        (
-            "heli_estimator.estimator_node",
-            ["-p", "estimator:=particle_filter"],
-            "parameter 'estimator' = 'particle_filter'",
-        ),
-        (
-            "heli_estimator.estimator_node",
-            ["-p", "estimator:=cnn", "-p", "options.backend:=onnx"],
-            "parameter 'options.backend' = 'onnx' is not one of",
-        ),
-        ("heli_controller.controller_node", ["-p", "scheme:=mpc"], "parameter 'scheme' = 'mpc' is not one of"),
-        (
-            "heli_controller.controller_node",
-            ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=-1.0"],
-            "omega_theta_rad_s",
-        ),
-        ("heli_controller.controller_node", ["-p", "theta_gains.k3:=-1.0"], "theta_gains"),
-    ],
-)
-def test_bad_parameter_fails_start_up_naming_it(module, args, needle):
+BAD_PARAMETERS = [
+    ("heli_plant.plant_node", ["-p", "ts_s:=5.0"], "parameter 'ts_s'"),
+    ("heli_plant.plant_node", ["-p", "disturbance_case:=0"], "parameter 'disturbance_case'"),
+    ("heli_plant.plant_node", ["-p", "mode:=fast"], "parameter 'mode' = 'fast' is not one of"),
+    ("heli_plant.plant_node", ["-p", "ts_s:=0.0105"], "whole multiple"),
+    ("heli_plant.plant_node", ["-p", "u_theta_min_pwm:=50.0", "-p", "u_theta_max_pwm:=10.0"], "u_theta_min_pwm"),
+    (
+        "heli_estimator.estimator_node",
+        ["-p", "estimator:=particle_filter"],
+        "parameter 'estimator' = 'particle_filter'",
+    ),
+    (
+        "heli_estimator.estimator_node",
+        ["-p", "estimator:=cnn", "-p", "options.backend:=onnx"],
+        "parameter 'options.backend' = 'onnx' is not one of",
+    ),
+    ("heli_controller.controller_node", ["-p", "scheme:=mpc"], "parameter 'scheme' = 'mpc' is not one of"),
+    (
+        "heli_controller.controller_node",
+        ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=-1.0"],
+        "omega_theta_rad_s",
+    ),
+    ("heli_controller.controller_node", ["-p", "theta_gains.k3:=-1.0"], "theta_gains"),
+]
+
+
+def _assert_names_it(stderr: str, needle: str) -> None:
+    assert needle in stderr, stderr
+    if "out of range" in stderr:  # rclpy's own range check names the limits too
+        assert "Min:" in stderr and "Max:" in stderr
+
+
+@pytest.fixture
+def private_domain(monkeypatch):
+    """A leased ROS_DOMAIN_ID for DDS participants made in this process (rclpy.init reads the environment)."""
+    lease = DomainLease()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    yield lease.domain_id
+    lease.release()
+
+
+@pytest.mark.parametrize("module, args, needle", BAD_PARAMETERS)
+@pytest.mark.timeout(START_TIMEOUT_S)  # a value that passed validation would start the node and wait
+def test_bad_parameter_fails_start_up_naming_it(module, args, needle, private_domain, capsys):
+    """Every case through the node's own ``main`` (heli_common.ros.run_node: init, declare and validate,
+    exit code) in this process: the validation a node process runs, without a process start each."""
+    code = importlib.import_module(module).main([module, "--ros-args", *args])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    _assert_names_it(err, needle)
+
+
+def test_a_node_process_with_a_bad_parameter_exits_with_code_2():
+    """The same as a process (``python -m``: the exit code reaches the shell), for the plant; the estimator and
+    controller processes are started by test_every_setting_is_a_real_ros_parameter."""
+    module, args, needle = BAD_PARAMETERS[0]
     proc = subprocess.run(
         [sys.executable, "-m", module, "--ros-args", *args], capture_output=True, text=True, timeout=START_TIMEOUT_S
     )
     assert proc.returncode == 2, proc.stderr
-    assert needle in proc.stderr, proc.stderr
-    if "out of range" in proc.stderr:  # rclpy's own range check names the limits too
-        assert "Min:" in proc.stderr and "Max:" in proc.stderr
+    _assert_names_it(proc.stderr, needle)
 
 
-def _get_parameters(node_name: str, names: list[str], timeout_s: float = 30.0) -> dict[str, object]:
-    """What `ros2 param get` asks a node: the rcl_interfaces GetParameters / ListParameters services."""
+def _get_parameters(
+    domain_id: int, node_name: str, names: list[str], served: Any = None, timeout_s: float = 30.0
+) -> dict[str, object]:
+    """What `ros2 param get` asks a node: the rcl_interfaces GetParameters / ListParameters services, from a
+    probe node of our own in ``domain_id``. ``served``: a node class to build in the probe's context first
+    (its ``--ros-args`` in the context's arguments), spun by the same executor; else the node is another
+    process."""
     import rclpy
     from rcl_interfaces.srv import GetParameters, ListParameters
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import parameter_value_to_python
 
-    rclpy.init(args=[])
-    node = rclpy.create_node("param_probe")
+    args, node_class = served if served is not None else ([], None)
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context, domain_id=domain_id)
+    nodes = []
     try:
+        executor = SingleThreadedExecutor(context=context)
+        if node_class is not None:
+            nodes.append(node_class(context=context))
+        node = rclpy.create_node("param_probe", context=context)
+        nodes.append(node)
+        for n in nodes:
+            executor.add_node(n)
         out: dict[str, object] = {}
         lister = node.create_client(ListParameters, f"/{node_name}/list_parameters")
         getter = node.create_client(GetParameters, f"/{node_name}/get_parameters")
@@ -73,7 +118,7 @@ def _get_parameters(node_name: str, names: list[str], timeout_s: float = 30.0) -
         def call(client: Any, request: Any) -> Any:
             for _ in range(CALL_ATTEMPTS):
                 future = client.call_async(request)
-                rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s / CALL_ATTEMPTS)
+                executor.spin_until_future_complete(future, timeout_sec=timeout_s / CALL_ATTEMPTS)
                 if future.done() and future.result() is not None:
                     return future.result()
             raise AssertionError(f"no answer from {client.srv_name} after {CALL_ATTEMPTS} calls")
@@ -83,51 +128,55 @@ def _get_parameters(node_name: str, names: list[str], timeout_s: float = 30.0) -
         out.update({n: parameter_value_to_python(v) for n, v in zip(names, got.values, strict=True)})
         return out
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _assert_parameters(got: dict[str, object], expected: dict[str, object]) -> None:
+    for name, value in expected.items():
+        assert got[name] == value, (name, got[name])
+    assert not any(n.endswith("_yaml") for n in got["__names__"]), got["__names__"]
+
+
+CONTROLLER_GPI = (
+    ["-p", "theta_gains.k3:=11.5", "-p", "reference.theta.t_start_s:=40.0"],
+    {
+        "scheme": "feedforward_estimates",
+        "theta_gains.k3": 11.5,
+        "reference.theta.t_start_s": 40.0,
+        "pwm_limits.u_psi_max_pwm": 100.0,
+        "anti_windup": True,
+    },
+)
+CONTROLLER_PID = (
+    ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=3.5", "-p", "reference.kind:=steps"],
+    {
+        "scheme": "pid",
+        "omega_theta_rad_s": 3.5,
+        "anti_windup": True,
+        "reference.kind": "steps",
+        "reference.steps.t_s": [0.0],
+    },
+)
+ESTIMATOR_RECONSTRUCTOR = (
+    ["-p", "estimator:=reconstructor", "-p", "options.theta_dot0_rad_s:=0.25"],
+    {"estimator": "reconstructor", "options.theta_dot0_rad_s": 0.25, "options.psi_dot0_rad_s": 0.0},
+)
 
 
 @pytest.mark.parametrize(
     "module, node_name, args, expected",
     [
-        (
-            "heli_controller.controller_node",
-            "controller",
-            ["-p", "theta_gains.k3:=11.5", "-p", "reference.theta.t_start_s:=40.0"],
-            {
-                "scheme": "feedforward_estimates",
-                "theta_gains.k3": 11.5,
-                "reference.theta.t_start_s": 40.0,
-                "pwm_limits.u_psi_max_pwm": 100.0,
-                "anti_windup": True,
-            },
-        ),
-        (
-            "heli_controller.controller_node",
-            "controller",
-            ["-p", "scheme:=pid", "-p", "omega_theta_rad_s:=3.5", "-p", "reference.kind:=steps"],
-            {
-                "scheme": "pid",
-                "omega_theta_rad_s": 3.5,
-                "anti_windup": True,
-                "reference.kind": "steps",
-                "reference.steps.t_s": [0.0],
-            },
-        ),
-        (
-            "heli_estimator.estimator_node",
-            "estimator",
-            ["-p", "estimator:=reconstructor", "-p", "options.theta_dot0_rad_s:=0.25"],
-            {"estimator": "reconstructor", "options.theta_dot0_rad_s": 0.25, "options.psi_dot0_rad_s": 0.0},
-        ),
+        ("heli_controller.controller_node", "controller", *CONTROLLER_GPI),
+        ("heli_estimator.estimator_node", "estimator", *ESTIMATOR_RECONSTRUCTOR),
     ],
 )
 def test_every_setting_is_a_real_ros_parameter(module, node_name, args, expected):
-    """`ros2 param get /controller scheme` and friends: each setting is a declared parameter of the node."""
+    """`ros2 param get /controller scheme` and friends: each setting is a declared parameter of the node
+    process (one process per node)."""
     lease = DomainLease()
     env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen(
         [sys.executable, "-m", module, "--ros-args", *args],
         env=env,
@@ -136,10 +185,7 @@ def test_every_setting_is_a_real_ros_parameter(module, node_name, args, expected
         text=True,
     )
     try:
-        got = _get_parameters(node_name, list(expected))
-        for name, value in expected.items():
-            assert got[name] == value, (name, got[name])
-        assert not any(n.endswith("_yaml") for n in got["__names__"]), got["__names__"]
+        _assert_parameters(_get_parameters(lease.domain_id, node_name, list(expected)), expected)
     finally:
         proc.send_signal(2)
         try:
@@ -148,8 +194,13 @@ def test_every_setting_is_a_real_ros_parameter(module, node_name, args, expected
             proc.kill()
             proc.wait()
         lease.release()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+
+
+def test_every_setting_of_another_scheme_is_a_real_ros_parameter(private_domain):
+    """The controller with the PID scheme and a step reference, built in this process (the same node class
+    and ``--ros-args``), asked through the same services."""
+    from heli_controller.controller_node import ControllerNode
+
+    args, expected = CONTROLLER_PID
+    served = (["--ros-args", *args], ControllerNode)
+    _assert_parameters(_get_parameters(private_domain, "controller", list(expected), served), expected)
