@@ -33,6 +33,9 @@ pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "bringup" / "foxglove" / "heli_sil_layout.json"
 TRUTH_SCENARIO = "case2_feedforward_truth"
+# Real time: the client gets and sets every parameter within ~1.1 s of the run's start (2-core machine, load 2.4),
+# and the run must go on meanwhile; 10 s leave a wide margin for a loaded machine (the fixture says so if not).
+LIVE_DURATION_S = 10.0
 
 
 class RunInThread:
@@ -59,20 +62,80 @@ class RunInThread:
         return self.result
 
 
-def test_live_values_equal_the_bag_and_the_layout_paths_exist(tmp_path):
-    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
-    paths = layout_paths(layout)
+@dataclasses.dataclass
+class LiveRun:
+    """One real-time run with the viewer (composed layout, parameter writes on) and what a client saw and
+    was answered while it ran."""
+
+    tmp: Path
+    scenario: Any
+    paths: list[str]
+    client: FoxgloveClient
+    all_channels: bool
+    got: dict[str, Any]
+    reply: dict[str, Any]
+    service_results: tuple[Any, Any, Any, Any]
+    refused: dict[str, Any]
+    refusal_status: bool
+    result: RunResult
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory) -> LiveRun:
+    """The run both live tests inspect: a client subscribed to every topic of the shipped layout reads the
+    whole run, and meanwhile gets and sets controller gains through the viewer and through the node's
+    SetParameters service (as `ros2 param set` does); the run goes on to its end."""
+    tmp = tmp_path_factory.mktemp("viewer")
+    paths = layout_paths(json.loads(LAYOUT.read_text(encoding="utf-8")))
     wanted = sorted({p.split(".", 1)[0] for p in paths})
-    s = scenario(TRUTH_SCENARIO, duration_s=6.0, mode="realtime", **{"view.enabled": True, "view.port": 0})
-    runner = RunInThread(s, tmp_path)
-    client = FoxgloveClient(runner.url()).open()
-    assert {"parameters", "time"} <= set(client.server_info["capabilities"])
-    assert client.until(lambda: set(wanted) <= set(client.channels), 30.0), sorted(client.channels)
-    client.subscribe(wanted)
+    s = scenario(
+        TRUTH_SCENARIO,
+        duration_s=LIVE_DURATION_S,
+        mode="realtime",
+        layout="composed",
+        **{"view.enabled": True, "view.port": 0, "view.parameter_writes": True},
+    )
+    runner = RunInThread(s, tmp)
+    url = runner.url()
+    domain_id = json.loads(runner.endpoint.read_text())["ros_domain_id"]
+    client = FoxgloveClient(url).open()
+    all_channels = client.until(lambda: set(wanted) <= set(client.channels), 30.0)
+    client.subscribe([t for t in wanted if t in client.channels])
+    assert client.until(lambda: len(client.messages.get(topics.MEASUREMENT, [])) > 50, 60.0), "the run did not start"
+
+    got = client.request({"op": "getParameters", "parameterNames": ["/controller.psi_gains.k3"], "id": "get"})
+    reply = client.request(
+        {"op": "setParameters", "parameters": [{"name": "/controller.psi_gains.k3", "value": 9.0}], "id": "set"}
+    )
+    setter = ServiceSetter(domain_id, "/controller")
+    try:
+        service_results = (
+            setter.set("theta_gains.k3", 10.0),
+            setter.set("theta_gains.k2", -1.0),
+            setter.set("scheme", "integral_reconstructor"),
+            setter.set("theta_gains.k2", 1.0),
+        )
+    finally:
+        setter.close()
+    refused = client.request(
+        {"op": "setParameters", "parameters": [{"name": "/controller.psi_gains.k2", "value": -5.0}], "id": "bad"}
+    )
+    refusal_status = client.until(
+        lambda: any(r.get("op") == "status" and "refused" in r["message"] for r in client.replies), 5.0
+    )
+    assert runner.alive(), f"the {LIVE_DURATION_S} s run ended before the parameters were set"
     while runner.alive() and client.pump(0.2):
         pass
     client.close()
     result = runner.join()
+    return LiveRun(tmp, s, paths, client, all_channels, got, reply, service_results, refused, refusal_status, result)
+
+
+def test_live_values_equal_the_bag_and_the_layout_paths_exist(live_run):
+    client, result, s, paths = live_run.client, live_run.result, live_run.scenario, live_run.paths
+    wanted = sorted({p.split(".", 1)[0] for p in paths})
+    assert {"parameters", "time"} <= set(client.server_info["capabilities"])
+    assert live_run.all_channels, sorted(client.channels)
     assert result.exit_code == 0, result.summary()
 
     bag = read_bag(result.bag_path)
@@ -100,7 +163,7 @@ def test_live_values_equal_the_bag_and_the_layout_paths_exist(tmp_path):
         assert field in bag[topic], path
 
     # heli-sil view BAG: the same server on the recorded bag, every message at its simulated time
-    endpoint = tmp_path / "view.json"
+    endpoint = live_run.tmp / "view.json"
     server = subprocess.Popen(
         [sys.executable, "-m", "heli_bringup.view", str(result.bag_path), "--port", "0", "--speed", "10"]
         + ["--endpoint-file", str(endpoint), "--exit-at-end"],
@@ -187,50 +250,21 @@ def _first_difference(a: np.ndarray, b: np.ndarray) -> int | None:
     return int(differs[0]) if differs.size else None
 
 
-def test_parameters_live_through_the_viewer_and_the_service(tmp_path):
-    s = scenario(
-        TRUTH_SCENARIO,
-        duration_s=25.0,
-        mode="realtime",
-        layout="composed",
-        **{"view.enabled": True, "view.port": 0, "view.parameter_writes": True},
-    )
-    runner = RunInThread(s, tmp_path)
-    url = runner.url()
-    domain_id = json.loads(runner.endpoint.read_text())["ros_domain_id"]
-    client = FoxgloveClient(url).open()
-    assert client.until(lambda: topics.MEASUREMENT in client.channels, 30.0)
-    client.subscribe([topics.MEASUREMENT])
-    assert client.until(lambda: len(client.messages.get(topics.MEASUREMENT, [])) > 50, 60.0), "the run did not start"
-
-    got = client.request({"op": "getParameters", "parameterNames": ["/controller.psi_gains.k3"], "id": "get"})
+def test_parameters_live_through_the_viewer_and_the_service(live_run):
+    got, reply, refused = live_run.got, live_run.reply, live_run.refused
+    ok, low, fixed, unstable = live_run.service_results
+    result, s = live_run.result, live_run.scenario
     assert got["parameters"] == [{"name": "/controller.psi_gains.k3", "type": "float64", "value": 7.69}]
     # through the viewer's Parameters capability: the node's ROS parameter changes
-    reply = client.request(
-        {"op": "setParameters", "parameters": [{"name": "/controller.psi_gains.k3", "value": 9.0}], "id": "set"}
-    )
     assert reply["parameters"][0]["value"] == 9.0, reply
     # through the node's SetParameters service (what `ros2 param set` calls): in range, out of range, read-only,
     # and in range but unstable (eq. (33))
-    setter = ServiceSetter(domain_id, "/controller")
-    try:
-        ok = setter.set("theta_gains.k3", 10.0)
-        low = setter.set("theta_gains.k2", -1.0)
-        fixed = setter.set("scheme", "integral_reconstructor")
-        unstable = setter.set("theta_gains.k2", 1.0)
-    finally:
-        setter.close()
     assert ok.successful, ok.reason
     assert not low.successful and "range" in low.reason, low.reason
     assert not fixed.successful and "read-only" in fixed.reason.lower(), fixed.reason
     assert not unstable.successful and "(33)" in unstable.reason, unstable.reason
-    refused = client.request(
-        {"op": "setParameters", "parameters": [{"name": "/controller.psi_gains.k2", "value": -5.0}], "id": "bad"}
-    )
     assert refused["parameters"][0]["value"] == 18.93  # unchanged; the client got a status with the reason
-    assert client.until(lambda: any(r.get("op") == "status" and "refused" in r["message"] for r in client.replies), 5.0)
-    client.close()
-    result = runner.join()
+    assert live_run.refusal_status
     assert result.exit_code == 0, result.summary()
     assert set(result.counts.values()) == {s.n_steps}
 
@@ -251,7 +285,7 @@ def test_parameters_live_through_the_viewer_and_the_service(tmp_path):
     assert switches[0][0] < switches[1][0]
 
     # the report marks both changes, at the step where the bag has them
-    report = build_report([result.bag_path], tmp_path / "report").markdown_path.read_text(encoding="utf-8")
+    report = build_report([result.bag_path], live_run.tmp / "report").markdown_path.read_text(encoding="utf-8")
     section = report.split("## Parameter changes during the runs", 1)[1].split("\n## ", 1)[0]
     for change in changes:
         assert f"| /controller | `{change.name}` | {change.value!r} | {change.after_step} |" in section, section
