@@ -1,5 +1,7 @@
 """The ROS graph through the bringup: exact bag contents, equality with the in-process reference, and the
-failure paths (hung and killed nodes, NaN commands, Ctrl-C) — each leaves a readable bag."""
+failure paths (hung and killed nodes, NaN commands, Ctrl-C) — each leaves a readable bag. Tests that are not
+about node processes run the composed layout (one process; test_graph_layouts proves it records the same bags);
+the failure paths that name or kill a node process run the separate one."""
 
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ PER_STEP = (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK, topics.COMMAND
 
 @pytest.mark.parametrize("ts_s, n_steps", [(0.01, 3000), (0.001, 3000)])
 def test_openloop_bag_is_exact_and_equals_inprocess(tmp_path, ts_s, n_steps):
-    s = scenario(OPENLOOP, ts_s=ts_s, duration_s=n_steps * ts_s)
+    s = scenario(OPENLOOP, ts_s=ts_s, duration_s=n_steps * ts_s, layout="composed")
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     assert result.counts == dict.fromkeys(PER_STEP, n_steps)
@@ -162,7 +164,7 @@ def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
 
 def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_path):
     n_steps, ts_s = 300, 0.01
-    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s)
+    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s, layout="composed")
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     assert result.counts == dict.fromkeys((*PER_STEP, topics.TIMING), n_steps)
@@ -211,7 +213,7 @@ def test_a_lost_start_response_is_made_again(tmp_path, monkeypatch):
         return response
 
     monkeypatch.setattr(Runner, "_call", lossy_call)
-    result = run(scenario(OPENLOOP, duration_s=2.0), tmp_path)
+    result = run(scenario(OPENLOOP, duration_s=2.0, layout="composed"), tmp_path)
     assert result.exit_code == 0, result.summary()
     assert dropped == ["started"]  # the first call did start the plant; the second heard "already started"
     assert set(result.counts.values()) == {200}

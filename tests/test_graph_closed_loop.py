@@ -1,6 +1,7 @@
 """Closed loop through the ROS graph: identical to the in-process reference (also with sensor and actuator
 models), estimator faults stop the run (bag readable), the CNN estimator node in the loop, swapping, shadows
-and bag replay."""
+and bag replay. The comparisons run the composed layout (one process: test_graph_layouts proves it records the
+same bags as one process per node); the estimator fault runs the separate one."""
 
 from __future__ import annotations
 
@@ -54,7 +55,7 @@ def tracking_metrics(columns: dict[str, np.ndarray], ts_s: float) -> list[float]
     "name, duration_s", [("case1_feedforward_truth", 20.0), ("case2_integral_reconstructor", 50.0)]
 )
 def test_graph_equals_inprocess_closed_loop(tmp_path, name, duration_s):
-    s = scenario(name, duration_s=duration_s)
+    s = scenario(name, duration_s=duration_s, layout="composed")
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     assert set(result.counts.values()) == {s.n_steps}
@@ -80,6 +81,7 @@ def test_graph_equals_inprocess_with_sensor_and_actuator_models(tmp_path):
         sensors={"preset": "noisy"},
         actuators={"preset": "realistic"},
         shadow_estimators=[{"name": name} for name in shadows],
+        layout="composed",
     )
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
@@ -123,6 +125,7 @@ def test_cnn_estimator_in_the_loop_with_shadows_and_replay(tmp_path):
         duration_s=15.0,
         estimator={"name": "cnn"},
         shadow_estimators=[{"name": "reconstructor"}, {"name": "mlp"}],
+        layout="composed",
     )
     live = run(s, tmp_path, "live")
     assert live.exit_code == 0, live.summary()
@@ -155,7 +158,11 @@ def test_cnn_estimator_in_the_loop_with_shadows_and_replay(tmp_path):
 
     # Replay the recorded measurements into the CNN (in the loop's place) and the reconstructor.
     plan = replay_plan(
-        live.bag_path, [estimator_choice("cnn"), estimator_choice("reconstructor")], tmp_path / "replay" / "bag", s.ts_s
+        live.bag_path,
+        [estimator_choice("cnn"), estimator_choice("reconstructor")],
+        tmp_path / "replay" / "bag",
+        s.ts_s,
+        layout="composed",
     )
     replayed = Runner(plan, tmp_path / "replay", echo=False).run()
     assert replayed.exit_code == 0, replayed.summary()
