@@ -29,14 +29,8 @@ CASE2_CNN = ROOT / "bringup" / "scenarios" / "case2_feedforward_cnn.yaml"
 EXAMPLE = ROOT / "examples" / "external_controller"
 
 
-@pytest.mark.parametrize(("controller", "layout"), [("lqr", "separate"), ("pid", "composed")])
-def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_path, controller, layout):
-    s = load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, replace={"controller": {"name": controller}})
-    result = run_scenario(s, tmp_path / "run", echo=False)
-    assert result.exit_code == 0, result.summary()
-    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
-    assert nodes["controller"].params["scheme"] == controller
-    bag = read_bag(result.bag_path)
+def _equals_in_process(s, bag_path: Path, controller: str) -> None:
+    bag = read_bag(bag_path)
     ref = run_inprocess(s.config)
     for field in ("u_theta_pwm", "u_psi_pwm", "u_theta_unsat_pwm"):
         assert max_abs_diff(bag[topics.COMMAND][field], ref.command[field]) < 1e-9
@@ -44,23 +38,44 @@ def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_
     assert max_abs_diff(bag[topics.TRACKING]["e_theta_rad"], ref.tracking["e_theta_rad"]) < 1e-9
 
 
-def test_heli_sil_run_takes_controller(tmp_path):
-    """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
+def _baseline(controller: str, layout: str):
+    return load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, replace={"controller": {"name": controller}})
+
+
+@pytest.fixture(scope="module")
+def cli_lqr_run(tmp_path_factory) -> tuple[int, Path]:
+    """The command of the issue, `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (3 s, one process
+    per node): its exit code and run directory, inspected by two tests."""
+    out = tmp_path_factory.mktemp("cli_lqr") / "run"
     code = run_main(
-        [
-            str(CASE2_CNN),
-            "--controller",
-            "lqr",
-            "--duration",
-            "1",
-            "--layout",
-            "composed",
-            "--out",
-            str(tmp_path / "run"),
-        ]
+        [str(CASE2_CNN), "--controller", "lqr", "--duration", "3", "--layout", "separate", "--out", str(out)]
     )
+    return code, out
+
+
+def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_lqr_separate(tmp_path, cli_lqr_run):
+    code, out = cli_lqr_run
     assert code == 0
-    assert_readable(tmp_path / "run" / "bag")
+    s = _baseline("lqr", "separate")
+    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
+    assert nodes["controller"].params["scheme"] == "lqr"
+    _equals_in_process(s, out / "bag", "lqr")
+
+
+def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_pid_composed(tmp_path):
+    s = _baseline("pid", "composed")
+    result = run_scenario(s, tmp_path / "run", echo=False)
+    assert result.exit_code == 0, result.summary()
+    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
+    assert nodes["controller"].params["scheme"] == "pid"
+    _equals_in_process(s, result.bag_path, "pid")
+
+
+def test_heli_sil_run_takes_controller(cli_lqr_run):
+    """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
+    code, out = cli_lqr_run
+    assert code == 0
+    assert_readable(out / "bag")
 
 
 def test_a_users_own_controller_node_closes_the_loop(tmp_path):
