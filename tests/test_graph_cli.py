@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -10,7 +11,6 @@ import sys
 import pytest
 
 from graph_util import SCENARIO_DIR
-from heli_bringup.domains import DomainLease
 
 CLI = [sys.executable, "-m", "heli_sil"]
 
@@ -43,10 +43,8 @@ def test_unknown_verb_is_one_clear_error():
 
 @pytest.mark.graph
 def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
-    lease = DomainLease()
-    domain = lease.domain_id
-    lease.release()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    # The bringup leases a free ROS_DOMAIN_ID itself and prints it: the topic tools join that domain. (A lease
+    # taken and released here first would leave the domain free for another run until the bringup took it.)
     run = subprocess.Popen(
         CLI
         + [
@@ -56,20 +54,22 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
             "realtime",
             "--duration",
             "40",
-            "--domain-id",
-            str(domain),
             "--out",
             str(tmp_path / "run"),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
-        env=env,
     )
     try:
+        domain = None
         for line in run.stdout:
+            found = re.search(r"ROS_DOMAIN_ID=(\d+)", line)
+            domain = int(found.group(1)) if found else domain
             if "graph connected" in line:
                 break
+        assert domain is not None, "the bringup did not say its ROS_DOMAIN_ID"
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         listed = subprocess.run(
             CLI + ["topic", "list", "-t", "--wait", "6"], capture_output=True, text=True, env=env, timeout=60
         )
