@@ -53,6 +53,8 @@ def cli_lqr_run(tmp_path_factory) -> tuple[int, Path]:
     return code, out
 
 
+# with pytest-xdist (--dist loadgroup): the tests of one shared run go to one worker, so the run is made once
+@pytest.mark.xdist_group("cli_lqr_run")
 def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_lqr_separate(tmp_path, cli_lqr_run):
     code, out = cli_lqr_run
     assert code == 0
@@ -71,6 +73,7 @@ def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_pid_
     _equals_in_process(s, result.bag_path, "pid")
 
 
+@pytest.mark.xdist_group("cli_lqr_run")
 def test_heli_sil_run_takes_controller(cli_lqr_run):
     """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
     code, out = cli_lqr_run

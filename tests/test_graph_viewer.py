@@ -131,6 +131,8 @@ def live_run(tmp_path_factory) -> LiveRun:
     return LiveRun(tmp, s, paths, client, all_channels, got, reply, service_results, refused, refusal_status, result)
 
 
+# with pytest-xdist (--dist loadgroup): the tests of one shared run go to one worker, so the run is made once
+@pytest.mark.xdist_group("viewer_live_run")
 def test_live_values_equal_the_bag_and_the_layout_paths_exist(live_run):
     client, result, s, paths = live_run.client, live_run.result, live_run.scenario, live_run.paths
     wanted = sorted({p.split(".", 1)[0] for p in paths})
@@ -250,6 +252,7 @@ def _first_difference(a: np.ndarray, b: np.ndarray) -> int | None:
     return int(differs[0]) if differs.size else None
 
 
+@pytest.mark.xdist_group("viewer_live_run")
 def test_parameters_live_through_the_viewer_and_the_service(live_run):
     got, reply, refused = live_run.got, live_run.reply, live_run.refused
     ok, low, fixed, unstable = live_run.service_results
