@@ -85,7 +85,8 @@ def test_a_users_own_controller_node_closes_the_loop(tmp_path):
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0})
+    # the bringup's own nodes in one process (the test is about the user's node, not the layout)
+    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0, "layout": "composed"})
     assert s.config.controller_choice is not None and s.config.controller_choice.external
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     node = subprocess.Popen(
