@@ -11,22 +11,29 @@ setup:
 lint: setup
 	@$(ENV) ./tools/lint.sh
 
+# The test targets run on every core: pytest-xdist workers (-n auto: one per core), --dist loadgroup (tests that
+# share one run carry an xdist_group mark and go to one worker, so the run is made once). Graph tests take a
+# machine-wide ROS_DOMAIN_ID lease each (heli_bringup.domains), so runs of two workers never meet.
+# TEST_WORKERS=0 runs every test in the pytest process itself.
+TEST_WORKERS ?= auto
+PYTEST := python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
+
 test: setup
-	@$(ENV) python -m pytest tests
+	@$(ENV) $(PYTEST)
 
 # without ROS graphs (no processes, no DDS)
 test-core: setup
-	@$(ENV) python -m pytest tests -m "not graph"
+	@$(ENV) $(PYTEST) -m "not graph"
 
 # without ROS graphs and without the `slow` tests (long closed loops, training, report figures): the edit-test loop
 test-fast: setup
-	@$(ENV) python -m pytest tests -m "not slow and not graph"
+	@$(ENV) $(PYTEST) -m "not slow and not graph"
 
 # the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
 # core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
 LOAD_LIMIT_S ?= 3600
 test-loaded: setup
-	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- $(PYTEST)
 
 # writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
