@@ -53,7 +53,7 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
             "--mode",
             "realtime",
             "--duration",
-            "40",
+            "600",  # a bound only: the test stops the run with Ctrl-C once its tools are done
             "--out",
             str(tmp_path / "run"),
         ],
@@ -111,7 +111,7 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
         assert 50.0 < rate < 200.0, hz.stdout  # real time at Ts = 10 ms: 100 Hz
         assert "window: 119" in hz.stdout
     finally:
-        # Ctrl-C, the bringup's stop (it stops in about a second; SIGTERM would let the 40 s run finish)
+        # Ctrl-C, the bringup's stop (it stops in about a second; SIGTERM would let the run go on to its end)
         run.send_signal(signal.SIGINT)
         try:
             run.wait(timeout=60)

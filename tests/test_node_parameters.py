@@ -16,7 +16,7 @@ import pytest
 from heli_bringup.domains import DomainLease
 
 pytestmark = pytest.mark.graph
-START_TIMEOUT_S = 60
+START_TIMEOUT_S = 60  # a node process starting on a loaded machine (imports, DDS): the bound of every wait for it
 CALL_ATTEMPTS = 5
 
 
@@ -85,7 +85,7 @@ def test_a_node_process_with_a_bad_parameter_exits_with_code_2():
 
 
 def _get_parameters(
-    domain_id: int, node_name: str, names: list[str], served: Any = None, timeout_s: float = 30.0
+    domain_id: int, node_name: str, names: list[str], served: Any = None, timeout_s: float = START_TIMEOUT_S
 ) -> dict[str, object]:
     """What `ros2 param get` asks a node: the rcl_interfaces GetParameters / ListParameters services, from a
     probe node of our own in ``domain_id``. ``served``: a node class to build in the probe's context first
