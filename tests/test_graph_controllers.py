@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graph_util import assert_readable, max_abs_diff
+from graph_util import assert_readable, max_abs_diff, run_without_the_external_node
 from heli_bringup.domains import DomainLease
 from heli_bringup.run import main as run_main
 from heli_bringup.supervisor import Runner, run_scenario
@@ -130,8 +130,7 @@ def test_the_recorder_waits_for_the_users_own_nodes(tmp_path):
 
 
 def test_without_the_external_controller_the_start_up_wait_names_it(tmp_path):
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
-    result = Runner(s, tmp_path / "run", echo=False).run()
+    result = run_without_the_external_node(EXAMPLE / "case2_external.yaml", tmp_path)
     assert result.exit_code == 1
     assert "command (external controller): 0/1 publishers matched" in result.failure, result.failure
     assert "recorder (/heli/command (external node): 0/1 publishers matched)" in result.failure, result.failure

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from graph_util import run_without_the_external_node
 from heli_bringup.domains import DomainLease
 from heli_bringup.supervisor import Runner
 from heli_common import topics
@@ -56,7 +57,6 @@ def test_a_users_own_estimator_node_drives_the_loop(tmp_path):
 
 
 def test_without_the_external_node_the_start_up_wait_names_it(tmp_path):
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
-    result = Runner(s, tmp_path / "run", echo=False).run()
+    result = run_without_the_external_node(EXAMPLE / "case2_external.yaml", tmp_path)
     assert result.exit_code == 1
     assert "estimate (external estimator): 0/1 publishers matched" in result.failure, result.failure
