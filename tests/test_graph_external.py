@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from graph_util import run_without_the_external_node
 from heli_bringup.supervisor import Runner
 from heli_common import topics
 from heli_common.bags import read_bag
@@ -26,7 +27,8 @@ def test_a_users_own_estimator_node_drives_the_loop(tmp_path):
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0})
+    # the bringup's own nodes in one process (the test is about the user's node, not the layout)
+    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0, "layout": "composed"})
     assert s.estimator is not None and s.estimator.external
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     node = subprocess.Popen(
@@ -55,7 +57,6 @@ def test_a_users_own_estimator_node_drives_the_loop(tmp_path):
 
 
 def test_without_the_external_node_the_start_up_wait_names_it(tmp_path):
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
-    result = Runner(s, tmp_path / "run", echo=False).run()
+    result = run_without_the_external_node(EXAMPLE / "case2_external.yaml", tmp_path)
     assert result.exit_code == 1
     assert "estimate (external estimator): 0/1 publishers matched" in result.failure, result.failure
