@@ -289,3 +289,38 @@ def test_a_sweep_varies_the_disturbance_shape(tmp_path):
     for key, row in b.items():
         assert i[key]["iae_psi_whole"] == pytest.approx(row["iae_psi_whole"], rel=1e-9)
     assert len({round(r["iae_psi_whole"], 12) for r in b.values()}) == 4  # every shape changes the run
+
+
+def test_a_partial_sweep_whose_ratio_figure_cannot_be_drawn_still_gets_its_report(tmp_path):
+    """A sweep stopped before its reference method ran (``--max-runs``) has no ratio to plot: the report is
+    written, and says in one line why ``ratio_vs_axes.png`` is missing; once the reference has run on a
+    resolution (a log axis), the figure is drawn."""
+    doc = {
+        "name": "ratio",
+        "base": BASE,
+        "set": {"duration_s": 0.5},
+        "grid": {
+            "resolution": {
+                "3000": {"sensors.theta.counts_per_rev": 3000},
+                "12000": {"sensors.theta.counts_per_rev": 12000},
+            },
+            "method": {"backward_difference": {"estimator": "backward_difference"}, "truth": {"estimator": "truth"}},
+        },
+        "repeats": 2,
+        "seed": 3,
+        "report": {
+            "group_by": ["method", "resolution"],
+            "ratio": {"reference": "truth", "metrics": ["iae_theta_whole"], "against": ["resolution"]},
+        },
+    }
+    path = tmp_path / "ratio.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")  # plan order: the grid's order
+    out = tmp_path / "out"
+    first = run_sweep(path, opts(out, max_runs=2))
+    assert first.ran == 2 and {r["method"] for r in ResultsTable(out).rows()} == {"backward_difference"}
+    report = (out / "report" / "report.md").read_text(encoding="utf-8")
+    assert not (out / "report" / "ratio_vs_axes.png").exists()
+    assert "- `ratio_vs_axes.png` not drawn: no pair of runs (a method's and the reference truth's" in report
+    run_sweep(path, opts(out, max_runs=2))  # the reference on the first resolution: one point per line
+    assert (out / "report" / "ratio_vs_axes.png").is_file()
+    assert "not drawn" not in (out / "report" / "report.md").read_text(encoding="utf-8")

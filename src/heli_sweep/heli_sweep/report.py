@@ -32,7 +32,7 @@ from pathlib import Path
 from heli_common.command_line import parse_args, prog
 from heli_sweep.compare_study import write_compare_report
 from heli_sweep.directory import REPORT_DIR, REPORT_FILE, SUMMARY_FILE, load_rows
-from heli_sweep.report_figures import make_figures
+from heli_sweep.report_figures import Figures, make_figures
 from heli_sweep.report_markdown import markdown
 from heli_sweep.report_numbers import analyse
 from heli_sweep.report_settings import analysis_settings
@@ -54,10 +54,13 @@ def write_report(directory: str | Path, out: Path | None = None) -> Path:
         "finished": len(rows),
         "failed": sum(1 for r in rows if r.get("status") != "ok"),
     }
-    figures = make_figures(numbers, rows, settings, out_dir) if any(r.get("status") == "ok" for r in rows) else []
+    figures = (
+        make_figures(numbers, rows, settings, out_dir) if any(r.get("status") == "ok" for r in rows) else Figures()
+    )
     (out_dir / SUMMARY_FILE).write_text(json.dumps(numbers, indent=1, default=str) + "\n", encoding="utf-8")
     path = out_dir / REPORT_FILE
-    path.write_text(markdown(numbers, rows, doc, planned, directory, figures), encoding="utf-8")
+    text = markdown(numbers, rows, doc, planned, directory, figures.paths, figures.skipped)
+    path.write_text(text, encoding="utf-8")
     return path
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -14,26 +15,44 @@ from heli_sweep import stats
 from heli_sweep.report_settings import METRIC_LABELS, group_name
 from heli_sweep.table import column, label
 
+RATIO_FIGURE = "ratio_vs_axes.png"
 
-def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out_dir: Path) -> Path | None:
+
+@dataclass(frozen=True)
+class Figures:
+    """The figures written (``paths``) and one line per figure that could not be drawn, saying why
+    (``skipped``: a partial sweep, e.g. one whose reference method has not run yet)."""
+
+    paths: list[Path] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+
+def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out_dir: Path) -> Path | str:
     """Median ratio to the reference (all pairs at each value, other axes and conditions pooled) against each
-    ``against`` axis, one line per method; bars: the 95 % interval of the median."""
+    ``against`` axis, one line per method; bars: the 95 % interval of the median. Returns the figure's path,
+    or why it cannot be drawn: no ``against`` axis among the rows' columns, or no pair of a method's run and
+    the reference's on the same seed finished (there is no ratio to plot)."""
     against = [a for a in ratio["against"] if rows and f"axis.{a}" in rows[0]]
     if not against:
-        return None
+        return f"no axis of report.ratio.against ({', '.join(ratio['against']) or 'none'}) in the results"
+    method_col = column("method", rows)
+    metrics = ratio["metrics"]
+    reference = ratio["reference"]
+    per_axis = {
+        axis: stats.paired_ratios(rows, reference, metrics, by=[f"axis.{axis}"], method_column=method_col)
+        for axis in against
+    }
+    if not any(r.pairs for results in per_axis.values() for r in results):
+        return f"no pair of runs (a method's and the reference {reference}'s on the same seed) has finished"
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    method_col = column("method", rows)
-    metrics = ratio["metrics"]
     fig, axes = plt.subplots(
         len(metrics), len(against), figsize=(6.0 * len(against), 3.8 * len(metrics)), squeeze=False
     )
-    for j, axis in enumerate(against):
-        col = f"axis.{axis}"
-        results = stats.paired_ratios(rows, ratio["reference"], metrics, by=[col], method_column=method_col)
+    for j, (axis, results) in enumerate(per_axis.items()):
         for i, m in enumerate(metrics):
             ax = axes[i][j]
             for method in sorted({r.method for r in results}):
@@ -52,7 +71,8 @@ def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], o
                     ax.axhline(v, color="k", linestyle="--", linewidth=0.8)
             ax.axhline(1.0, color="k", linewidth=0.5)
             ax.set_xlabel(axis)
-            if all(float(r.key[0]) > 0 for r in results):
+            drawn = [r for r in results if r.metric == m and r.pairs]  # a log axis needs a point on it
+            if drawn and all(float(r.key[0]) > 0 for r in results):
                 ax.set_xscale("log")
             if _positive(r.median for r in results if r.metric == m):
                 ax.set_yscale("log")
@@ -61,7 +81,7 @@ def _ratio_figure(ratio: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], o
             ax.legend(fontsize=6)
     fig.suptitle("Median ratio to the reference (bars: 95 % interval of the median); dashed: the target", fontsize=10)
     fig.tight_layout()
-    path = out_dir / "ratio_vs_axes.png"
+    path = out_dir / RATIO_FIGURE
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -134,10 +154,11 @@ def _boxplot_panel(ax: Any, data: list[list[float]], title: str) -> None:
 
 def make_figures(
     numbers: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any], out_dir: Path
-) -> list[Path]:
+) -> Figures:
     """``boxplots.png``: one row of panels per metric pair (θ | ψ), the groups on a shared y-axis labelled once,
     first group on top; ``degradation.png``: the curves, one colour per first grouping value (the method) and
-    one line style per combination of the others, with a single legend beside the panels."""
+    one line style per combination of the others, with a single legend beside the panels; ``ratio_vs_axes.png``
+    with ``report.ratio``, or a line in ``skipped`` saying why it cannot be drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,8 +248,11 @@ def make_figures(
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
+    skipped: list[str] = []
     if numbers.get("ratio"):
         ratio_path = _ratio_figure(numbers["ratio"], [r for r in rows if r.get("status") == "ok"], out_dir)
-        if ratio_path is not None:
+        if isinstance(ratio_path, Path):
             paths.append(ratio_path)
-    return paths
+        else:
+            skipped.append(f"`{RATIO_FIGURE}` not drawn: {ratio_path}")
+    return Figures(paths, skipped)

@@ -226,8 +226,10 @@ def markdown(
     planned: int,
     directory: Path,
     figures: Sequence[Path],
+    skipped: Sequence[str] = (),
 ) -> str:
-    """The report's Markdown: every table of ``numbers``, the ``figures``, the failed runs of ``rows``."""
+    """The report's Markdown: every table of ``numbers``, the ``figures`` (and a line for each figure that could
+    not be drawn, ``skipped``), the failed runs of ``rows``."""
     failed = [r for r in rows if r.get("status") != "ok"]
     backends = sorted({str(r.get("backend")) for r in rows})
     compute = sum(float(r.get("wall_s") or 0.0) for r in rows)
@@ -300,6 +302,8 @@ def markdown(
     if numbers.get("ratio"):
         lines += _ratio_markdown(numbers["ratio"])
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
+    if skipped:
+        lines += [f"- {note}" for note in skipped] + [""]
     if failed:
         lines += ["## Failed runs", "", "| run | backend | error |", "|---|---|---|"]
         for r in failed[:MAX_ERRORS_LISTED]:
