@@ -31,9 +31,9 @@ from numba import njit
 from heli_common import model
 from heli_common.params import HeliParams, PwmLimits, nominal_torques_nm
 from heli_common.paramspec import ParamSpec
-from heli_common.signals import Command, Estimate, Measurement
+from heli_common.signals import Measurement
 from heli_controller.core.contract import ControllerSetup
-from heli_controller.core.controller import check_estimate
+from heli_controller.core.error_feedback import ErrorFeedbackController, ErrorState
 from heli_controller.core.feedforward import solve_nominal_inputs
 from heli_controller.core.kernels import error_integrals_next
 from heli_controller.core.reference import ReferencePoint
@@ -212,41 +212,21 @@ def lqr_law(
     return u_theta, u_psi, u_theta_unsat, u_psi_unsat, i_theta_next, i_psi_next
 
 
-class LqrController:
-    """The scalar (N = 1) LQR of the contract."""
+class LqrController(ErrorFeedbackController):
+    """The scalar (N = 1) LQR of the contract: :func:`lqr_law` of the shared error-state step, the gains
+    K(θ*) of the schedule."""
 
     name = NAME
-    reads_estimate = True
 
     def __init__(self, setup: ControllerSetup, **options: Any) -> None:
-        self.setup = setup
         self.anti_windup = bool(options["anti_windup"])
         self.schedule = gain_schedule(setup.params, setup.ts_s, options)
-        self.reset()
+        super().__init__(setup)
 
-    def reset(self) -> None:
-        self.i_theta = self.i_psi = 0.0
-
-    def step(
-        self, measurement: Measurement, estimate: Estimate | None, reference: tuple[ReferencePoint, ReferencePoint]
-    ) -> Command:
-        measurement.check_finite()
-        est = check_estimate(estimate, measurement)
-        ref_theta, ref_psi = reference
+    def law(self, measurement: Measurement, ref_theta: ReferencePoint, x: ErrorState) -> tuple[Any, ...]:
         s = self.setup
-        x = (
-            measurement.theta_rad - ref_theta.pos_rad,
-            measurement.psi_rad - ref_psi.pos_rad,
-            est.theta_dot_rad_s - ref_theta.vel_rad_s,
-            est.psi_dot_rad_s - ref_psi.vel_rad_s,
-            self.i_theta,
-            self.i_psi,
-        )
         gains = self.schedule.at(ref_theta.pos_rad)
-        u_t, u_p, uu_t, uu_p, self.i_theta, self.i_psi = (
-            float(v) for v in lqr_law(s.params, s.pwm_limits, s.ts_s, gains, ref_theta.pos_rad, x, self.anti_windup)
-        )
-        return Command(measurement.step, measurement.t_s, u_t, u_p, 0.0, 0.0, uu_t, uu_p)
+        return lqr_law(s.params, s.pwm_limits, s.ts_s, gains, ref_theta.pos_rad, x, self.anti_windup)
 
 
 def make_lqr(setup: ControllerSetup, **options: Any) -> LqrController:

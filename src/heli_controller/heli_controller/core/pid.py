@@ -23,9 +23,10 @@ from typing import Any
 
 from heli_common.params import HeliParams, PwmLimits
 from heli_common.paramspec import ParamSpec
-from heli_common.signals import Command, Estimate, Measurement
+from heli_common.signals import Measurement
 from heli_controller.core.contract import ControllerSetup
-from heli_controller.core.controller import EstimateFault, check_estimate
+from heli_controller.core.controller import EstimateFault
+from heli_controller.core.error_feedback import ErrorFeedbackController, ErrorState
 from heli_controller.core.feedforward import solve_nominal_inputs
 from heli_controller.core.kernels import error_integrals_next
 from heli_controller.core.reference import ReferencePoint
@@ -108,51 +109,22 @@ def pid_axis_gains(params: HeliParams, omega_theta: float, omega_psi: float) -> 
     )
 
 
-class PidController:
-    """The scalar (N = 1) PID of the contract."""
+class PidController(ErrorFeedbackController):
+    """The scalar (N = 1) PID of the contract: :func:`pid_law` of the shared error-state step."""
 
     name = NAME
-    reads_estimate = True
 
     def __init__(
         self, setup: ControllerSetup, omega_theta_rad_s: float, omega_psi_rad_s: float, anti_windup: bool
     ) -> None:
-        self.setup = setup
         self.anti_windup = anti_windup
         self.g_theta, self.g_psi = pid_axis_gains(setup.params, omega_theta_rad_s, omega_psi_rad_s)
-        self.reset()
+        super().__init__(setup)
 
-    def reset(self) -> None:
-        self.i_theta = self.i_psi = 0.0
-
-    def step(
-        self, measurement: Measurement, estimate: Estimate | None, reference: tuple[ReferencePoint, ReferencePoint]
-    ) -> Command:
-        measurement.check_finite()
-        est = check_estimate(estimate, measurement)
-        ref_theta, ref_psi = reference
+    def law(self, measurement: Measurement, ref_theta: ReferencePoint, x: ErrorState) -> tuple[Any, ...]:
         s = self.setup
-        e_theta = measurement.theta_rad - ref_theta.pos_rad
-        e_psi = measurement.psi_rad - ref_psi.pos_rad
-        u_t, u_p, uu_t, uu_p, self.i_theta, self.i_psi = (
-            float(v)
-            for v in pid_law(
-                s.params,
-                s.pwm_limits,
-                s.ts_s,
-                s.params.gravity_torque_nm(measurement.theta_rad),
-                e_theta,
-                e_psi,
-                est.theta_dot_rad_s - ref_theta.vel_rad_s,
-                est.psi_dot_rad_s - ref_psi.vel_rad_s,
-                self.i_theta,
-                self.i_psi,
-                self.g_theta,
-                self.g_psi,
-                self.anti_windup,
-            )
-        )
-        return Command(measurement.step, measurement.t_s, u_t, u_p, 0.0, 0.0, uu_t, uu_p)
+        gravity_nm = s.params.gravity_torque_nm(measurement.theta_rad)
+        return pid_law(s.params, s.pwm_limits, s.ts_s, gravity_nm, *x, self.g_theta, self.g_psi, self.anti_windup)
 
 
 def make_pid(setup: ControllerSetup, **options: Any) -> PidController:
