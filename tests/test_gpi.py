@@ -1,10 +1,15 @@
 """GPI (26) and its discretisation: Hurwitz polynomial (33) with Table 1 gains, decay rate of the discrete
-loop on a pure double integrator, integrator arithmetic."""
+loop on a pure double integrator, integrator arithmetic and the anti-windup's freeze — all through
+:func:`heli_controller.core.kernels.feedforward_gpi_step`, the step every engine runs."""
+
+import math
 
 import numpy as np
 import pytest
 
-from heli_controller.core.gpi import PSI_GAINS_TABLE1, THETA_GAINS_TABLE1, GpiAxis, GpiGains
+from heli_common.params import HeliParams
+from heli_controller.core.gpi import PSI_GAINS_TABLE1, THETA_GAINS_TABLE1, GpiGains
+from heli_controller.core.kernels import feedforward_gpi_step
 
 TS_S = 0.01
 GAINS = {"theta": THETA_GAINS_TABLE1, "psi": PSI_GAINS_TABLE1}
@@ -27,23 +32,43 @@ def test_characteristic_polynomial_is_hurwitz_with_table1_roots(axis):
     assert np.allclose(_sorted(roots), _sorted(EXPECTED_ROOTS[axis]), atol=ROOT_TOLERANCE)
 
 
-def _double_integrator_step(gpi: GpiAxis, y: float, y_dot: float) -> tuple[float, float]:
-    """One control step of ÿ = V with V held (exact ZOH), reference ≡ 0, exact velocity."""
-    ts = gpi.ts_s
-    v = gpi.output(y, y_dot, 0.0)
-    gpi.integrate(y)
-    return y + ts * y_dot + 0.5 * ts**2 * v, y_dot + ts * v
+CONSTANTS = HeliParams().constants
+UNLIMITED = (-math.inf, math.inf)
+
+
+def _gpi_step(
+    gains: GpiGains,
+    ts: float,
+    i1: float,
+    i2: float,
+    e: float,
+    e_dot: float,
+    acc: float = 0.0,
+    limits: tuple[float, float] = UNLIMITED,
+    anti_windup: bool = False,
+) -> tuple[float, float, float, float]:
+    """One sample of the pitch axis of :func:`feedforward_gpi_step` with ``gains``, reference θ* = 0 (so
+    e = θ, ê̇ = the estimated velocity, γ̈* = ``acc``), the yaw axis at rest: (V, U unsat, I1 next, I2 next)."""
+    g, p = gains, PSI_GAINS_TABLE1
+    out = feedforward_gpi_step(
+        CONSTANTS, ts, g.k3, g.k2, g.k1, g.k0, p.k3, p.k2, p.k1, p.k0, *limits, *UNLIMITED, anti_windup, True,
+        i1, i2, 0.0, 0.0, e, 0.0, 0.0, 0.0, acc, 0.0, 0.0, 0.0, e_dot, 0.0, 0.0, 0.0,
+    )  # fmt: skip
+    return out[2], out[4], out[8], out[9]
+
+
+def _double_integrator_step(
+    gains: GpiGains, ts: float, y: float, y_dot: float, i1: float, i2: float
+) -> tuple[float, float, float, float]:
+    """One control step of ÿ = V with V held (exact ZOH), reference ≡ 0, exact velocity: (y, ẏ, I1, I2)."""
+    v, _, i1, i2 = _gpi_step(gains, ts, i1, i2, y, y_dot)
+    return y + ts * y_dot + 0.5 * ts**2 * v, y_dot + ts * v, i1, i2
 
 
 def _equivalent_continuous_roots(gains: GpiGains, ts_s: float) -> np.ndarray:
     """ln(z)/Ts for the eigenvalues z of the loop's (linear) one-step map on the state (y, ẏ, I1, I2),
     the map being built column by column from the code under test."""
-    cols = []
-    for basis in np.eye(4):
-        gpi = GpiAxis(gains, ts_s)
-        gpi.integral_rad_s, gpi.double_integral_rad_s2 = basis[2], basis[3]
-        y, y_dot = _double_integrator_step(gpi, basis[0], basis[1])
-        cols.append([y, y_dot, gpi.integral_rad_s, gpi.double_integral_rad_s2])
+    cols = [_double_integrator_step(gains, ts_s, *basis) for basis in np.eye(4)]
     z = np.linalg.eigvals(np.array(cols).T)
     return np.log(z.astype(complex)) / ts_s
 
@@ -80,49 +105,54 @@ def test_error_decays_at_dominant_root_rate(axis):
     Re(s_dominant) — within 3 % (mode leakage plus the O(Ts) discretisation shift)."""
     gains = GAINS[axis]
     s_dom = max(np.roots(gains.characteristic_polynomial()).real)
-    gpi = GpiAxis(gains, TS_S)
-    y, y_dot = 1.0, 0.0
+    state = (1.0, 0.0, 0.0, 0.0)  # y, ẏ, I1, I2
     t1_step, t2_step = 3000, 4000
     samples = {}
     for k in range(t2_step + 1):
         if k in (t1_step, t2_step):
-            samples[k] = y
-        y, y_dot = _double_integrator_step(gpi, y, y_dot)
+            samples[k] = state[0]
+        state = _double_integrator_step(gains, TS_S, *state)
     slope = np.log(abs(samples[t2_step]) / abs(samples[t1_step])) / ((t2_step - t1_step) * TS_S)
     assert slope == pytest.approx(s_dom, rel=0.03)
 
 
 def test_integrators_are_exact_zoh_of_the_sampled_error():
-    gpi = GpiAxis(THETA_GAINS_TABLE1, TS_S)
     e = 0.3
     n = 250
+    i1 = i2 = 0.0
     for _ in range(n):
-        gpi.integrate(e)
+        _, _, i1, i2 = _gpi_step(THETA_GAINS_TABLE1, TS_S, i1, i2, e, 0.0)
     t = n * TS_S
-    assert gpi.integral_rad_s == pytest.approx(e * t, rel=1e-12)
-    assert gpi.double_integral_rad_s2 == pytest.approx(0.5 * e * t * t, rel=1e-12)
+    assert i1 == pytest.approx(e * t, rel=1e-12)
+    assert i2 == pytest.approx(0.5 * e * t * t, rel=1e-12)
 
 
-def test_output_uses_stored_integrals_only_and_does_not_change_state():
+def test_output_uses_the_stored_integrals_and_the_update_comes_after():
     g = THETA_GAINS_TABLE1
-    gpi = GpiAxis(g, TS_S)
-    assert gpi.output(0.5, 0.1, 2.0) == pytest.approx(2.0 - g.k3 * 0.1 - g.k2 * 0.5)  # I1 = I2 = 0 at k = 0
-    assert (gpi.integral_rad_s, gpi.double_integral_rad_s2) == (0.0, 0.0)
-    gpi.integrate(0.5)
+    v, _, i1, i2 = _gpi_step(g, TS_S, 0.0, 0.0, 0.5, 0.1, acc=2.0)
+    assert v == pytest.approx(2.0 - g.k3 * 0.1 - g.k2 * 0.5)  # I1 = I2 = 0 at k = 0: e_0 not in V_0
+    assert (i1, i2) == pytest.approx((0.5 * TS_S, 0.5 * 0.5 * TS_S**2))
     expected = 2.0 - g.k3 * 0.1 - g.k2 * 0.5 - g.k1 * 0.5 * TS_S - g.k0 * 0.5 * 0.5 * TS_S**2
-    assert gpi.output(0.5, 0.1, 2.0) == pytest.approx(expected)
+    assert _gpi_step(g, TS_S, i1, i2, 0.5, 0.1, acc=2.0)[0] == pytest.approx(expected)
 
 
-def test_freeze_keeps_state_and_change_predicts_update():
-    gpi = GpiAxis(PSI_GAINS_TABLE1, TS_S)
-    gpi.integrate(1.0)
-    before = (gpi.integral_rad_s, gpi.double_integral_rad_s2)
-    gpi.integrate(2.0, freeze=True)
-    assert (gpi.integral_rad_s, gpi.double_integral_rad_s2) == before
-    v_before = gpi.output(0.0, 0.0, 0.0)
-    predicted = gpi.integral_action_change(2.0)
-    gpi.integrate(2.0)
-    assert gpi.output(0.0, 0.0, 0.0) - v_before == pytest.approx(predicted)
+def test_anti_windup_freezes_exactly_the_updates_that_push_a_saturated_command_further():
+    """An update is frozen iff anti-windup is on, U is beyond a limit and the update moves U further beyond
+    it — the update's effect on U measured as the next step's U with and without it."""
+    g = PSI_GAINS_TABLE1
+    _, _, i1, i2 = _gpi_step(g, TS_S, 0.0, 0.0, 1.0, 0.0)  # a state with I1, I2 ≠ 0
+    outcomes = set()
+    for e in (2.0, -2.0):
+        _, u, *advanced = _gpi_step(g, TS_S, i1, i2, e, 0.0)
+        effect = _gpi_step(g, TS_S, *advanced, 0.0, 0.0)[1] - _gpi_step(g, TS_S, i1, i2, 0.0, 0.0)[1]
+        assert effect != 0.0
+        for limits, beyond in (((u - 1.0, u + 1.0), 0.0), ((-math.inf, u - 1.0), 1.0), ((u + 1.0, math.inf), -1.0)):
+            for anti_windup in (True, False):
+                _, _, *nxt = _gpi_step(g, TS_S, i1, i2, e, 0.0, limits=limits, anti_windup=anti_windup)
+                frozen = anti_windup and beyond * effect > 0.0
+                assert nxt == ([i1, i2] if frozen else advanced), (e, limits, anti_windup)
+                outcomes.add(frozen)
+    assert outcomes == {True, False}
 
 
 def test_nonpositive_gain_rejected():

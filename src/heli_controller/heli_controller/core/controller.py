@@ -216,8 +216,8 @@ class Controller:
         self.params = params
         if nominal_determinant(params.constants) == 0.0:
             raise ZeroDivisionError("nominal input matrix K(0) is singular")
-        self.theta_gpi = GpiAxis(config.theta_gains, config.ts_s)
-        self.psi_gpi = GpiAxis(config.psi_gains, config.ts_s)
+        self.theta_gpi = GpiAxis()
+        self.psi_gpi = GpiAxis()
         self.reconstructor: IntegralReconstructor | None = None
         if config.scheme == SCHEME_INTEGRAL_RECONSTRUCTOR:
             self.reconstructor = IntegralReconstructor(

@@ -14,18 +14,19 @@ the chain ``İ1 = e, İ2 = I1`` with e held over [t_k, t_{k+1}):
     I1_{k+1} = I1_k + Ts·e_k,
     I2_{k+1} = I2_k + Ts·I1_k + (Ts²/2)·e_k,      I1_0 = I2_0 = 0.
 
-I1 is thus the forward-Euler (left-rectangle) integral of the sampled error. Ordering within step k:
-:meth:`GpiAxis.output` computes V_k from e_k, ê̇_k, γ̈*_k and the stored I1_k, I2_k (which depend on
-e_0..e_{k−1} only); then :meth:`GpiAxis.integrate` advances the state with e_k. So Command(k) uses data of
-step k and earlier only, and the integrator update can be skipped (``freeze``) by the anti-windup after the
-saturation of step k is known — conditional integration, see :mod:`heli_controller.core.controller`.
+I1 is thus the forward-Euler (left-rectangle) integral of the sampled error. Ordering within step k
+(:func:`~heli_controller.core.kernels.feedforward_gpi_step`, the one step every engine runs): V_k
+(:func:`~heli_controller.core.kernels.gpi_output`) from e_k, ê̇_k, γ̈*_k and the stored I1_k, I2_k (which
+depend on e_0..e_{k−1} only); then the integrators advance with e_k
+(:func:`~heli_controller.core.kernels.gpi_increments`). So Command(k) uses data of step k and earlier only,
+and the integrator update can be skipped by the anti-windup after the saturation of step k is known —
+conditional integration (:func:`~heli_controller.core.kernels.integrator_update`), see
+:mod:`heli_controller.core.controller`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-from heli_controller.core.kernels import gpi_increments, gpi_output
 
 
 @dataclass(frozen=True)
@@ -56,51 +57,13 @@ PSI_GAINS_TABLE1 = GpiGains(k3=7.69, k2=18.93, k1=15.79, k0=4.06)
 
 
 class GpiAxis:
-    """State (I1, I2) and law (26) of one axis (:func:`~heli_controller.core.kernels.gpi_output`,
-    :func:`~heli_controller.core.kernels.gpi_increments`; the controller calls those kernels directly)."""
+    """The state (I1, I2) of one axis between steps; the law is
+    :func:`~heli_controller.core.kernels.feedforward_gpi_step`, with the gains of the controller's config
+    (read every step, so that a live change takes effect at the next one)."""
 
-    def __init__(self, gains: GpiGains, ts_s: float):
-        if not ts_s > 0.0:
-            raise ValueError(f"GpiAxis: ts_s must be > 0, got {ts_s!r}")
-        self.gains = gains
-        self.ts_s = ts_s
+    def __init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
         self.integral_rad_s = 0.0  # I1 ≈ ∫ e dt
         self.double_integral_rad_s2 = 0.0  # I2 ≈ ∫∫ e dt dt
-
-    def output(self, e_rad: float, e_dot_rad_s: float, ref_acc_rad_s2: float) -> float:
-        """V_k of eq. (26) from the error, the (estimated) error rate and γ̈*; does not change the state."""
-        g = self.gains
-        return float(
-            gpi_output(
-                g.k3,
-                g.k2,
-                g.k1,
-                g.k0,
-                self.integral_rad_s,
-                self.double_integral_rad_s2,
-                e_rad,
-                e_dot_rad_s,
-                ref_acc_rad_s2,
-            )
-        )
-
-    def increments(self, e_rad: float) -> tuple[float, float]:
-        """(ΔI1, ΔI2) that :meth:`integrate` would add with e_k (exact ZOH, see module docstring)."""
-        return gpi_increments(self.ts_s, self.integral_rad_s, e_rad)
-
-    def integral_action_change(self, e_rad: float) -> float:
-        """Change of V at the next step due to the integrator update alone: −K1 ΔI1 − K0 ΔI2."""
-        d_i1, d_i2 = self.increments(e_rad)
-        return -self.gains.k1 * d_i1 - self.gains.k0 * d_i2
-
-    def integrate(self, e_rad: float, freeze: bool = False) -> None:
-        """Advance (I1, I2) from step k to k + 1 with e_k; ``freeze`` keeps them (conditional-integration
-        anti-windup)."""
-        if freeze:
-            return
-        d_i1, d_i2 = self.increments(e_rad)
-        self.integral_rad_s += d_i1
-        self.double_integral_rad_s2 += d_i2
