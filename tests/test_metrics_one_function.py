@@ -14,13 +14,11 @@ import numpy as np
 from heli_analysis.run_metrics import MetricOptions, compute_run_metrics
 from heli_common.record import RunRecord
 from heli_sim.batched import run_batched
-from heli_sim.batched_metrics import MetricSettings
 from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 from heli_sweep.tasks import record_metrics
 
-SETTINGS = MetricSettings(window_start_s=5.0, velocity_warmup_s=0.5)  # case 2's first step edge is at 5 s
-OPTIONS = MetricOptions(window_start_s=5.0, velocity_warmup_s=0.5)
+OPTIONS = MetricOptions(window_start_s=5.0, velocity_warmup_s=0.5)  # case 2's first step edge is at 5 s
 
 
 def _as_bag(rec: RunRecord) -> RunRecord:
@@ -47,8 +45,8 @@ def test_bag_inprocess_and_batched_metrics_are_one_function(repo_root, monkeypat
         {"duration_s": 8.0, "seed": 4, "sensors": {"preset": "realistic"}, "shadow_estimators": ["kalman"]},
     )
     rec = run_inprocess(scn.config, scn.mapping())
-    inproc = record_metrics(rec, scn.config, SETTINGS)
-    batched = run_batched([scn.config], settings=SETTINGS)[0].metrics
+    inproc = record_metrics(rec, scn.config, OPTIONS)
+    batched = run_batched([scn.config], settings=OPTIONS)[0].metrics
     report = compute_run_metrics(_as_bag(rec), OPTIONS)
     assert set(inproc) == set(batched)
     differ = {k: (inproc[k], batched[k]) for k in inproc if not _same(inproc[k], batched[k])}

@@ -17,7 +17,7 @@ from heli_estimator.core.learned import LEARNED_KINDS
 from heli_plant.core.sensors import NOISE_BLOCK, SensorBank, SensorModel
 from heli_sim import batched
 from heli_sim.batched import batch_key, run_batch, run_batched, unsupported_reason
-from heli_sim.batched_metrics import MetricSettings
+from heli_sim.batched_metrics import MetricOptions
 from heli_sim.scenario import load_scenario
 from heli_sim.scenario_run import run_inprocess
 
@@ -222,7 +222,7 @@ def test_batched_sensor_draws_are_the_scalar_stream():
 
 
 def test_streamed_metrics_equal_heli_analysis():
-    settings = MetricSettings(window_start_s=1.5, velocity_warmup_s=0.5)
+    settings = MetricOptions(window_start_s=1.5, velocity_warmup_s=0.5)
     scenarios = [
         _scenario("cnn", VARIANTS[1], 3.0, shadow_estimators=["kalman"]),
         _scenario("integral_reconstructor", VARIANTS[2], 3.0),

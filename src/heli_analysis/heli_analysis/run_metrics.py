@@ -21,16 +21,13 @@ from heli_analysis.runs import bag_label, run_group
 from heli_common.record import RunRecord, Table
 from heli_common.signals import AXES
 from heli_sim.batched_metrics import (
-    DEFAULT_SETTINGS,
-    MetricSettings,
+    DEFAULT_METRIC_OPTIONS,
+    MetricOptions,
     kept_error_stats,
     metrics_from_arrays,
     record_period_s,
     source_prefix,
 )
-
-# The metrics' parameters: the engines' own settings under the report's and the public API's name (heli_sil).
-MetricOptions = MetricSettings
 
 AXIS_LABELS = {"theta": "Pitch", "psi": "Yaw"}
 AXIS_SYMBOLS = {"theta": "θ", "psi": "ψ"}
@@ -154,7 +151,7 @@ def _tracking(values: dict[str, float], axis: str, window: str) -> mt.TrackingMe
     )
 
 
-def compute_run_metrics(run: RunRecord, options: MetricOptions = DEFAULT_SETTINGS) -> RunMetrics:
+def compute_run_metrics(run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS) -> RunMetrics:
     """Tracking metrics (whole run and from ``window_start_s``), velocity-estimate errors, PWM statistics of
     one aligned closed-loop record (:func:`heli_analysis.runs.load_run`). IE/IAE/MSE and the velocity errors
     are :func:`heli_sim.batched_metrics.metrics_from_arrays`' (the in-process and batched engines' function)."""
@@ -176,7 +173,7 @@ def compute_run_metrics(run: RunRecord, options: MetricOptions = DEFAULT_SETTING
     )
 
 
-def compute_replay_metrics(run: RunRecord, options: MetricOptions = DEFAULT_SETTINGS) -> ReplayMetrics:
+def compute_replay_metrics(run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS) -> ReplayMetrics:
     """Every estimator of a replay bag against the copied plant truth (estimator name → axis → result; a
     name seen twice keeps its source label)."""
     out: dict[str, dict[str, VelocityResult]] = {}

@@ -43,12 +43,12 @@ from heli_sim.batched_baselines import BATCHED_BASELINES, BatchedBaseline
 from heli_sim.batched_checks import not_finite
 from heli_sim.batched_control import BatchedController
 from heli_sim.batched_estimators import EstimateArrays, StepSignals, learned_identity, make_batched_estimator
-from heli_sim.batched_metrics import DEFAULT_SETTINGS, LOOP_SOURCE, MetricsAccumulator, MetricSettings, nan_metrics
+from heli_sim.batched_metrics import DEFAULT_METRIC_OPTIONS, LOOP_SOURCE, MetricOptions, MetricsAccumulator, nan_metrics
 from heli_sim.batched_plant import BatchedPlant
 from heli_sim.config import LOOP_CONTROLLER, EstimatorChoice, RunConfig
 
 PHASES = ("plant", "controller", "estimator", "metrics")  # the phases of phase_times
-__all__ = ["BatchResult", "batch_key", "unsupported_reason", "run_batch", "run_batched", "MetricSettings"]
+__all__ = ["BatchResult", "batch_key", "unsupported_reason", "run_batch", "run_batched", "MetricOptions"]
 
 
 @dataclass
@@ -221,7 +221,7 @@ def run_batch(
     configs: Sequence[RunConfig],
     *,
     trajectories: Sequence[bool] | bool = False,
-    settings: MetricSettings = DEFAULT_SETTINGS,
+    settings: MetricOptions = DEFAULT_METRIC_OPTIONS,
     vectorised: bool = True,
     exact_learned: bool = False,
     progress: Callable[[int, int], None] | None = None,
@@ -500,7 +500,7 @@ def run_batched(
     configs: Sequence[RunConfig],
     *,
     trajectories: Sequence[bool] | bool = False,
-    settings: MetricSettings = DEFAULT_SETTINGS,
+    settings: MetricOptions = DEFAULT_METRIC_OPTIONS,
     max_batch: int = 500,
     vectorised: bool = True,
     exact_learned: bool = False,

@@ -15,7 +15,7 @@ of the run length), and called with N = 1 by :mod:`heli_analysis.metrics` and th
 chunk, so a sweep keeps a few megabytes per batch whatever its length. :func:`metrics_from_arrays` feeds
 whole trajectories (a run record, a bag) through the same accumulator, so a batched run, an in-process run and
 a graph run are measured by the same code. Names of the metrics: :func:`metric_names`; their parameters and
-defaults: :class:`MetricSettings` (the report's and the public API's ``MetricOptions``).
+defaults: :class:`MetricOptions` (also the report's and the public API's, heli_sil.MetricOptions).
 """
 
 from __future__ import annotations
@@ -41,9 +41,9 @@ Columns = Mapping[str, np.ndarray] | Table  # a table of a record (in-process or
 
 
 @dataclass(frozen=True)
-class MetricSettings:
-    """The metrics' parameters, for every engine and the report (which names this class ``MetricOptions``,
-    :mod:`heli_analysis.run_metrics`)."""
+class MetricOptions:
+    """The metrics' parameters, for every engine, the report (:mod:`heli_analysis.run_metrics`), the sweep
+    file's ``metrics`` section and the public API (``heli_sil.MetricOptions``)."""
 
     window_start_s: float = DEFAULT_TRACKING_WINDOW_START_S
     velocity_warmup_s: float = DEFAULT_VELOCITY_WARMUP_S
@@ -51,7 +51,7 @@ class MetricSettings:
     pwm_limit: float = DEFAULT_PWM_LIMIT
 
 
-DEFAULT_SETTINGS = MetricSettings()
+DEFAULT_METRIC_OPTIONS = MetricOptions()
 
 
 def source_prefix(source: str) -> str:
@@ -155,7 +155,7 @@ class MetricsAccumulator:
         n: int,
         ts_s: float,
         sources: Sequence[str] = (LOOP_SOURCE,),
-        settings: MetricSettings = DEFAULT_SETTINGS,
+        settings: MetricOptions = DEFAULT_METRIC_OPTIONS,
         chunk: int = DEFAULT_CHUNK,
     ) -> None:
         self.n, self.ts_s, self.settings, self.chunk = n, ts_s, settings, chunk
@@ -320,7 +320,7 @@ def metrics_from_arrays(
     command: Columns | None,
     truth: Columns | None,
     estimates: Mapping[str, Columns | None],
-    settings: MetricSettings = DEFAULT_SETTINGS,
+    settings: MetricOptions = DEFAULT_METRIC_OPTIONS,
     t_s: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The metrics of one whole run from its tables (``e_theta_rad`` …, ``u_theta_pwm`` …, truth's

@@ -312,9 +312,9 @@ def _out_of_space(code: int | None, log_path: Path, run_dir: Path) -> bool:
 
 def _graph_metrics(point: Mapping[str, Any], bag: Path, payload: Mapping[str, Any]) -> dict[str, Any]:
     from heli_common.record import RunRecord
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
 
     scenario = parse_point(point["scenario"])
     record = RunRecord.from_bag(bag).aligned()
-    metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
+    metrics = record_metrics(record, scenario.config, MetricOptions(**payload.get("metrics", {})))
     return {"status": "ok", "error": "", "steps_run": len(record.measurement), "metrics": metrics, "exit_code": 0}

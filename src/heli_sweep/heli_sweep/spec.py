@@ -23,7 +23,7 @@ mistake one line naming the file and the field.
     repeats: 100                           # seeds per point (or seeds: [1, 2, 3])
     seed: 1                                # the seed of repeat r: derived from (seed, r), the same for every point
     keep: {trajectories: 2, bags: none}    # none | all | N (the first N runs) | {where: {axis: label}, first: N}
-    metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricSettings fields
+    metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricOptions fields
     report: {group_by: [method, plant.disturbance_case], curve: friction_scale,
              compare: {a: cnn, b: integral_reconstructor},   # kind: study (default) | compare (make compare)
              pairwise: [cnn, kalman, pid+kalman]}   # every pair of these methods, same seed (optional)
@@ -69,7 +69,7 @@ import numpy as np
 from heli_common.model_file import ACTUATOR_FIELDS, PARAMETER_NAMES, RigModel
 from heli_common.model_params import PLANT_FLAT_FIELDS
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
-from heli_sim.batched_metrics import MetricSettings
+from heli_sim.batched_metrics import MetricOptions
 from heli_sim.scenario import (
     Scenario,
     ScenarioError,
@@ -178,7 +178,7 @@ class SweepSpec:
     seeds: list[int]
     keep_trajectories: Selector
     keep_bags: Selector
-    metrics: MetricSettings
+    metrics: MetricOptions
     report: ReportSpec
     backend: str | None
     source: dict[str, Any] = field(default_factory=dict)
@@ -501,9 +501,9 @@ def _selector(value: Any, where: str, name: str) -> Selector:
     raise _fail(where, f"field '{name}' must be none, all, a number of runs or {{where: ..., first: N}}, got {value!r}")
 
 
-def _metrics(value: Any, where: str) -> MetricSettings:
+def _metrics(value: Any, where: str) -> MetricOptions:
     data = _mapping(value, where, "metrics")
-    known = {f.name for f in fields(MetricSettings)}
+    known = {f.name for f in fields(MetricOptions)}
     unknown = sorted(set(data) - known)
     if unknown:
         raise _fail(where, f"unknown field(s) {[f'metrics.{k}' for k in unknown]}; known: {sorted(known)}")
@@ -511,7 +511,7 @@ def _metrics(value: Any, where: str) -> MetricSettings:
     for k, v in values.items():
         if v < 0.0:
             raise _fail(where, f"field 'metrics.{k}' must be >= 0, got {v}")
-    return MetricSettings(**values)
+    return MetricOptions(**values)
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:

@@ -90,10 +90,10 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     built (or crashes) gives every run an error result."""
     limit_threads()
     from heli_sim.batched import run_batch
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
 
     points = payload["points"]
-    settings = MetricSettings(**payload.get("metrics", {}))
+    settings = MetricOptions(**payload.get("metrics", {}))
     t0 = time.perf_counter()
     try:
         configs = [parse_point(p["scenario"]).config for p in points]
@@ -140,7 +140,7 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
 def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One run with the scalar in-process loop (what the batched engine does not support)."""
     limit_threads()
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
     from heli_sim.scenario_run import run_inprocess
 
     point = payload["point"]
@@ -148,7 +148,7 @@ def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     try:
         scenario = parse_point(point["scenario"])
         record = run_inprocess(scenario.config, scenario.mapping())
-        metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
+        metrics = record_metrics(record, scenario.config, MetricOptions(**payload.get("metrics", {})))
     except Exception as exc:
         return [
             {
