@@ -19,7 +19,6 @@ exit code, artifact) and its metrics.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,7 @@ from heli_common.execution import STATUS_FAILED
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_sweep.spec import Point, SweepError, SweepSpec, resolved_document
-from heli_sweep.table import AXIS_PREFIX, ResultsTable, now_utc, write_atomically
+from heli_sweep.table import AXIS_PREFIX, ResultsTable, now_utc, write_atomically, write_text_atomically
 
 SWEEP_FILE = "sweep.yaml"
 PLAN_FILE = "plan.jsonl"
@@ -64,7 +63,7 @@ def write_plan(out: Path, spec: SweepSpec, points: Sequence[Point], backend: str
     out.mkdir(parents=True, exist_ok=True)
     doc = resolved_document(spec, len(points))
     doc["_resolved"]["backend"] = backend
-    _write_text_atomically(out / SWEEP_FILE, yaml.safe_dump(doc, sort_keys=False))
+    write_text_atomically(out / SWEEP_FILE, yaml.safe_dump(doc, sort_keys=False))
     lines = [
         json.dumps(
             {
@@ -81,17 +80,7 @@ def write_plan(out: Path, spec: SweepSpec, points: Sequence[Point], backend: str
         + "\n"
         for p in points
     ]
-    _write_text_atomically(out / PLAN_FILE, "".join(lines))
-
-
-def _write_text_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text_atomically(out / PLAN_FILE, "".join(lines))
 
 
 def read_plan(out: Path) -> list[dict[str, Any]]:

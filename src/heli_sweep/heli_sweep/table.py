@@ -13,7 +13,7 @@ re-run, appears once). ``results.csv`` is an export of the same rows. A sweep ax
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from datetime import UTC, datetime
 from itertools import count
 from pathlib import Path
@@ -69,16 +69,26 @@ def to_arrow(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
     return pa.table(columns)
 
 
-def write_atomically(table: pa.Table, path: Path) -> None:
-    """A Parquet file written beside its place and renamed into it: a reader sees the whole file or none; a
-    failed write (a full disk) leaves nothing behind."""
-    tmp = path.with_suffix(".parquet.tmp")
+def _replace_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` of a file beside ``path`` (``<name>.tmp``), then renamed into it: a reader sees the whole
+    file or none; a failed write (a full disk) leaves nothing behind."""
+    tmp = path.with_name(path.name + ".tmp")
     try:
-        pq.write_table(table, tmp)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomically(table: pa.Table, path: Path) -> None:
+    """A Parquet file, whole or not at all (:func:`_replace_atomically`)."""
+    _replace_atomically(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def write_text_atomically(path: Path, text: str) -> None:
+    """A text file (UTF-8), whole or not at all (:func:`_replace_atomically`): a sweep's or a tuning's files."""
+    _replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def column(name: str, rows: Sequence[Mapping[str, Any]]) -> str:

@@ -54,7 +54,7 @@ from heli_sweep.failures import InfrastructureError
 from heli_sweep.planning import DEFAULT_BATCH
 from heli_sweep.runner import EXIT_INTERRUPTED, SweepOptions, stream_rows
 from heli_sweep.spec import DEFAULT_BACKEND, Point, SweepError, derive_seed
-from heli_sweep.table import ResultsTable
+from heli_sweep.table import ResultsTable, write_text_atomically
 from heli_sweep.tune_objective import aggregate, plant_score
 from heli_sweep.tune_spec import KIND_CATEGORICAL, KIND_INT, TuneError, TuneSpec
 
@@ -458,17 +458,7 @@ def write_tune_file(spec: TuneSpec, out: Path) -> None:
             "plants": len(spec.points(spec.method(spec.defaults()))),
         }
     }
-    _write_atomically(out / TUNE_FILE, yaml.safe_dump(doc, sort_keys=False))
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text_atomically(out / TUNE_FILE, yaml.safe_dump(doc, sort_keys=False))
 
 
 def fragment_text(spec: TuneSpec, trial: Any, plants: int) -> str:
@@ -493,7 +483,7 @@ def write_best(spec: TuneSpec, study: Any, out: Path) -> Path | None:
     if best is None:
         return None
     path = out / BEST_FILE
-    _write_atomically(path, fragment_text(spec, best, len(best.user_attrs.get(ATTR_RUNS, []))))
+    write_text_atomically(path, fragment_text(spec, best, len(best.user_attrs.get(ATTR_RUNS, []))))
     return path
 
 
