@@ -163,10 +163,15 @@ def _fail(where: str, message: str) -> ScenarioError:
 
 
 def mapping_field(
-    value: Any, where: str, field_name: str, fail: Callable[[str, str], Exception] = _fail
+    value: Any,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+    known: Iterable[str] | None = None,
 ) -> dict[str, Any]:
-    """A field that must be a mapping with string keys, as a dict (``None``: empty); anything else raises
-    ``fail(where, message)`` naming the field (scenario files here, sweep files in ``heli_sweep.spec``)."""
+    """A field that must be a mapping with string keys, as a dict (``None``: empty), with only ``known`` keys
+    when given (:func:`reject_unknown`); anything else raises ``fail(where, message)`` naming the field
+    (scenario files here, sweep and tune files in ``heli_sweep``)."""
     if value is None:
         return {}
     if not isinstance(value, Mapping):
@@ -174,7 +179,25 @@ def mapping_field(
     for key in value:
         if not isinstance(key, str):
             raise fail(where, f"field '{field_name}': keys must be strings, got {key!r}")
+    if known is not None:
+        reject_unknown(value, known, where, field_name, fail)
     return dict(value)
+
+
+def reject_unknown(
+    data: Mapping[str, Any],
+    known: Iterable[str],
+    where: str,
+    field_name: str = "",
+    fail: Callable[[str, str], Exception] = _fail,
+) -> None:
+    """``fail(where, "unknown field(s) ['<field_name>.<key>', ...]; known: a, b")`` when ``data`` has a key not in
+    ``known`` (no ``field_name``: the document's top level, the keys alone)."""
+    known = sorted(set(known))
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        names = [f"{field_name}.{k}" if field_name else k for k in unknown]
+        raise fail(where, f"unknown field(s) {names}; known: {', '.join(known)}")
 
 
 def document_header(
@@ -184,10 +207,7 @@ def document_header(
     mapping (:func:`mapping_field`): only ``known`` fields, a ``name`` (letters, digits, '_', '-', '.') and an
     optional string ``description``; returns ``(name, description)``. A mistake raises ``fail(where, message)``
     naming the field."""
-    known = set(known)
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {unknown}; known: {sorted(known)}")
+    reject_unknown(data, known, where, fail=fail)
     name = data.get("name")
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
         raise fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
@@ -234,10 +254,7 @@ def _validate_section(
 def _estimator_choice(value: Any, where: str, field_name: str) -> EstimatorChoice:
     if isinstance(value, str):
         value = {"name": value}
-    value = mapping_field(value, where, field_name)
-    unknown = sorted(set(value) - {"name", "options", "external"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: name, options, external")
+    value = mapping_field(value, where, field_name, known=("name", "options", "external"))
     external = value.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field '{field_name}.external' must be true or false, got {external!r}")
@@ -447,11 +464,7 @@ def _controller_choice(data: Mapping[str, Any], where: str, nominal: RigModel) -
         controller = {"name": DEFAULT_CONTROLLER}
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
-    unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
-    if unknown:
-        raise _fail(
-            where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
-        )
+    reject_unknown(controller, CONTROLLER_KEYS, where, "controller")
     external = controller.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")

@@ -62,11 +62,8 @@ class ReportSpec:
 
 def parse_report(value: Any, where: str, fail: Callable[[str, str], Exception]) -> ReportSpec:
     """The ``report`` section of a sweep file (``where``); a mistake raises ``fail(where, message)``."""
-    data = mapping_field(value, where, "report", fail)
-    known = {"group_by", "curve", "compare", "metrics", "kind", "pairwise", "ratio", "method", "tails"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {[f'report.{k}' for k in unknown]}; known: {', '.join(sorted(known))}")
+    known = ("group_by", "curve", "compare", "metrics", "kind", "pairwise", "ratio", "method", "tails")
+    data = mapping_field(value, where, "report", fail, known)
     kind = data.get("kind", REPORT_KINDS[0])
     if kind not in REPORT_KINDS:
         raise fail(where, f"field 'report.kind' must be one of {list(REPORT_KINDS)}, got {kind!r}")
@@ -114,12 +111,9 @@ def _tails(value: Any, where: str, fail: Callable[[str, str], Exception]) -> Tai
     ``true``: the defaults)."""
     if value is True:
         return TailsSpec()
-    data = mapping_field(value, where, "report.tails", fail)
+    known = ("metrics", "cvar_fraction", "diverged_rad", "saturated_fraction")
+    data = mapping_field(value, where, "report.tails", fail, known)
     default = TailsSpec()
-    known = {"metrics", "cvar_fraction", "diverged_rad", "saturated_fraction"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {[f'report.tails.{k}' for k in unknown]}; known: {sorted(known)}")
     metrics = data.get("metrics", list(default.metrics))
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise fail(where, f"field 'report.tails.metrics' must be a non-empty list of metric names, got {metrics!r}")
@@ -139,11 +133,8 @@ def _tails(value: Any, where: str, fail: Callable[[str, str], Exception]) -> Tai
 def _ratio(value: Any, where: str, fail: Callable[[str, str], Exception]) -> RatioSpec:
     """``report.ratio: {reference: METHOD, metrics: [...], baseline: METHOD, against: [AXIS...],
     target: {reference: R, baseline: R}}``."""
-    data = mapping_field(value, where, "report.ratio", fail)
-    known = {"reference", "metrics", "baseline", "against", "target"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {[f'report.ratio.{k}' for k in unknown]}; known: {sorted(known)}")
+    known = ("reference", "metrics", "baseline", "against", "target")
+    data = mapping_field(value, where, "report.ratio", fail, known)
     for key in ("reference", "baseline"):
         if key in data and not isinstance(data[key], str):
             raise fail(where, f"field 'report.ratio.{key}' must be a method label, got {data[key]!r}")

@@ -59,7 +59,7 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -79,6 +79,7 @@ from heli_sim.scenario import (
     merge_overrides,
     parse_scenario,
     read_text,
+    reject_unknown,
     resolve_include,
     upgrade_controller,
 )
@@ -221,8 +222,8 @@ def _fail(where: str, message: str) -> SweepError:
     return SweepError(f"sweep {where}: {message}")
 
 
-def _mapping(value: Any, where: str, name: str) -> dict[str, Any]:
-    return mapping_field(value, where, name, _fail)
+def _mapping(value: Any, where: str, name: str, known: Iterable[str] | None = None) -> dict[str, Any]:
+    return mapping_field(value, where, name, _fail, known)
 
 
 def number_field(value: Any, where: str, name: str, fail: Callable[[str, str], Exception] = _fail) -> float:
@@ -404,9 +405,7 @@ def _relative_random(
     name: str, spec: Mapping[str, Any], where: str, field_name: str, models: tuple[RigModel, RigModel] | None
 ) -> RandomAxis:
     """``{relative: [a, b], distribution: uniform | loguniform | normal}``: a factor drawn per run."""
-    unknown = sorted(set(spec) - {RELATIVE, "distribution"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: relative, distribution")
+    reject_unknown(spec, (RELATIVE, "distribution"), where, field_name, _fail)
     dist = spec.get("distribution", "uniform")
     if dist not in RELATIVE_DISTRIBUTIONS:
         raise _fail(
@@ -428,12 +427,9 @@ def _relative_random(
 def _random(
     value: Any, where: str, base_dir: Path | None, models: tuple[RigModel, RigModel] | None = None
 ) -> tuple[list[RandomAxis], int, int]:
-    data = _mapping(value, where, "random")
+    data = _mapping(value, where, "random", known=("samples", "seed", "axes"))
     if not data:
         return [], 1, 0
-    unknown = sorted(set(data) - {"samples", "seed", "axes"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'random.{k}' for k in unknown]}; known: samples, seed, axes")
     samples = integer_field(data.get("samples", 1), where, "random.samples", 1, MAX_POINTS)
     seed = integer_field(data.get("seed", 0), where, "random.seed", 0, 2**63 - 1)
     axes = []
@@ -488,10 +484,7 @@ def _selector(value: Any, where: str, name: str) -> Selector:
     if isinstance(value, int) and not isinstance(value, bool):
         return Selector("first", integer_field(value, where, name))
     if isinstance(value, Mapping):
-        data = _mapping(value, where, name)
-        unknown = sorted(set(data) - {"where", "first"})
-        if unknown:
-            raise _fail(where, f"unknown field(s) {[f'{name}.{k}' for k in unknown]}; known: where, first")
+        data = _mapping(value, where, name, known=("where", "first"))
         first = integer_field(data["first"], where, f"{name}.first") if "first" in data else None
         cond = tuple(
             (k, _plain(v, where, f"{name}.where.{k}"))
@@ -502,11 +495,7 @@ def _selector(value: Any, where: str, name: str) -> Selector:
 
 
 def _metrics(value: Any, where: str) -> MetricOptions:
-    data = _mapping(value, where, "metrics")
-    known = {f.name for f in fields(MetricOptions)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'metrics.{k}' for k in unknown]}; known: {sorted(known)}")
+    data = _mapping(value, where, "metrics", known=[f.name for f in fields(MetricOptions)])
     values = {k: number_field(v, where, f"metrics.{k}") for k, v in data.items()}
     for k, v in values.items():
         if v < 0.0:
@@ -578,14 +567,8 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         repeats = integer_field(data.get("repeats", 1), where, "repeats", 1, MAX_POINTS)
         sweep_seed = integer_field(data.get("seed", 0), where, "seed", 0, 2**63 - 1)
         seeds = [derive_seed(sweep_seed, r) for r in range(repeats)]
-    keep = _mapping(data.get("keep"), where, "keep")
-    bad = sorted(set(keep) - {"trajectories", "bags"})
-    if bad:
-        raise _fail(where, f"unknown field(s) {[f'keep.{k}' for k in bad]}; known: bags, trajectories")
-    engine = _mapping(data.get("engine"), where, "engine")
-    bad_engine = sorted(set(engine) - {"exact_learned"})
-    if bad_engine:
-        raise _fail(where, f"unknown field(s) {[f'engine.{k}' for k in bad_engine]}; known: exact_learned")
+    keep = _mapping(data.get("keep"), where, "keep", known=("trajectories", "bags"))
+    engine = _mapping(data.get("engine"), where, "engine", known=("exact_learned",))
     exact_learned = engine.get("exact_learned", False)
     if not isinstance(exact_learned, bool):
         raise _fail(where, f"field 'engine.exact_learned' must be true or false, got {exact_learned!r}")

@@ -216,10 +216,7 @@ def _entry(name: Any, where: str, field_name: str) -> ControllerEntry:
 
 def _tunable(name: str, value: Any, spec: ParamSpec, where: str) -> Tunable:
     field_name = f"tune.{name}"
-    data = mapping_field(value, where, field_name, _fail)
-    unknown = sorted(set(data) - {"range", "log", "choices"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: choices, log, range")
+    data = mapping_field(value, where, field_name, _fail, known=("range", "log", "choices"))
     default = spec.default
     if isinstance(default, bool) or spec.choices:
         allowed = tuple(spec.choices) if spec.choices else (False, True)
@@ -274,23 +271,14 @@ def _bound(value: float | None, infinite: str) -> str:
 def _estimator(value: Any, where: str, field_name: str) -> Any:
     if value is None or isinstance(value, str):
         return value
-    data = mapping_field(value, where, field_name, _fail)
-    unknown = sorted(set(data) - {"name", "options"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: name, options")
+    data = mapping_field(value, where, field_name, _fail, known=("name", "options"))
     return data
 
 
 def _reference(value: Any, where: str) -> dict[str, Any] | None:
     if value is None:
         return None
-    data = mapping_field(value, where, "objective.reference", _fail)
-    unknown = sorted(set(data) - {"controller", "estimator", "options"})
-    if unknown:
-        raise _fail(
-            where,
-            f"unknown field(s) {[f'objective.reference.{k}' for k in unknown]}; known: controller, estimator, options",
-        )
+    data = mapping_field(value, where, "objective.reference", _fail, known=("controller", "estimator", "options"))
     entry = _entry(data.get("controller"), where, "objective.reference.controller")
     options = mapping_field(data.get("options"), where, "objective.reference.options", _fail)
     try:
@@ -303,11 +291,8 @@ def _reference(value: Any, where: str) -> dict[str, Any] | None:
 
 
 def _objective(value: Any, where: str) -> ObjectiveSpec:
-    data = mapping_field(value, where, "objective", _fail)
-    known = {"metrics", "reference", "aggregate", "cvar_fraction", "failure_score"}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'objective.{k}' for k in unknown]}; known: {sorted(known)}")
+    known = ("metrics", "reference", "aggregate", "cvar_fraction", "failure_score")
+    data = mapping_field(value, where, "objective", _fail, known)
     metrics = data.get("metrics", list(DEFAULT_METRICS))
     names = set(metric_names())
     if not isinstance(metrics, list) or not metrics or any(m not in names for m in metrics):
@@ -334,12 +319,9 @@ def _plants(value: Any, where: str, base_dir: Path | None, name: str) -> SweepSp
         except ScenarioError as exc:
             raise _fail(where, f"field 'plants': {str(exc).removeprefix('scenario ')}") from exc
         plants_where, plants_dir = f"{where} (plants {path})", path.parent
-    data = mapping_field(value, where, "plants", _fail)
+    data = mapping_field(value, where, "plants", _fail, PLANT_FIELDS)
     if not data:
         raise _fail(where, "field 'plants' is required: the validation plants (a file or a mapping)")
-    unknown = sorted(set(data) - PLANT_FIELDS)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'plants.{k}' for k in unknown]}; known: {sorted(PLANT_FIELDS)}")
     for key in _method_keys(data):
         raise _fail(where, f"field 'plants.{key}': the method is the tune file's 'controller' and 'estimator'")
     try:
@@ -412,18 +394,12 @@ def parse_tune(data: Any, where: str = "<memory>", base_dir: Path | None = None)
         entry.resolve_options(options, where="field 'options'")
     except ParameterValidationError as exc:
         raise _fail(where, str(exc)) from exc
-    budget = mapping_field(data.get("budget"), where, "budget", _fail)
-    bad = sorted(set(budget) - {"trials", "parallel"})
-    if bad:
-        raise _fail(where, f"unknown field(s) {[f'budget.{k}' for k in bad]}; known: parallel, trials")
+    budget = mapping_field(data.get("budget"), where, "budget", _fail, known=("trials", "parallel"))
     if "trials" not in budget:
         raise _fail(where, "field 'budget.trials' is required: the number of trials (at least 1)")
     trials = integer_field(budget["trials"], where, "budget.trials", 1, MAX_TRIALS, _fail)
     parallel = integer_field(budget.get("parallel", DEFAULT_PARALLEL), where, "budget.parallel", 1, 4096, _fail)
-    sampler = mapping_field(data.get("sampler"), where, "sampler", _fail)
-    bad = sorted(set(sampler) - {"seed", "startup_trials"})
-    if bad:
-        raise _fail(where, f"unknown field(s) {[f'sampler.{k}' for k in bad]}; known: seed, startup_trials")
+    sampler = mapping_field(data.get("sampler"), where, "sampler", _fail, known=("seed", "startup_trials"))
     seed = integer_field(sampler.get("seed", 0), where, "sampler.seed", 0, 2**32 - 1, _fail)
     startup = integer_field(
         sampler.get("startup_trials", DEFAULT_STARTUP_TRIALS), where, "sampler.startup_trials", 0, MAX_TRIALS, _fail
