@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graph_util import assert_readable, max_abs_diff
+from graph_util import assert_readable, max_abs_diff, run_without_the_external_node
 from heli_bringup.run import main as run_main
 from heli_bringup.supervisor import Runner, run_scenario
 from heli_common import topics
@@ -29,14 +29,8 @@ CASE2_CNN = ROOT / "bringup" / "scenarios" / "case2_feedforward_cnn.yaml"
 EXAMPLE = ROOT / "examples" / "external_controller"
 
 
-@pytest.mark.parametrize(("controller", "layout"), [("lqr", "separate"), ("pid", "composed")])
-def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_path, controller, layout):
-    s = load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, replace={"controller": {"name": controller}})
-    result = run_scenario(s, tmp_path / "run", echo=False)
-    assert result.exit_code == 0, result.summary()
-    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
-    assert nodes["controller"].params["scheme"] == controller
-    bag = read_bag(result.bag_path)
+def _equals_in_process(s, bag_path: Path, controller: str) -> None:
+    bag = read_bag(bag_path)
     ref = run_inprocess(s.config)
     for field in ("u_theta_pwm", "u_psi_pwm", "u_theta_unsat_pwm"):
         assert max_abs_diff(bag[topics.COMMAND][field], ref.command[field]) < 1e-9
@@ -44,30 +38,55 @@ def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process(tmp_
     assert max_abs_diff(bag[topics.TRACKING]["e_theta_rad"], ref.tracking["e_theta_rad"]) < 1e-9
 
 
-def test_heli_sil_run_takes_controller(tmp_path):
-    """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
+def _baseline(controller: str, layout: str):
+    return load_scenario(CASE2_CNN, {"duration_s": 3.0, "layout": layout}, replace={"controller": {"name": controller}})
+
+
+@pytest.fixture(scope="module")
+def cli_lqr_run(tmp_path_factory) -> tuple[int, Path]:
+    """The command of the issue, `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (3 s, one process
+    per node): its exit code and run directory, inspected by two tests."""
+    out = tmp_path_factory.mktemp("cli_lqr") / "run"
     code = run_main(
-        [
-            str(CASE2_CNN),
-            "--controller",
-            "lqr",
-            "--duration",
-            "1",
-            "--layout",
-            "composed",
-            "--out",
-            str(tmp_path / "run"),
-        ]
+        [str(CASE2_CNN), "--controller", "lqr", "--duration", "3", "--layout", "separate", "--out", str(out)]
     )
+    return code, out
+
+
+# with pytest-xdist (--dist loadgroup): the tests of one shared run go to one worker, so the run is made once
+@pytest.mark.xdist_group("cli_lqr_run")
+def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_lqr_separate(tmp_path, cli_lqr_run):
+    code, out = cli_lqr_run
     assert code == 0
-    assert_readable(tmp_path / "run" / "bag")
+    s = _baseline("lqr", "separate")
+    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
+    assert nodes["controller"].params["scheme"] == "lqr"
+    _equals_in_process(s, out / "bag", "lqr")
+
+
+def test_a_baseline_controller_runs_through_the_graph_and_equals_in_process_pid_composed(tmp_path):
+    s = _baseline("pid", "composed")
+    result = run_scenario(s, tmp_path / "run", echo=False)
+    assert result.exit_code == 0, result.summary()
+    nodes = {n.name: n for n in Runner(s, tmp_path / "plan", echo=False).plan.nodes}
+    assert nodes["controller"].params["scheme"] == "pid"
+    _equals_in_process(s, result.bag_path, "pid")
+
+
+@pytest.mark.xdist_group("cli_lqr_run")
+def test_heli_sil_run_takes_controller(cli_lqr_run):
+    """The command of the issue: `heli-sil run case2_feedforward_cnn.yaml --controller lqr` (shortened)."""
+    code, out = cli_lqr_run
+    assert code == 0
+    assert_readable(out / "bag")
 
 
 def test_a_users_own_controller_node_closes_the_loop(tmp_path):
     lease = DomainLease()
     domain = lease.domain_id
     lease.release()
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0})
+    # the bringup's own nodes in one process (the test is about the user's node, not the layout)
+    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 10.0, "layout": "composed"})
     assert s.config.controller_choice is not None and s.config.controller_choice.external
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     node = subprocess.Popen(
@@ -111,8 +130,7 @@ def test_the_recorder_waits_for_the_users_own_nodes(tmp_path):
 
 
 def test_without_the_external_controller_the_start_up_wait_names_it(tmp_path):
-    s = load_scenario(EXAMPLE / "case2_external.yaml", {"duration_s": 2.0, "timeouts": {"startup_s": 8.0}})
-    result = Runner(s, tmp_path / "run", echo=False).run()
+    result = run_without_the_external_node(EXAMPLE / "case2_external.yaml", tmp_path)
     assert result.exit_code == 1
     assert "command (external controller): 0/1 publishers matched" in result.failure, result.failure
     assert "recorder (/heli/command (external node): 0/1 publishers matched)" in result.failure, result.failure

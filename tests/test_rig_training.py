@@ -57,7 +57,7 @@ def rig(tmp_path_factory):
     """The model file, three bags of the identification experiment on the perturbed plant (realistic encoders,
     rotor lag on): one recording plant truth too (it must not be read), two without; a tiny CNN trained on them
     with ``heli-sil train --data``, the topics every bag read asked for."""
-    from heli_bringup.record_bag import write_record_bag
+    from heli_bringup.record_bag import RIG_TOPICS, write_record_bag
     from heli_sim.rig_training import main as train_main
 
     root = tmp_path_factory.mktemp("rig")
@@ -67,7 +67,7 @@ def rig(tmp_path_factory):
     paths = []
     for i, seed in enumerate((301, 302, 303)):
         record = simulate_identification(model, REALISTIC, TS, BAG_S, seed)
-        paths.append(write_record_bag(record, root / f"b{seed}" / "bag", ts_s=TS, truth=i == 0, scenario=scenario))
+        paths.append(write_record_bag(record, root / f"b{seed}" / "bag", (*RIG_TOPICS, topics.PLANT_TRUTH) if i == 0 else RIG_TOPICS, ts_s=TS, scenario=scenario))
     asked: list[tuple[str, ...]] = []
     original = bags_module.read_bag
 
@@ -155,10 +155,10 @@ def test_reference_undoes_a_sensor_delay_and_cuts_at_step_gaps():
 def test_training_never_reads_plant_truth(rig, tmp_path):
     assert rig["asked"] and set(rig["asked"]) == {(topics.MEASUREMENT,)}
     # the bag that recorded truth gives the same data set as the same run written without it
-    from heli_bringup.record_bag import write_record_bag
+    from heli_bringup.record_bag import RIG_TOPICS, write_record_bag
 
     record = simulate_identification(rig["model"], REALISTIC, TS, BAG_S, 301)
-    bare = write_record_bag(record, tmp_path / "bare" / "bag", ts_s=TS, scenario={"ts_s": TS})
+    bare = write_record_bag(record, tmp_path / "bare" / "bag", RIG_TOPICS, ts_s=TS, scenario={"ts_s": TS})
     with_truth, without = (read_rig_bag(p) for p in (rig["bags"][0], bare))
     a, _ = rig_dataset(with_truth, rig["model"], REALISTIC)
     b, _ = rig_dataset(without, rig["model"], REALISTIC)
@@ -263,15 +263,15 @@ def _one_line(capsys) -> str:
 
 
 def test_bad_input_is_one_line_and_exit_3(tmp_path, capsys):
-    from heli_bringup.record_bag import write_record_bag
+    from heli_bringup.record_bag import RIG_TOPICS, write_record_bag
     from heli_sim.rig_training import main
 
     model = perturbed_model()
     model_file = write_model(model, tmp_path / "rig.yaml")
     record = simulate_identification(model, REALISTIC, TS, 2.0, 1)
-    good = write_record_bag(record, tmp_path / "good" / "bag", ts_s=TS, scenario={"ts_s": TS})  # no sensors
+    good = write_record_bag(record, tmp_path / "good" / "bag", RIG_TOPICS, ts_s=TS, scenario={"ts_s": TS})  # no sensors
     slow = write_record_bag(
-        simulate_identification(model, REALISTIC, 0.02, 2.0, 1), tmp_path / "slow" / "bag", ts_s=0.02,
+        simulate_identification(model, REALISTIC, 0.02, 2.0, 1), tmp_path / "slow" / "bag", RIG_TOPICS, ts_s=0.02,
         scenario={"ts_s": 0.02},
     )  # fmt: skip
     empty = tmp_path / "empty"

@@ -1,86 +1,100 @@
-"""A run record written as a bag (rosbag2 + MCAP, the recorder's writer), for runs made without the graph: an
-in-process or core-level run of a plant that no scenario describes yet, saved as a rig would record it.
+"""A run record (:class:`heli_common.record.RunRecord`, e.g. from the in-process engine) written as a bag:
+what the recorder would have written for those topics (rosbag2 directory + MCAP, :class:`BagWriter`), the
+header stamps the simulated times t_k, the log times t_k after a fixed epoch.
 
-    write_record_bag(record, "runs/rig-1/bag", truth=False, scenario={"ts_s": 0.01, "sensors": {...}})
-
-Writes ``/heli/measurement`` and ``/heli/command`` (and ``/heli/plant_truth`` with ``truth=True``; a rig has
-none), one message per row, stamped k·Ts, in the graph's per-step order, with :class:`~heli_bringup.bag_writer.
-BagWriter`; ``scenario`` (a mapping, optional) goes beside it as ``scenario.yaml``, as the supervisor stores a
-run's. :meth:`heli_common.record.RunRecord.from_bag` reads it back.
+For the identification tests and the ``identify`` benchmark, which need bags of perturbed rigs without a
+ROS graph: ``write_record_bag(record, dir, RIG_TOPICS)`` is what a rig's recording holds. ``scenario`` (a mapping)
+goes beside it as ``scenario.yaml``, as the supervisor stores a run's (Ts and the sensors for ``train --data``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
-
-import numpy as np
-import yaml
 
 from heli_bringup.bag_writer import BagWriter
 from heli_common import topics
 from heli_common.bags import heli_typestore
-from heli_common.record import SCENARIO_FILE, RunRecord, Table
-from heli_common.signals import Command, Measurement, PlantTruth
+from heli_common.record import RECORD_TOPICS, SCENARIO_FILE, RunRecord
 
-NS_PER_S = 1_000_000_000
-COMMAND_SOURCE = "recorded"
+EPOCH_NS = 1_760_000_000_000_000_000
+RIG_TOPICS = (topics.MEASUREMENT, topics.COMMAND)  # what a rig records: no plant truth
 
 
-def _messages(store: Any, topic: str, table: Table, record_type: type, ts_s: float) -> list[tuple[int, int, bytes]]:
-    """(step, stamp [ns], CDR) of every row of ``table``."""
-    msgtype = topics.MSG_TYPES[topic]
-    cls = store.types[msgtype]
-    names = [f.name for f in dataclasses.fields(record_type) if f.name not in ("step", "t_s")]
-    columns = {n: np.asarray(table[n], dtype=np.float64) for n in names}
-    extra = {"source": COMMAND_SOURCE} if topic == topics.COMMAND else {}
-    out = []
-    for i, step in enumerate(np.asarray(table["step"], dtype=np.int64)):
-        stamp_ns = int(round(int(step) * ts_s * NS_PER_S))
-        header = store.types["std_msgs/msg/Header"](
-            stamp=store.types["builtin_interfaces/msg/Time"](sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S),
-            frame_id="",
-        )
-        msg = cls(header=header, step=int(step), **{n: float(columns[n][i]) for n in names}, **extra)
-        out.append((int(step), stamp_ns, bytes(store.serialize_cdr(msg, msgtype))))
-    return out
+def _value(kind: str, value: Any) -> Any:
+    if kind in ("float32", "float64"):
+        return float(value)
+    if kind == "string":
+        return str(value)
+    if kind == "bool":
+        return bool(value)
+    return int(value)
+
+
+def _default(kind: str) -> Any:
+    return "" if kind == "string" else 0
 
 
 def write_record_bag(
     record: RunRecord,
-    bag_dir: str | os.PathLike,
+    bag_dir: str | os.PathLike[str],
+    topic_names: Iterable[str] | None = None,
+    ts_s: float | None = None,
     *,
-    ts_s: float,
-    truth: bool = False,
     scenario: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write ``record`` as a bag at ``bag_dir`` (module docstring); returns its path."""
+    """Write the record's tables (``topic_names``: those of :data:`RECORD_TOPICS` to write, default all it
+    has) as a bag in ``bag_dir`` (must not exist); stamps are the ``t_s`` column, else step·``ts_s``."""
+    from rosbags.typesys.store import Nodetype
+
     store = heli_typestore()
-    tables: list[tuple[str, Table, type]] = [(topics.MEASUREMENT, record.measurement, Measurement)]
-    if truth:
-        if record.truth is None:
-            raise ValueError("write_record_bag: truth=True but the record has no truth table")
-        tables.append((topics.PLANT_TRUTH, record.truth, PlantTruth))
-    if record.command is not None:
-        tables.append((topics.COMMAND, record.command, Command))
-    messages = []
-    for order, (topic, table, record_type) in enumerate(tables):
-        messages += [
-            (step, order, stamp, topic, raw) for step, stamp, raw in _messages(store, topic, table, record_type, ts_s)
-        ]
-    messages.sort(key=lambda m: (m[0], m[1]))
+    by_name = {topic: name for name, topic in RECORD_TOPICS.items()}
+    wanted = (
+        list(topic_names)
+        if topic_names is not None
+        else [t for n, t in RECORD_TOPICS.items() if getattr(record, n) is not None]
+    )
     writer = BagWriter(bag_dir)
-    writer.open()
-    connections = {
-        topic: writer.add_connection(topic, topics.MSG_TYPES[topic], typestore=store) for topic, _, _ in tables
-    }
-    for _, _, stamp, topic, raw in messages:
-        writer.write(connections[topic], stamp, raw)
-    writer.close()
-    path = Path(bag_dir)
+    with writer:
+        tables = []
+        for topic in wanted:
+            table = getattr(record, by_name[topic])
+            if table is None:
+                raise ValueError(f"the record has no table for {topic}")
+            msgtype = topics.MSG_TYPES[topic]
+            conn = writer.add_connection(topic, msgtype, typestore=store)
+            tables.append((topic, msgtype, conn, table))
+        n = max((len(t[3]) for t in tables), default=0)
+        time_t = store.types["builtin_interfaces/msg/Time"]
+        header_t = store.types["std_msgs/msg/Header"]
+        for k in range(n):
+            for topic, msgtype, conn, table in tables:
+                if k >= len(table):
+                    continue
+                if "t_s" in table:
+                    t = float(table["t_s"][k])
+                else:
+                    if ts_s is None:
+                        raise ValueError(f"{topic}: no t_s column; give ts_s")
+                    t = int(table["step"][k]) * ts_s
+                ns = int(round(t * 1e9))
+                stamp = time_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+                fields: dict[str, Any] = {}
+                for name, (nodetype, spec) in store.fielddefs[msgtype][1]:
+                    if name == "header":
+                        fields[name] = header_t(stamp=stamp, frame_id="")
+                    elif nodetype == Nodetype.BASE:
+                        kind = str(spec[0])
+                        column = table.get(name)
+                        fields[name] = _value(kind, column[k] if column is not None else _default(kind))
+                    else:
+                        raise ValueError(f"{msgtype}.{name}: nested fields are not written")
+                msg = store.types[msgtype](**fields)
+                writer.write(conn, EPOCH_NS + ns, bytes(store.serialize_cdr(msg, msgtype)))
     if scenario is not None:
-        (path / SCENARIO_FILE).write_text(yaml.safe_dump(dict(scenario), sort_keys=False), encoding="utf-8")
-    return path
+        import yaml
+
+        (Path(bag_dir) / SCENARIO_FILE).write_text(yaml.safe_dump(dict(scenario), sort_keys=False), encoding="utf-8")
+    return Path(bag_dir)

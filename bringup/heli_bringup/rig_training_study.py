@@ -82,7 +82,7 @@ def rig_model(seed: int) -> RigModel:
 
 
 def write_bags(model: RigModel, out: Path, n_bags: int) -> list[Path]:
-    from heli_bringup.record_bag import write_record_bag
+    from heli_bringup.record_bag import RIG_TOPICS, write_record_bag
     from heli_sim.reference_error import simulate_identification
 
     paths = []
@@ -91,7 +91,7 @@ def write_bags(model: RigModel, out: Path, n_bags: int) -> list[Path]:
         record = simulate_identification(model, SENSOR_PRESETS[SENSORS], TS_S, BAG_DURATION_S, seed)
         path = out / f"ident_{seed}" / "bag"
         scenario = {"name": f"ident_{seed}", "ts_s": TS_S, "duration_s": BAG_DURATION_S, "sensors": {"preset": SENSORS}}
-        paths.append(write_record_bag(record, path, ts_s=TS_S, truth=False, scenario=scenario))
+        paths.append(write_record_bag(record, path, RIG_TOPICS, ts_s=TS_S, scenario=scenario))
     return paths
 
 

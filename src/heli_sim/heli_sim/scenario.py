@@ -1,10 +1,11 @@
 """Scenario files (YAML): one run of the testbed, validated field by field before anything starts.
 
 A scenario names the run, its timing, the plant (same parameter names, units and ranges as the ``plant``
-node), what closes the loop (the scripted open-loop commander or the feedforward-GPI controller), the
-estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``; the
-README lists every field. Any unknown or ill-typed field fails with a message naming it, e.g.
-``scenario openloop.yaml: field 'plant.disturbance_case' = 4 is above its maximum 3``.
+node; its true model, and the nominal model the controller and estimators use, from fields or model files:
+:mod:`heli_sim.scenario_models`), what closes the loop (the scripted open-loop commander or the feedforward-GPI
+controller), the estimator (picked by name) and estimators run in shadow. Example: ``bringup/scenarios/*.yaml``;
+docs/running.md ("Scenario files") lists every field. Any unknown or ill-typed field fails with a message
+naming it, e.g. ``scenario openloop.yaml: field 'plant.disturbance_case' = 4 is above its maximum 3``.
 """
 
 from __future__ import annotations
@@ -22,10 +23,12 @@ from typing import Any
 import yaml
 
 from heli_common.execution import EXECUTOR_CHOICES, LAYOUT_SEPARATE, LAYOUTS, MODES
+from heli_common.model_file import RigModel
+from heli_common.model_params import NOMINAL_PARAMS, NOMINAL_PREFIX, nominal_parameters, plant_parameters
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
-from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, actuator_config, flatten, sensor_config
+from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
 from heli_common.view_config import ViewConfig, view_config
 from heli_controller.core.catalogue import ControllerPluginError, controller_entry
@@ -36,6 +39,15 @@ from heli_controller.scripted import COMMANDER_PARAMS
 from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
 from heli_plant.plant_config import PLANT_PARAMS, PlantSetup
 from heli_sim.config import LOOP_CONTROLLER, LOOP_TYPES, ControllerChoice, EstimatorChoice, RunConfig
+from heli_sim.scenario_models import (
+    NOMINAL_SECTION,
+    PLANT_MODEL_KEY,
+    ModelSectionError,
+    embed_model_files,
+    names_a_file,
+    nominal_model,
+    plant_model,
+)
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 ESTIMATOR_NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -51,7 +63,7 @@ PLANT_FIELDS_FROM_TOP = (
     "sensor_seed",
     "command_timeout_s",
     "min_publishers.command",
-    *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS),
+    *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS + NOMINAL_PARAMS),
 )
 COMMANDER_FIELDS_FROM_TOP = ("ts_s",)
 
@@ -82,6 +94,7 @@ TOP_LEVEL_KEYS = {
     "plant",
     "sensors",
     "actuators",
+    NOMINAL_SECTION,
     "loop",
     "scripted",
     "controller",
@@ -150,10 +163,15 @@ def _fail(where: str, message: str) -> ScenarioError:
 
 
 def mapping_field(
-    value: Any, where: str, field_name: str, fail: Callable[[str, str], Exception] = _fail
+    value: Any,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+    known: Iterable[str] | None = None,
 ) -> dict[str, Any]:
-    """A field that must be a mapping with string keys, as a dict (``None``: empty); anything else raises
-    ``fail(where, message)`` naming the field (scenario files here, sweep files in ``heli_sweep.spec``)."""
+    """A field that must be a mapping with string keys, as a dict (``None``: empty), with only ``known`` keys
+    when given (:func:`reject_unknown`); anything else raises ``fail(where, message)`` naming the field
+    (scenario files here, sweep and tune files in ``heli_sweep``)."""
     if value is None:
         return {}
     if not isinstance(value, Mapping):
@@ -161,7 +179,25 @@ def mapping_field(
     for key in value:
         if not isinstance(key, str):
             raise fail(where, f"field '{field_name}': keys must be strings, got {key!r}")
+    if known is not None:
+        reject_unknown(value, known, where, field_name, fail)
     return dict(value)
+
+
+def reject_unknown(
+    data: Mapping[str, Any],
+    known: Iterable[str],
+    where: str,
+    field_name: str = "",
+    fail: Callable[[str, str], Exception] = _fail,
+) -> None:
+    """``fail(where, "unknown field(s) ['<field_name>.<key>', ...]; known: a, b")`` when ``data`` has a key not in
+    ``known`` (no ``field_name``: the document's top level, the keys alone)."""
+    known = sorted(set(known))
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        names = [f"{field_name}.{k}" if field_name else k for k in unknown]
+        raise fail(where, f"unknown field(s) {names}; known: {', '.join(known)}")
 
 
 def document_header(
@@ -171,10 +207,7 @@ def document_header(
     mapping (:func:`mapping_field`): only ``known`` fields, a ``name`` (letters, digits, '_', '-', '.') and an
     optional string ``description``; returns ``(name, description)``. A mistake raises ``fail(where, message)``
     naming the field."""
-    known = set(known)
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {unknown}; known: {sorted(known)}")
+    reject_unknown(data, known, where, fail=fail)
     name = data.get("name")
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
         raise fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
@@ -204,6 +237,8 @@ def _validate_section(
     by_name = {s.name: s for s in specs}
     out = {}
     for key, value in values.items():
+        if key.startswith(NOMINAL_PREFIX) and key in reserved:
+            raise _fail(where, f"field '{section}.{key}' is set from the top-level field '{NOMINAL_SECTION}'")
         if key in reserved:
             raise _fail(where, f"field '{section}.{key}' is set by the bringup from the top-level fields")
         if key not in by_name or key.startswith("min_subscribers."):
@@ -219,10 +254,7 @@ def _validate_section(
 def _estimator_choice(value: Any, where: str, field_name: str) -> EstimatorChoice:
     if isinstance(value, str):
         value = {"name": value}
-    value = mapping_field(value, where, field_name)
-    unknown = sorted(set(value) - {"name", "options", "external"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: name, options, external")
+    value = mapping_field(value, where, field_name, known=("name", "options", "external"))
     external = value.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field '{field_name}.external' must be true or false, got {external!r}")
@@ -390,10 +422,12 @@ def upgrade_controller(data: Mapping[str, Any], where: str = "<memory>", source_
     return out
 
 
-def _pwm_limits(value: Any, where: str) -> PwmLimits:
+def _pwm_limits(value: Any, where: str, default: PwmLimits) -> PwmLimits:
+    """``controller.pwm_limits``: each field not given is the nominal model's limit (±100 by default)."""
+    given = mapping_field(value, where, "controller.pwm_limits")
     try:
         return ControllerConfig.from_mapping(
-            {"pwm_limits": mapping_field(value, where, "controller.pwm_limits")}, where="field 'controller'"
+            {"pwm_limits": dataclasses.asdict(default) | given}, where="field 'controller'"
         ).pwm_limits
     except ValueError as exc:
         raise _fail(where, str(exc)) from exc
@@ -419,28 +453,25 @@ def _controller_options(value: Any, where: str) -> dict[str, Any]:
     return out
 
 
-def _controller_choice(data: Mapping[str, Any], where: str) -> ControllerChoice:
+def _controller_choice(data: Mapping[str, Any], where: str, nominal: RigModel) -> ControllerChoice:
     """``controller: NAME`` or ``controller: {name, options, pwm_limits}`` (any catalogue entry; no section: the
     paper's scheme, :data:`DEFAULT_CONTROLLER`), or ``controller: {external: true, name}`` (a node the user
-    starts); the legacy form is converted before (:func:`upgrade_controller`). Plus the top-level ``reference``."""
+    starts); the legacy form is converted before (:func:`upgrade_controller`). Plus the top-level ``reference``.
+    The PWM limits not given are the nominal model's (docs/decisions.md#plant-and-nominal-model)."""
     raw = data.get("controller")
     controller = {"name": raw} if isinstance(raw, str) else mapping_field(raw, where, "controller")
     if not controller:
         controller = {"name": DEFAULT_CONTROLLER}
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
-    unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
-    if unknown:
-        raise _fail(
-            where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
-        )
+    reject_unknown(controller, CONTROLLER_KEYS, where, "controller")
     external = controller.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")
     name = controller.get("name", EXTERNAL_CONTROLLER_NAME if external else None)
     if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
         raise _fail(where, f"field 'controller.name' must be a controller name like 'lqr', got {name!r}")
-    limits = _pwm_limits(controller.get("pwm_limits"), where)
+    limits = _pwm_limits(controller.get("pwm_limits"), where, nominal.limits)
     if external:
         if controller.get("options"):
             raise _fail(where, "field 'controller.options': an external controller takes its options itself")
@@ -532,6 +563,14 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     if note and source_text:
         source_text = yaml.safe_dump(data, sort_keys=False)
     name, description = document_header(data, where, TOP_LEVEL_KEYS)
+    base_dir = Path(where).parent if Path(where).is_file() else None  # of model files named by a relative path
+    if names_a_file(data):  # recorded with the files' content, so that a bag stands alone
+        try:
+            data = embed_model_files(data, base_dir)
+        except ModelSectionError as exc:
+            raise _fail(where, str(exc)) from exc
+        if source_text:
+            source_text = yaml.safe_dump(data, sort_keys=False)
     top: dict[str, Any] = {}
     for key, spec in TOP_SPECS.items():
         try:
@@ -546,18 +585,30 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
 
     timeouts = _timeouts(data, where)
 
+    plant_section = mapping_field(data.get("plant"), where, "plant")
     plant = _validate_section(
-        mapping_field(data.get("plant"), where, "plant"), PLANT_PARAMS, where, "plant", PLANT_FIELDS_FROM_TOP
+        {k: v for k, v in plant_section.items() if k != PLANT_MODEL_KEY},
+        PLANT_PARAMS,
+        where,
+        "plant",
+        PLANT_FIELDS_FROM_TOP,
     )
+    try:  # the two models (docs/decisions.md#plant-and-nominal-model)
+        true_model = plant_model(
+            plant | {PLANT_MODEL_KEY: plant_section.get(PLANT_MODEL_KEY)}, data.get("actuators"), base_dir
+        )
+        nominal = nominal_model(data.get(NOMINAL_SECTION), base_dir)
+    except ModelSectionError as exc:
+        raise _fail(where, str(exc)) from exc
     plant_node = spec_defaults(PLANT_PARAMS)
     plant_node["disturbance_seed"] = top["seed"]
     plant_node["sensor_seed"] = top["seed"]
-    for key, build in (("sensors", sensor_config), ("actuators", actuator_config)):
-        try:
-            plant_node.update(flatten(build(mapping_field(data.get(key), where, key), where=key), key))
-        except ValueError as exc:
-            raise _fail(where, str(exc)) from exc
+    try:
+        plant_node.update(flatten(sensor_config(mapping_field(data.get("sensors"), where, "sensors")), "sensors"))
+    except ValueError as exc:
+        raise _fail(where, str(exc)) from exc
     plant_node.update(plant)
+    plant_node.update(plant_parameters(true_model) | nominal_parameters(nominal))
     plant_node.update(
         n_steps=n_steps,
         ts_s=top["ts_s"],
@@ -566,9 +617,6 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         autostart=False,
         command_timeout_s=timeouts["command_s"],
     )
-    for lo, hi in (("u_theta_min_pwm", "u_theta_max_pwm"), ("u_psi_min_pwm", "u_psi_max_pwm")):
-        if not plant_node[lo] < plant_node[hi]:
-            raise _fail(where, f"field 'plant.{lo}' must be below 'plant.{hi}'")
     try:
         plant_setup = PlantSetup.from_parameters(plant_node)
     except ParameterValidationError as exc:
@@ -588,7 +636,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     scripted_full.update(scripted, ts_s=top["ts_s"])
     controller = None
     if loop == LOOP_CONTROLLER:
-        controller = _controller_choice(data, where)
+        controller = _controller_choice(data, where, nominal)
     else:
         for key in ("controller", "reference"):
             if key in data:
@@ -623,6 +671,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         scripted=scripted_full,
         estimator=estimator,
         shadows=shadows,
+        nominal=nominal,
     )
     if note:
         _deprecated(note, where, written_text)
@@ -817,6 +866,45 @@ def scenario_from_mapping(
     return scenario
 
 
+INCLUDE_KEY = "include"
+
+
+def resolve_include(
+    value: Mapping[str, Any],
+    base_dir: Path | None,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+) -> dict[str, Any]:
+    """A mapping of scenario fields with its ``include: FILE`` (if any) replaced by that scenario fragment's
+    fields, the mapping's own merged over them (:func:`merge_overrides`); FILE relative to ``base_dir`` (the
+    including file's directory). A fragment is a YAML mapping of scenario fields (nested or dotted keys, e.g.
+    the best options ``heli-sil tune`` writes) and includes no other. Scenario files include at their top
+    level (:func:`load_scenario`), sweep files in ``set``, ``base`` and the choices of choice axes
+    (docs/decisions.md#scenario-fragments). A mistake raises ``fail(where, message)`` naming
+    ``field_name.include`` and the file."""
+    if INCLUDE_KEY not in value:
+        return dict(value)
+    name = f"{field_name}.{INCLUDE_KEY}" if field_name else INCLUDE_KEY
+    target = value[INCLUDE_KEY]
+    if not isinstance(target, str) or not target:
+        raise fail(where, f"field '{name}' must be the path of a scenario fragment (a YAML file), got {target!r}")
+    path = Path(target)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        fragment = load_yaml(read_text(path, ScenarioError, "fragment"), str(path))
+    except ScenarioError as exc:
+        raise fail(where, f"field '{name}': {str(exc).removeprefix('scenario ')}") from exc
+    if fragment is None:
+        fragment = {}
+    if not isinstance(fragment, Mapping) or not all(isinstance(k, str) for k in fragment):
+        raise fail(where, f"field '{name}': fragment {path} must hold a mapping of scenario fields")
+    if INCLUDE_KEY in fragment:
+        raise fail(where, f"field '{name}': fragment {path} includes another fragment (one level only)")
+    return merge_overrides(dict(fragment), {k: v for k, v in value.items() if k != INCLUDE_KEY})
+
+
 def load_scenario(
     path: str | Path,
     overrides: Mapping[str, Any] | None = None,
@@ -832,6 +920,9 @@ def load_scenario(
     path = Path(path)
     text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
+    if isinstance(data, Mapping) and INCLUDE_KEY in data:
+        data = resolve_include(data, path.parent, str(path), "")
+        text = yaml.safe_dump(data, sort_keys=False)
     if data is not None and not isinstance(data, Mapping):
         raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
     written, note = text, ""

@@ -126,7 +126,6 @@ def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[st
     options, the run's sensor model), before any graph starts: ``(scenario, cannot_start, excluded)`` — the
     estimator in the loop that cannot start fails the run with its message; a shadow estimator that cannot
     start is left out of the run's scenario (``excluded``: name → message), so the other shadows still run."""
-    from heli_common.params import HeliParams
     from heli_estimator.core.registry import estimator_entry
 
     parsed = parse_point(scenario)
@@ -138,7 +137,7 @@ def preflight(scenario: Mapping[str, Any]) -> tuple[dict[str, Any], str, dict[st
             return ""
         try:
             estimator_entry(choice.name).build(
-                ts_s=config.ts_s, params=HeliParams(), options=dict(choice.options), sensors=sensors
+                ts_s=config.ts_s, params=config.nominal.params, options=dict(choice.options), sensors=sensors
             )
         except (ValueError, RuntimeError, OSError, KeyError, TypeError) as exc:
             return (
@@ -313,9 +312,9 @@ def _out_of_space(code: int | None, log_path: Path, run_dir: Path) -> bool:
 
 def _graph_metrics(point: Mapping[str, Any], bag: Path, payload: Mapping[str, Any]) -> dict[str, Any]:
     from heli_common.record import RunRecord
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
 
     scenario = parse_point(point["scenario"])
     record = RunRecord.from_bag(bag).aligned()
-    metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
+    metrics = record_metrics(record, scenario.config, MetricOptions(**payload.get("metrics", {})))
     return {"status": "ok", "error": "", "steps_run": len(record.measurement), "metrics": metrics, "exit_code": 0}

@@ -50,7 +50,6 @@ def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
     """The metrics of a whole run record (in-process or from a bag), by the batched engine's accumulator. The
     loop's velocities: the estimate (paper's scheme) or the integral reconstructor's, replayed on the
     measurements exactly as the controller computed them (comparison scheme)."""
-    from heli_common.params import HeliParams
     from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
     from heli_estimator.core.registry import make_estimator
     from heli_sim.batched_metrics import LOOP_SOURCE, metrics_from_arrays
@@ -61,7 +60,7 @@ def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
         rec = make_estimator(
             "reconstructor",
             ts_s=config.ts_s,
-            params=HeliParams(),
+            params=config.nominal.params,
             options={
                 "theta_dot0_rad_s": config.controller.theta_dot0_rad_s,
                 "psi_dot0_rad_s": config.controller.psi_dot0_rad_s,
@@ -91,10 +90,10 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     built (or crashes) gives every run an error result."""
     limit_threads()
     from heli_sim.batched import run_batch
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
 
     points = payload["points"]
-    settings = MetricSettings(**payload.get("metrics", {}))
+    settings = MetricOptions(**payload.get("metrics", {}))
     t0 = time.perf_counter()
     try:
         configs = [parse_point(p["scenario"]).config for p in points]
@@ -141,7 +140,7 @@ def run_batch_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
 def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One run with the scalar in-process loop (what the batched engine does not support)."""
     limit_threads()
-    from heli_sim.batched_metrics import MetricSettings
+    from heli_sim.batched_metrics import MetricOptions
     from heli_sim.scenario_run import run_inprocess
 
     point = payload["point"]
@@ -149,7 +148,7 @@ def run_inprocess_task(payload: Mapping[str, Any]) -> list[dict[str, Any]]:
     try:
         scenario = parse_point(point["scenario"])
         record = run_inprocess(scenario.config, scenario.mapping())
-        metrics = record_metrics(record, scenario.config, MetricSettings(**payload.get("metrics", {})))
+        metrics = record_metrics(record, scenario.config, MetricOptions(**payload.get("metrics", {})))
     except Exception as exc:
         return [
             {

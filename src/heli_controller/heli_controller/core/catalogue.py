@@ -9,7 +9,8 @@ A third-party package declares, in its ``pyproject.toml``::
 
 where ``ENTRY`` is a :class:`~heli_controller.core.contract.ControllerEntry` (or a callable returning one)
 whose ``name`` is the entry point's name. After ``pip install``, ``--controller my_controller`` works in the
-graph and in process (README, "Adding a controller"); the batched sweep backend runs it in process.
+graph and in process (docs/controllers.md#adding-a-controller-without-editing-this-repository); the
+batched sweep backend runs it in process.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 from heli_common.plugins import discover_entries, lookup_entry
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES, SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_controller.core.contract import ControllerEntry, ControllerSetup, LoopController
+from heli_controller.core.gpi_poles import GPI_POLES
 from heli_controller.core.gpi_schemes import gpi_option_specs, make_feedforward_estimates, make_integral_reconstructor
 from heli_controller.core.lqr import LQR_OPTIONS, make_lqr
 from heli_controller.core.pid import PID_OPTIONS, make_pid
@@ -37,6 +39,7 @@ BUILTIN_CONTROLLERS: dict[str, ControllerEntry] = {
             reads_estimate=True,
             options=gpi_option_specs(SCHEME_FEEDFORWARD_ESTIMATES),
             batched=True,
+            parametrisations=(GPI_POLES,),
         ),
         ControllerEntry(
             SCHEME_INTEGRAL_RECONSTRUCTOR,
@@ -45,6 +48,7 @@ BUILTIN_CONTROLLERS: dict[str, ControllerEntry] = {
             reads_estimate=False,
             options=gpi_option_specs(SCHEME_INTEGRAL_RECONSTRUCTOR),
             batched=True,
+            parametrisations=(GPI_POLES,),
         ),
         ControllerEntry(
             "pid",
