@@ -67,7 +67,15 @@ def rig(tmp_path_factory):
     paths = []
     for i, seed in enumerate((301, 302, 303)):
         record = simulate_identification(model, REALISTIC, TS, BAG_S, seed)
-        paths.append(write_record_bag(record, root / f"b{seed}" / "bag", (*RIG_TOPICS, topics.PLANT_TRUTH) if i == 0 else RIG_TOPICS, ts_s=TS, scenario=scenario))
+        paths.append(
+            write_record_bag(
+                record,
+                root / f"b{seed}" / "bag",
+                (*RIG_TOPICS, topics.PLANT_TRUTH) if i == 0 else RIG_TOPICS,
+                ts_s=TS,
+                scenario=scenario,
+            )
+        )
     asked: list[tuple[str, ...]] = []
     original = bags_module.read_bag
 
