@@ -53,6 +53,9 @@ SCRIPTS: dict[str, set[str] | None] = {
     "examples/estimator_plugin/**/*.py": {"heli_common", "heli_estimator"},
     "examples/external_estimator/**/*.py": set(),
     "examples/*.py": {"heli_sil"},
+    # The whole loop on a simulated rig: the public API and the heli-sil verbs, plus what stands in for the rig
+    # (its draw, its recorder) and the batched engine the sweeps use.
+    "examples/your_rig/*.py": {"heli_sil", "heli_sim", "heli_bringup", "heli_common"},
 }
 MODULE_STRING = re.compile(r"^heli_[a-z]+(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
