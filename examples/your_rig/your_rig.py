@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -73,21 +74,42 @@ PAPER_SCHEME = ("gpi_cnn", "gpi_truth")  # "the paper's scheme": feedforward + G
 TWIN_TOLERANCE = 0.05
 CNN_TOLERANCE = 0.10
 HELD_OUT_FIT_MIN_PERCENT = 95.0
+# eq. (10) orders θ r1 r2, ψ r1 r2: θ over 80 ms, not the paper's 40 ms, for encoders of 2048-8192 counts
+# (docs/decisions.md#rig-training, the rig training study's); ψ the paper's.
+ORDERS = (8, 8, 18, 10)
 
 
 class Sizes:
     """Durations and budgets: the full loop, or ``--short``'s tiny one for the test."""
 
-    def __init__(self, short: bool, max_steps: int | None, lrs: Sequence[float] | None) -> None:
+    def __init__(
+        self,
+        short: bool,
+        max_steps: int | None = None,
+        lrs: Sequence[float] | None = None,
+        orders: Sequence[int] = (),
+        reference_check_s: float | None = None,
+    ) -> None:
         self.short = short
         self.bag_s = 16.0 if short else 120.0
         self.loop_s = 12.0 if short else 120.0
         self.window_start_s = 6.0 if short else MetricOptions().window_start_s
         self.max_steps = max_steps if max_steps is not None else (40 if short else None)
         self.lrs = list(lrs) if lrs else ([1e-2] if short else [])
-        self.reference_check_s = 0.0 if short else 60.0  # 0: the reference's error not measured
+        self.orders = list(orders) or list(ORDERS)
+        if reference_check_s is None:  # 0: the reference's error not measured
+            reference_check_s = 0.0 if short else 60.0
+        self.reference_check_s = reference_check_s
         self.cases = (2,) if short else CASES
         self.segment_s = 2.0
+
+
+def write_text(path: Path, text: str) -> None:
+    """Written whole or not at all (a temporary file renamed): a study's processes read each other's summaries."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
 
 
 def rig_model_file(rig: HiddenRig) -> RigModel:
@@ -155,6 +177,7 @@ def train(bags: Sequence[Path], model: Path, out: Path, sizes: Sizes) -> Path:
     models = out / "models"
     argv = ["train", "--data", *map(str, bags), "--model-file", str(model), "--model", "cnn", "--out", str(models)]
     argv += ["--no-progress", "--no-plot", "--reference-check-s", f"{sizes.reference_check_s:g}"]
+    argv += ["--orders", *map(str, sizes.orders)]
     if sizes.max_steps is not None:
         argv += ["--max-steps", str(sizes.max_steps)]
     if sizes.lrs:
@@ -278,6 +301,8 @@ def summarise(
             "window_start_s": sizes.window_start_s,
             "max_steps": sizes.max_steps,
             "lrs": sizes.lrs or "make train's grid",
+            "orders": sizes.orders,
+            "reference_check_s": sizes.reference_check_s,
             "cases": list(sizes.cases),
             "short": sizes.short,
         },
@@ -334,7 +359,7 @@ def one_rig(seed: int, out: Path, sizes: Sizes) -> dict[str, Any]:
     loops = closed_loops(rig, truth_file, model, models, sizes)  # e.
     times["sil"] = time.perf_counter() - t0
     summary = summarise(rig, model, truth_file, loops, sizes, times)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     print_summary(summary)
     print(f"-> {out / 'summary.json'}", flush=True)
     return summary
@@ -360,8 +385,8 @@ def study(out: Path) -> dict[str, Any]:
         )
     counts = {k: sum(r["pass"][k] for r in rows) for k in (rows[0]["pass"] if rows else {})}
     result = {"rigs": len(rows), "passed": counts, "rows": rows}
-    (out / "study.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    (out / "study.md").write_text(study_markdown(result) + "\n", encoding="utf-8")
+    write_text(out / "study.json", json.dumps(result, indent=2) + "\n")
+    write_text(out / "study.md", study_markdown(result) + "\n")
     return result
 
 
@@ -401,8 +426,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--short", action="store_true", help="tiny durations and budgets (the test's)")
     ap.add_argument("--max-steps", type=int, default=None, help="training steps (default make train's)")
     ap.add_argument("--lrs", type=float, nargs="+", default=None, help="training learning rates (default its grid)")
+    ap.add_argument(
+        "--orders",
+        type=int,
+        nargs=4,
+        default=list(ORDERS),
+        help="eq. (10) orders θ r1 r2, ψ r1 r2 (default %(default)s)",
+    )
+    ap.add_argument(
+        "--reference-check-s", type=float, default=None, help="train's check runs of the reference [s] (default 60)"
+    )
     args = ap.parse_args(argv)
-    sizes = Sizes(args.short, args.max_steps, args.lrs)
+    sizes = Sizes(args.short, args.max_steps, args.lrs, args.orders, args.reference_check_s)
     if args.rigs is None:
         one_rig(args.seed, args.out, sizes)
         return 0
