@@ -11,7 +11,6 @@ import hashlib
 import importlib.util
 import json
 import math
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -128,8 +127,13 @@ def test_the_study_table_is_built_from_the_rigs_summaries(run, tmp_path):
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
         summary["rig"]["seed"] = seed
         (tmp_path / f"rig_{seed}" / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
-    shutil.rmtree(tmp_path / "rig_11" / "missing", ignore_errors=True)
     result = example_module().study(tmp_path)
     assert result["rigs"] == 2 and [r["seed"] for r in result["rows"]] == [3, 11]
+    n = len(summary["identified"])
+    assert result["covered"] == [2 * sum(p["covered"] for p in summary["identified"].values()), 2 * n]
+    assert set(result["by_case"]) == LABELS | {"cnn_vs_oracle"}
+    lqr = summary["twin_vs_rig"]["lqr"]["2"]["psi"]["relative"]
+    assert result["by_case"]["lqr"]["2/psi"] == {"median": pytest.approx(abs(lqr)), "worst": pytest.approx(abs(lqr))}
     table = (tmp_path / "study.md").read_text(encoding="utf-8")
     assert table.count("\n| 3 |") == 1 and table.count("\n| 11 |") == 1 and "2 rigs:" in table
+    assert "| lqr |" in table and f"in {result['covered'][0]} of {2 * n}" in table

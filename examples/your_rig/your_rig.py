@@ -44,6 +44,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import heli_sil
 from heli_bringup.record_bag import RIG_TOPICS, write_record_bag
 from heli_common.model_file import RigModel, read_model, write_model
@@ -367,9 +369,10 @@ def one_rig(seed: int, out: Path, sizes: Sizes) -> dict[str, Any]:
 
 def study(out: Path) -> dict[str, Any]:
     """Every ``out/rig_*/summary.json``: per rig its worst figures and warnings; the counts that pass."""
-    rows = []
+    rows, summaries = [], []
     for path in sorted(out.glob("rig_*/summary.json"), key=lambda p: int(p.parent.name.split("_")[1])):
         s = json.loads(path.read_text(encoding="utf-8"))
+        summaries.append(s)
         rows.append(
             {
                 "seed": s["rig"]["seed"],
@@ -384,10 +387,29 @@ def study(out: Path) -> dict[str, Any]:
             }
         )
     counts = {k: sum(r["pass"][k] for r in rows) for k in (rows[0]["pass"] if rows else {})}
-    result = {"rigs": len(rows), "passed": counts, "rows": rows}
+    covered = [sum(r["coverage"][0] for r in rows), sum(r["coverage"][1] for r in rows)]
+    result = {"rigs": len(rows), "passed": counts, "covered": covered, "by_case": by_case(summaries), "rows": rows}
     write_text(out / "study.json", json.dumps(result, indent=2) + "\n")
     write_text(out / "study.md", study_markdown(result) + "\n")
     return result
+
+
+def by_case(summaries: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Per controller (and the CNN against the oracle), case and axis over the rigs: the median and the worst
+    |relative difference|."""
+    values: dict[str, dict[str, list[float]]] = {}
+    for s in summaries:
+        for label, cases in s["twin_vs_rig"].items():
+            for case, axes in cases.items():
+                for a, v in axes.items():
+                    values.setdefault(label, {}).setdefault(f"{case}/{a}", []).append(abs(v["relative"]))
+        for case, axes in s["cnn_vs_oracle"].items():
+            for a, v in axes.items():
+                values.setdefault("cnn_vs_oracle", {}).setdefault(f"{case}/{a}", []).append(v["relative"])
+    return {
+        label: {k: {"median": float(np.median(v)), "worst": float(max(v, key=abs))} for k, v in cells.items()}
+        for label, cells in values.items()
+    }
 
 
 def study_markdown(result: Mapping[str, Any]) -> str:
@@ -413,8 +435,25 @@ def study_markdown(result: Mapping[str, Any]) -> str:
             f"{n} rigs: the paper's scheme's twin within {100 * TWIN_TOLERANCE:g} % of the rig in "
             f"{p['paper_scheme_within_5_percent']}, LQR's in {p['lqr_within_5_percent']}; the rig-trained CNN within "
             f"{100 * CNN_TOLERANCE:g} % of the oracle in {p['cnn_within_10_percent_of_oracle']} "
-            "(worst |twin ÷ rig − 1| over the cases and both axes; CNN ÷ oracle − 1 likewise).",
+            "(worst |twin ÷ rig − 1| over the cases and both axes; CNN ÷ oracle − 1 likewise). The identified "
+            f"parameters' 95 % intervals contain the truth in {result['covered'][0]} of {result['covered'][1]} "
+            "(rig, parameter) pairs.",
+            "",
+            "Over the rigs, per case / axis: median (worst) |twin ÷ rig − 1| per controller, and the rig CNN's "
+            "IAE ÷ the oracle's − 1 on the rig:",
+            "",
         ]
+        cells = list(next(iter(result["by_case"].values())))
+        lines += ["| | " + " | ".join(cells) + " |", "|---|" + "---:|" * len(cells)]
+        for label, row in result["by_case"].items():
+            fmt = "{:+.1f}" if label == "cnn_vs_oracle" else "{:.2f}"
+            lines.append(
+                f"| {label} | "
+                + " | ".join(
+                    f"{fmt.format(100 * row[c]['median'])} ({fmt.format(100 * row[c]['worst'])}) %" for c in cells
+                )
+                + " |"
+            )
     return "\n".join(lines)
 
 
@@ -436,7 +475,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--reference-check-s", type=float, default=None, help="train's check runs of the reference [s] (default 60)"
     )
+    ap.add_argument("--tabulate", action="store_true", help="only (re)write OUT/study.* from OUT/rig_*/summary.json")
     args = ap.parse_args(argv)
+    if args.tabulate:
+        print(study_markdown(study(args.out)))
+        return 0
     sizes = Sizes(args.short, args.max_steps, args.lrs, args.orders, args.reference_check_s)
     if args.rigs is None:
         one_rig(args.seed, args.out, sizes)
