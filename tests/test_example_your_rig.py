@@ -137,3 +137,20 @@ def test_the_study_table_is_built_from_the_rigs_summaries(run, tmp_path):
     table = (tmp_path / "study.md").read_text(encoding="utf-8")
     assert table.count("\n| 3 |") == 1 and table.count("\n| 11 |") == 1 and "2 rigs:" in table
     assert "| lqr |" in table and f"in {result['covered'][0]} of {2 * n}" in table
+
+
+def test_a_verb_that_refuses_is_one_line_and_a_refused_rig_a_row_of_the_study(tmp_path):
+    example = example_module()
+    with pytest.raises(example.StepFailed) as refused:
+        example.heli_sil_verb(["identify", str(tmp_path / "no_bag"), "--out", str(tmp_path / "m.yaml"), "--quiet"])
+    assert refused.value.code == 3 and refused.value.verb == "identify" and "no_bag" in refused.value.line
+    assert not (tmp_path / "m.yaml").exists()
+    rig_dir = tmp_path / "study" / "rig_4"
+    (rig_dir / "bags").mkdir(parents=True)
+    reach = {"max_abs_theta_rad": 1.7, "max_abs_psi_rad": 9.2, "u_theta_at_limit": 0.0, "u_psi_at_limit": 0.36}
+    (rig_dir / "bags" / "experiment.json").write_text(json.dumps({"ident_24": reach}), encoding="utf-8")
+    example.failed_rig(4, rig_dir, example.StepFailed("identify", 3, "heli-sil identify: error: the fit diverged"))
+    result = example.study(tmp_path / "study")
+    assert result["rigs"] == 0 and [f["seed"] for f in result["failed"]] == [4]
+    table = (tmp_path / "study" / "study.md").read_text(encoding="utf-8")
+    assert "| 4 | " in table and "refused: the fit diverged" in table and "|ψ| up to 9.2 rad" in table

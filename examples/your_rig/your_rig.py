@@ -35,6 +35,8 @@ loops with the window from 6 s): the same steps, numbers of no meaning.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import math
 import os
@@ -72,10 +74,12 @@ CONTROLLERS: dict[str, tuple[dict[str, Any], str]] = {
 }
 # LQR's default q = 1e7 was tuned on ideal rotors: with a 20 ms rotor lag its loop is unstable (on the twin and
 # the rig alike); q = 1e3 is stable over the rigs' 10-40 ms lags (README: "the LQR's weights").
+FAILED_JSON = "failed.json"
 PAPER_SCHEME = ("gpi_cnn", "gpi_truth")  # "the paper's scheme": feedforward + GPI, with the CNN and the oracle
 TWIN_TOLERANCE = 0.05
 CNN_TOLERANCE = 0.10
 HELD_OUT_FIT_MIN_PERCENT = 95.0
+PWM_LIMIT = 100.0  # the rig's input limits (Table 4's ±100 %PWM, kept by its model file)
 # eq. (10) orders θ r1 r2, ψ r1 r2: θ over 80 ms, not the paper's 40 ms, for encoders of 2048-8192 counts
 # (docs/decisions.md#rig-training, the rig training study's); ψ the paper's.
 ORDERS = (8, 8, 18, 10)
@@ -130,10 +134,29 @@ def encoder_section(rig: HiddenRig) -> dict[str, Any]:
     return {"theta": {"counts_per_rev": rig.counts[0]}, "psi": {"counts_per_rev": rig.counts[1]}}
 
 
+class StepFailed(Exception):
+    """A ``heli-sil`` verb of the loop refused (exit code, its last line on stderr)."""
+
+    def __init__(self, verb: str, code: int, line: str) -> None:
+        super().__init__(f"heli-sil {verb} exited {code}: {line}")
+        self.verb, self.code, self.line = verb, code, line
+
+
+def excursions(record: heli_sil.RunRecord) -> dict[str, float]:
+    """How far the experiment took the rig: max |θ|, |ψ| and the fraction of samples at a PWM limit per axis
+    (what explains a refused fit: a loop that did not keep the rig in range)."""
+    m = record.measurement.columns
+    out = {f"max_abs_{a}_rad": float(np.max(np.abs(np.asarray(m[f"{a}_rad"])))) for a in AXES}
+    for a in AXES:
+        out[f"u_{a}_at_limit"] = float(np.mean(np.abs(np.asarray(m[f"u_{a}_pwm"])) >= PWM_LIMIT - 1e-6))
+    return out
+
+
 def record_bags(rig: HiddenRig, truth_file: Path, out: Path, sizes: Sizes) -> tuple[list[Path], Path]:
-    """b. the identification experiment on the rig, recorded as a rig records it; (fitting bags, held-out bag)."""
+    """b. the identification experiment on the rig, recorded as a rig records it; (fitting bags, held-out bag).
+    ``out/experiment.json``: each bag's :func:`excursions`."""
     base = heli_sil.load_scenario(EXPERIMENT).mapping()
-    paths = []
+    paths, reach = [], {}
     for seed in (*FIT_SEEDS, HELD_OUT_SEED):
         data = dict(base)
         data["name"] = f"{EXPERIMENT}_{seed}"
@@ -147,15 +170,21 @@ def record_bags(rig: HiddenRig, truth_file: Path, out: Path, sizes: Sizes) -> tu
         # What the rig's recorder knows: Ts, the encoders; not the plant's model (the run's scenario embeds it).
         recorded = {k: data[k] for k in ("name", "ts_s", "duration_s", "sensors")}
         paths.append(write_record_bag(run.record(), out / f"ident_{seed}" / "bag", RIG_TOPICS, scenario=recorded))
+        reach[f"ident_{seed}"] = excursions(run.record())
+    write_text(out / "experiment.json", json.dumps(reach, indent=2) + "\n")
     return paths[:2], paths[2]
 
 
 def heli_sil_verb(argv: list[str]) -> None:
-    """One ``heli-sil`` command, in this process; a failure stops the example with its exit code."""
+    """One ``heli-sil`` command, in this process; a refusal raises :class:`StepFailed` with its line."""
     print("$ heli-sil " + " ".join(argv), flush=True)
-    code = heli_sil_command(argv)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = heli_sil_command(argv)
+    sys.stderr.write(err.getvalue())
     if code != 0:
-        raise SystemExit(code)
+        lines = err.getvalue().strip().splitlines()
+        raise StepFailed(argv[0], code, lines[-1] if lines else "")
 
 
 def identify(fit_bags: Sequence[Path], held_out: Path, out: Path, sizes: Sizes) -> Path:
@@ -352,6 +381,7 @@ def one_rig(seed: int, out: Path, sizes: Sizes) -> dict[str, Any]:
     t0 = time.perf_counter()
     rig = hidden_rig(seed)  # a.
     truth_file = write_model(rig_model_file(rig), out / "hidden" / "true_model.yaml")
+    (out / FAILED_JSON).unlink(missing_ok=True)
     fit_bags, held_out = record_bags(rig, truth_file, out / "bags", sizes)  # b.
     times["bags"], t0 = time.perf_counter() - t0, time.perf_counter()
     model = identify(fit_bags, held_out, out, sizes)  # c.
@@ -361,17 +391,39 @@ def one_rig(seed: int, out: Path, sizes: Sizes) -> dict[str, Any]:
     loops = closed_loops(rig, truth_file, model, models, sizes)  # e.
     times["sil"] = time.perf_counter() - t0
     summary = summarise(rig, model, truth_file, loops, sizes, times)
+    summary["experiment"] = json.loads((out / "bags" / "experiment.json").read_text(encoding="utf-8"))
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     print_summary(summary)
     print(f"-> {out / 'summary.json'}", flush=True)
     return summary
 
 
+def failed_rig(seed: int, out: Path, failure: StepFailed) -> None:
+    """A rig whose loop a verb refused: what refused, its line, how far the experiment took the rig."""
+    rig = hidden_rig(seed)
+    record = {
+        "rig": {"seed": seed, "encoders_counts_per_rev": list(rig.counts), "tau_s": list(rig.tau_s)},
+        "verb": failure.verb,
+        "code": failure.code,
+        "line": failure.line,
+        "experiment": json.loads((out / "bags" / "experiment.json").read_text(encoding="utf-8")),
+    }
+    write_text(out / FAILED_JSON, json.dumps(record, indent=2) + "\n")
+    print(f"rig {seed}: {failure} -> {out / FAILED_JSON}", flush=True)
+
+
 def study(out: Path) -> dict[str, Any]:
-    """Every ``out/rig_*/summary.json``: per rig its worst figures and warnings; the counts that pass."""
-    rows, summaries = [], []
-    for path in sorted(out.glob("rig_*/summary.json"), key=lambda p: int(p.parent.name.split("_")[1])):
-        s = json.loads(path.read_text(encoding="utf-8"))
+    """Every ``out/rig_*/summary.json`` (and ``failed.json``): per rig its worst figures and warnings, or what
+    refused it; the counts that pass."""
+    rows, summaries, failed = [], [], []
+    for rig_dir in sorted(out.glob("rig_*"), key=lambda p: int(p.name.split("_")[1])):
+        if (rig_dir / FAILED_JSON).is_file():
+            f = json.loads((rig_dir / FAILED_JSON).read_text(encoding="utf-8"))
+            failed.append({"seed": f["rig"]["seed"], "encoders": f["rig"]["encoders_counts_per_rev"]} | f)
+            continue
+        if not (rig_dir / "summary.json").is_file():
+            continue  # still running
+        s = json.loads((rig_dir / "summary.json").read_text(encoding="utf-8"))
         summaries.append(s)
         rows.append(
             {
@@ -388,7 +440,14 @@ def study(out: Path) -> dict[str, Any]:
         )
     counts = {k: sum(r["pass"][k] for r in rows) for k in (rows[0]["pass"] if rows else {})}
     covered = [sum(r["coverage"][0] for r in rows), sum(r["coverage"][1] for r in rows)]
-    result = {"rigs": len(rows), "passed": counts, "covered": covered, "by_case": by_case(summaries), "rows": rows}
+    result = {
+        "rigs": len(rows),
+        "passed": counts,
+        "covered": covered,
+        "by_case": by_case(summaries),
+        "rows": rows,
+        "failed": failed,
+    }
     write_text(out / "study.json", json.dumps(result, indent=2) + "\n")
     write_text(out / "study.md", study_markdown(result) + "\n")
     return result
@@ -407,7 +466,7 @@ def by_case(summaries: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, dict[
             for a, v in axes.items():
                 values.setdefault("cnn_vs_oracle", {}).setdefault(f"{case}/{a}", []).append(v["relative"])
     return {
-        label: {k: {"median": float(np.median(v)), "worst": float(max(v, key=abs))} for k, v in cells.items()}
+        label: {k: {"median": float(np.median(v)), "worst": float(max(v))} for k, v in cells.items()}
         for label, cells in values.items()
     }
 
@@ -428,11 +487,24 @@ def study_markdown(result: Mapping[str, Any]) -> str:
             f"{100 * w['pid_twin_vs_rig']:.2f} % | {100 * w['cnn_vs_oracle']:+.2f} % | "
             f"{'; '.join(r['warnings']) or '—'} |"
         )
+    for f in result.get("failed", []):
+        reach = max(f["experiment"].values(), key=lambda e: e["max_abs_psi_rad"])
+        why = f["line"].split("error: ", 1)[-1]
+        excursion = (
+            f"|θ| up to {reach['max_abs_theta_rad']:.1f} rad, |ψ| up to {reach['max_abs_psi_rad']:.1f} rad, "
+            f"u_ψ at its limit {100 * reach['u_psi_at_limit']:.0f} % of the time"
+        )
+        encoders = f"{f['encoders'][0]}/{f['encoders'][1]}"
+        lines.append(
+            f"| {f['seed']} | {encoders} | — | — | — | — | — | — | heli-sil {f['verb']} refused: {why}; "
+            f"its experiment: {excursion} |"
+        )
     n, p = result["rigs"], result["passed"]
     if n:
+        refused = f" ({len(result['failed'])} more refused by a verb: above)" if result.get("failed") else ""
         lines += [
             "",
-            f"{n} rigs: the paper's scheme's twin within {100 * TWIN_TOLERANCE:g} % of the rig in "
+            f"{n} rigs{refused}: the paper's scheme's twin within {100 * TWIN_TOLERANCE:g} % of the rig in "
             f"{p['paper_scheme_within_5_percent']}, LQR's in {p['lqr_within_5_percent']}; the rig-trained CNN within "
             f"{100 * CNN_TOLERANCE:g} % of the oracle in {p['cnn_within_10_percent_of_oracle']} "
             "(worst |twin ÷ rig − 1| over the cases and both axes; CNN ÷ oracle − 1 likewise). The identified "
@@ -482,10 +554,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     sizes = Sizes(args.short, args.max_steps, args.lrs, args.orders, args.reference_check_s)
     if args.rigs is None:
-        one_rig(args.seed, args.out, sizes)
+        try:
+            one_rig(args.seed, args.out, sizes)
+        except StepFailed as exc:
+            print(f"{exc}", file=sys.stderr)
+            return exc.code
         return 0
     for seed in range(args.seed, args.seed + args.rigs):
-        one_rig(seed, args.out / f"rig_{seed}", sizes)
+        try:
+            one_rig(seed, args.out / f"rig_{seed}", sizes)
+        except StepFailed as exc:  # a study goes on: the refusal is one of its results
+            failed_rig(seed, args.out / f"rig_{seed}", exc)
         study(args.out)  # after every rig: a study stopped early keeps what it ran
     print(study_markdown(study(args.out)))
     return 0
