@@ -32,9 +32,10 @@ def max_abs_diff(a: Any, b: Any) -> float:
 
 def assert_readable(bag: Path) -> dict[str, int]:
     """Open the bag with rosbags alone, deserialize every message; return the message count per per-step topic
-    (``/parameter_events`` is deserialized too but not counted: it has no fixed number per run)."""
+    (the event topics, ``/parameter_events`` and the safety topics, are deserialized too but not counted: they
+    have no fixed number per run)."""
     with AnyReader([bag]) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections if c.topic != topics.PARAMETER_EVENTS}
+        counts = {c.topic: c.msgcount for c in reader.connections if c.topic not in topics.EVENT_TOPICS}
         for conn, _, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
     return counts

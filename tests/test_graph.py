@@ -162,7 +162,7 @@ def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
 
 def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_path):
     n_steps, ts_s = 300, 0.01
-    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s)
+    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s, timeouts={"watchdog_s": 1.0})  # not its test
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     assert result.counts == dict.fromkeys((*PER_STEP, topics.TIMING), n_steps)

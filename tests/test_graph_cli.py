@@ -51,6 +51,8 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
             "40",
             "--domain-id",
             str(domain),
+            "--set",
+            "timeouts.watchdog_s=2.0",  # not this test's subject (tests/test_graph_rig.py)
             "--out",
             str(tmp_path / "run"),
         ],

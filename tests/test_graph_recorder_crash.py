@@ -126,7 +126,7 @@ def test_recorder_killed_mid_run_is_recovered(tmp_path, name, seed):
     assert f"bag recovered: {recovery.messages} messages" in result.notes[0]
 
     counts = assert_readable(bag)  # rosbags alone, every message decoded (per-step topics counted)
-    per_step = {k: v for k, v in recovery.messages_by_topic.items() if k != topics.PARAMETER_EVENTS}
+    per_step = {k: v for k, v in recovery.messages_by_topic.items() if k not in topics.EVENT_TOPICS}
     assert counts == per_step
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"

@@ -33,6 +33,9 @@ pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "bringup" / "foxglove" / "heli_sil_layout.json"
 TRUTH_SCENARIO = "case2_feedforward_truth"
+# Real-time runs here are not about the plant's command watchdog (2·Ts by default; tests/test_graph_rig.py):
+# a bound the load of a shared machine never reaches.
+CALM = {"timeouts": {"watchdog_s": 1.0}}
 
 
 class RunInThread:
@@ -63,7 +66,7 @@ def test_live_values_equal_the_bag_and_the_layout_paths_exist(tmp_path):
     layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
     paths = layout_paths(layout)
     wanted = sorted({p.split(".", 1)[0] for p in paths})
-    s = scenario(TRUTH_SCENARIO, duration_s=6.0, mode="realtime", **{"view.enabled": True, "view.port": 0})
+    s = scenario(TRUTH_SCENARIO, duration_s=6.0, mode="realtime", **CALM, **{"view.enabled": True, "view.port": 0})
     runner = RunInThread(s, tmp_path)
     client = FoxgloveClient(runner.url()).open()
     assert {"parameters", "time"} <= set(client.server_info["capabilities"])
@@ -193,6 +196,7 @@ def test_parameters_live_through_the_viewer_and_the_service(tmp_path):
         duration_s=25.0,
         mode="realtime",
         layout="composed",
+        **CALM,
         **{"view.enabled": True, "view.port": 0, "view.parameter_writes": True},
     )
     runner = RunInThread(s, tmp_path)

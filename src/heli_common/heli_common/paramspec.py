@@ -89,6 +89,23 @@ def min_subscriber_specs(labels: Iterable[str], default: int = 1) -> list[ParamS
     ]
 
 
+def min_publisher_specs(labels: Iterable[str]) -> list[ParamSpec]:
+    """``min_publishers.<label>`` (default 0): matched publishers a node's subscription needs before the node
+    reports ready. The bringup sets them for topics published by a node it does not start (a user's own
+    estimator or plant), whose publisher cannot be asked to wait for its readers."""
+    return [
+        ParamSpec(
+            f"min_publishers.{label}",
+            0,
+            f"matched {label} publishers required before the node reports ready (1 when the {label} comes "
+            "from an external node the bringup does not start)",
+            0,
+            64,
+        )
+        for label in labels
+    ]
+
+
 def spec_defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:
     """Default values of a node's parameters, without the bringup-set ``min_subscribers.*`` gate counts."""
     return {s.name: s.default for s in specs if not s.name.startswith("min_subscribers.")}

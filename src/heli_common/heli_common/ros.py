@@ -214,6 +214,24 @@ READY_READER_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+# Safety topics (docs/plant.md#stale-command-and-e-stop). /heli/estop and /heli/safety are written latched
+# (reliable, transient local): a reader that joins late still gets the e-stop or the plant's action while its
+# writer lives. Readers of /heli/estop are volatile (ESTOP_READER_QOS), so that they match any reliable writer
+# - `ros2 topic pub /heli/estop std_msgs/msg/String` too, whose default is volatile: an e-stop must never be
+# lost to a QoS mismatch. The recorder reads both as event topics (reliable, volatile).
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+ESTOP_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 
 class ReadinessGate:
     """Answers ``~/ready`` (std_srvs/Trigger): success once every listed publisher has at least its
@@ -317,6 +335,9 @@ class FinishableNode(Node):
         self.exit_code: int | None = None
         self.exit_reason = ""
         self._finish_future = rclpy.task.Future()
+        # Set by a node that ends its run because a reader died (a plant whose watchdog applied zero PWM): it
+        # waits the short interrupt budget for acknowledgements, not the full bound a dead reader never meets.
+        self.prompt_exit = False
 
     def finish(self, exit_code: int, reason: str) -> None:
         if self.exit_code is not None:
@@ -393,7 +414,8 @@ def run_node(
             trace.mark("drain")
         # A node told to stop (or orphaned) waits a short total budget: a reader that died never acknowledges,
         # and the run must stop within a second; a node that finished by itself waits the full bound.
-        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S, interrupted)
+        prompt = bool(interrupted) or node.prompt_exit
+        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if prompt else ACK_TIMEOUT_S, interrupted)
         trace.mark("acks")
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:

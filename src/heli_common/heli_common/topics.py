@@ -9,6 +9,10 @@ ESTIMATE = "/heli/estimate"
 TRACKING = "/heli/tracking"
 CLOCK = "/clock"
 TIMING = "/heli/timing"  # real-time mode: the plant's schedule, one StepTiming per step
+# Safety (docs/plant.md#stale-command-and-e-stop): the plant's watchdog or e-stop action, once, when it applies
+# zero PWM; and the e-stop itself, any message on it (std_msgs/String: who and why), latched. Recorded as events.
+SAFETY = "/heli/safety"
+ESTOP = "/heli/estop"
 SHADOW_PREFIX = "/heli/shadow"
 # Every node's parameter changes (rclpy publishes them): recorded, not one per step, so not counted.
 PARAMETER_EVENTS = "/parameter_events"
@@ -26,9 +30,13 @@ MSG_TYPES = {
     TRACKING: "heli_msgs/msg/Tracking",
     CLOCK: "rosgraph_msgs/msg/Clock",
     TIMING: "heli_msgs/msg/StepTiming",
+    SAFETY: "heli_msgs/msg/SafetyEvent",
+    ESTOP: "std_msgs/msg/String",
 }
+# Topics recorded as they come, not counted (no fixed number per run): the recorder's event topics.
+EVENT_TOPICS = (PARAMETER_EVENTS, SAFETY, ESTOP)
 
-HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking", "StepTiming")
+HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking", "StepTiming", "SafetyEvent")
 
 
 def shadow_estimate_topic(estimator_name: str) -> str:

@@ -32,7 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.params import PwmLimits
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_publisher_specs, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -61,23 +61,27 @@ PWM_LIMIT_PARAMS = [
     for f in fields(PwmLimits)
 ]
 # Parameters every controller node has; the chosen controller's options are declared after ``scheme`` is read.
-COMMON_PARAMS = [
-    ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
-    *PWM_LIMIT_PARAMS,
-    *reference_param_specs(),
-    *NOMINAL_PARAMS,
-    ParamSpec(
-        "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
-    ),
-    ParamSpec(
-        "min_publishers.estimate",
-        0,
-        "matched /heli/estimate publishers required before the node reports "
-        "ready (1 when the estimator is an external node the bringup does not start)",
-        0,
-        64,
-    ),
-] + min_subscriber_specs(("command", "tracking"))
+COMMON_PARAMS = (
+    [
+        ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
+        *PWM_LIMIT_PARAMS,
+        *reference_param_specs(),
+        *NOMINAL_PARAMS,
+        ParamSpec(
+            "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
+        ),
+        ParamSpec(
+            "min_publishers.estimate",
+            0,
+            "matched /heli/estimate publishers required before the node reports "
+            "ready (1 when the estimator is an external node the bringup does not start)",
+            0,
+            64,
+        ),
+    ]
+    + min_subscriber_specs(("command", "tracking"))
+    + min_publisher_specs(("measurement",))
+)
 
 
 def scheme_spec() -> ParamSpec:
@@ -138,6 +142,8 @@ class ControllerNode(FinishableNode):
         sources = {}
         if self.sub_estimate is not None and self.p["min_publishers.estimate"] > 0:
             sources["estimate (external estimator)"] = (self.sub_estimate, self.p["min_publishers.estimate"])
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
         self.gate = ReadinessGate(
             self,
             {

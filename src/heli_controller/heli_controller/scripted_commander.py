@@ -10,6 +10,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
+from heli_common.paramspec import min_publisher_specs
 from heli_common.ros import (
     STEP_DATA_QOS,
     FinishableNode,
@@ -28,7 +29,7 @@ from heli_controller.scripted import COMMANDER_PARAMS, SOURCE, make_profile, scr
 class ScriptedCommander(FinishableNode):
     def __init__(self, **node_kwargs: object) -> None:
         super().__init__("scripted_commander", **node_kwargs)
-        self.p = declare_parameters(self, COMMANDER_PARAMS + NOMINAL_PARAMS)
+        self.p = declare_parameters(self, COMMANDER_PARAMS + NOMINAL_PARAMS + min_publisher_specs(("measurement",)))
         self.faults = node_faults(self)  # test-only, from the environment (heli_common.faults)
         self.profile = make_profile(self.p)
         self.params = nominal_from_parameters(self.p).params  # the hover PWM's model
@@ -40,7 +41,10 @@ class ScriptedCommander(FinishableNode):
         self.sub_measurement = self.create_subscription(
             MeasurementMsg, topics.MEASUREMENT, self._on_measurement, STEP_DATA_QOS
         )
-        self.gate = ReadinessGate(self, {"command": (self.pub_command, self.p["min_subscribers.command"])})
+        sources = {}  # an external plant: wait to have matched its /heli/measurement publisher
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
+        self.gate = ReadinessGate(self, {"command": (self.pub_command, self.p["min_subscribers.command"])}, sources)
 
     def _on_measurement(self, msg: Any) -> None:
         m = measurement_from_msg(msg, self.p["ts_s"])

@@ -14,7 +14,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_publisher_specs, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -37,20 +37,28 @@ from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.base import OPTION_PREFIX, warm_up
 from heli_estimator.core.registry import estimator_entry
 
-ESTIMATOR_PARAMS = [
-    ParamSpec(
-        "estimator",
-        "truth",
-        "estimator to run, by name (cnn, mlp, dnn, reconstructor, truth, or a "
-        "third-party entry point of heli_sil.estimators)",
-    ),
-    ParamSpec("output_topic", topics.ESTIMATE, "topic of the heli_msgs/Estimate output"),
-    ParamSpec("ts_s", DEFAULT_TS_S, "control / estimation sample period Ts [s]", 1e-4, 1.0),
-    ParamSpec(
-        "max_pending_steps", 1000, "measurements / truths buffered while waiting for their pair [samples]", 1, 1_000_000
-    ),
-    *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
-] + min_subscriber_specs(("estimate",))
+ESTIMATOR_PARAMS = (
+    [
+        ParamSpec(
+            "estimator",
+            "truth",
+            "estimator to run, by name (cnn, mlp, dnn, reconstructor, truth, or a "
+            "third-party entry point of heli_sil.estimators)",
+        ),
+        ParamSpec("output_topic", topics.ESTIMATE, "topic of the heli_msgs/Estimate output"),
+        ParamSpec("ts_s", DEFAULT_TS_S, "control / estimation sample period Ts [s]", 1e-4, 1.0),
+        ParamSpec(
+            "max_pending_steps",
+            1000,
+            "measurements / truths buffered while waiting for their pair [samples]",
+            1,
+            1_000_000,
+        ),
+        *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
+    ]
+    + min_subscriber_specs(("estimate",))
+    + min_publisher_specs(("measurement", "truth"))
+)
 
 
 class EstimatorNode(FinishableNode):
@@ -91,7 +99,12 @@ class EstimatorNode(FinishableNode):
         self.sub_truth = None
         if self.core.needs_truth:
             self.sub_truth = self.create_subscription(TruthMsg, topics.PLANT_TRUTH, self._on_truth, STEP_DATA_QOS)
-        self.gate = ReadinessGate(self, {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])})
+        sources = {}  # an external plant's topics: this node waits to have matched its publishers
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
+        if self.sub_truth is not None and self.p["min_publishers.truth"] > 0:
+            sources["truth (external plant)"] = (self.sub_truth, self.p["min_publishers.truth"])
+        self.gate = ReadinessGate(self, {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])}, sources)
         self.get_logger().info(f"estimator {self.core.name!r} publishing on {self.p['output_topic']}")
         choice = getattr(self.core, "checkpoint_choice", None)  # a learned estimator: which checkpoints, why
         if choice is not None:

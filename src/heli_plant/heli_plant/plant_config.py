@@ -99,6 +99,14 @@ PLANT_PARAMS = (
             3600.0,
         ),
         ParamSpec(
+            "watchdog_s",
+            0.0,
+            "realtime: no valid command within this wall time -> zero PWM, held, and the run stops "
+            "(exit 5; docs/decisions.md#command-watchdog); 0: 2*ts_s [s]",
+            0.0,
+            3600.0,
+        ),
+        ParamSpec(
             "max_rejected_commands",
             0,
             "rejected (non-finite / wrong-step) commands tolerated before the run stops [count]",

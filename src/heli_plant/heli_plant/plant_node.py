@@ -5,7 +5,12 @@ Publishes, once per control step k: ``/heli/measurement`` (what a rig measures),
 
 * ``lockstep`` (default): sample k → k+1 only after a valid Command(k) arrived; if none arrives within
   ``command_timeout_s`` of wall-clock time the run stops with exit code 1 and an error naming the topic.
-* ``realtime``: a wall-clock timer at Ts advances the plant with the latest valid command held.
+* ``realtime``: a wall-clock timer at Ts advances the plant with the latest valid command held; its command
+  watchdog applies zero PWM, held, when no valid command arrived within ``watchdog_s`` (default 2·Ts), and
+  the run stops with exit code 5.
+* An e-stop (any message on ``/heli/estop``) applies zero PWM from the next period integrated (lockstep: at
+  once), held; the run stops with exit code 6. Either action is published once on ``/heli/safety``
+  (:mod:`heli_plant.plant_safety`, :mod:`heli_plant.core.safety`).
 
 A command that is non-finite or for another step is rejected (logged, counted, never integrated); more than
 ``max_rejected_commands`` rejections stop the run. All physics is in :mod:`heli_plant.core`.
@@ -39,7 +44,9 @@ from heli_common.ros import (
     set_stamp,
 )
 from heli_common.signals import Measurement, PlantTruth
+from heli_plant.core.safety import ZERO_PWM
 from heli_plant.plant_config import PLANT_PARAMS, WATCHDOG_PERIOD_S, PlantSetup
+from heli_plant.plant_safety import PlantSafety
 
 
 class PlantNode(FinishableNode):
@@ -72,6 +79,7 @@ class PlantNode(FinishableNode):
         self.sub_command = self.create_subscription(
             self._msg("Command"), topics.COMMAND, self._on_command, STEP_DATA_QOS
         )
+        self.safety = PlantSafety(self, self.p["ts_s"], self.p["watchdog_s"], self._on_estop)
         self.gate = ReadinessGate(
             self,
             {
@@ -110,6 +118,8 @@ class PlantNode(FinishableNode):
             response.success, response.message = True, "already started"
         elif not ready:
             response.success, response.message = False, f"not ready: {why}"
+        elif self.safety.core.estop_pending:
+            response.success, response.message = False, f"e-stop received before the start ({topics.ESTOP})"
         else:
             self._start()
             response.success, response.message = True, "started"
@@ -130,6 +140,7 @@ class PlantNode(FinishableNode):
         self.pub_truth.publish(self._out_truth.fill(self.sim.truth()))
         set_stamp(self._out_clock.clock, self.sim.t_s)
         self.pub_clock.publish(self._out_clock)
+        self.safety.measurement(self.sim.step)
         self._last_progress_wall_s = self._now_wall_s()
 
     def _advance(self, u_theta_pwm: float, u_psi_pwm: float) -> None:
@@ -172,10 +183,11 @@ class PlantNode(FinishableNode):
             if msg.step != self.sim.step:
                 self._reject(f"command for step {msg.step} while waiting for step {self.sim.step}")
                 return
-            self._advance(*u)
+            self._advance_safely(u)
         elif msg.step <= self.sim.step:
             if msg.step >= self._latest_command_step:
                 self._latest_u, self._latest_command_step = u, msg.step
+                self.safety.command(msg.step)
         else:
             self._reject(f"command for future step {msg.step} (plant at step {self.sim.step})")
 
@@ -189,6 +201,7 @@ class PlantNode(FinishableNode):
         assert self.pub_timing is not None  # created in __init__ in real time, the only mode with this tick
         ts = self.p["ts_s"]
         now = self._now_wall_s()
+        self.safety.begin_tick()
         while self.exit_code is None and self.sim.step < self.n_steps:
             due = self._schedule_t0_s + (self.sim.step + 1) * ts
             if now < due:
@@ -196,7 +209,24 @@ class PlantNode(FinishableNode):
             missed = self._latest_command_step != self.sim.step
             self.deadline_misses += int(missed)
             self.pub_timing.publish(self._timing_msg(now - due, missed))
-            self._advance(*self._latest_u)
+            self._advance_safely(self._latest_u)
+
+    # ---------------------------------------------------------------------------- command safety
+    def _advance_safely(self, u: tuple[float, float]) -> None:
+        """Advance with ``u`` unless the command safety (watchdog, e-stop) has stopped the plant: then zero PWM
+        over this period, the stop published once on /heli/safety, and the run ends with its exit code
+        (docs/decisions.md#command-watchdog, docs/decisions.md#e-stop)."""
+        applied, stop = self.safety.apply(u, self.sim.step)
+        if stop is not None:
+            self.prompt_exit = True  # its controller may be dead: no 2 s wait for a reader that never answers
+            self.finish(stop.exit_code, stop.line(self.get_name()))
+        self._advance(*applied)
+
+    def _on_estop(self) -> None:
+        """An e-stop: in real time the next period integrated applies it (within one period); a lockstep plant
+        waits for no command and applies it now."""
+        if self.started and self.lockstep and self.exit_code is None:
+            self._advance_safely(ZERO_PWM)
 
     def _timing_msg(self, lateness_s: float, missed: bool):
         msg = self._msg("StepTiming")()

@@ -73,6 +73,8 @@ def unsupported_reason(config: RunConfig) -> str | None:
     """Why the batched engine cannot run this configuration (None: it can)."""
     if config.loop != LOOP_CONTROLLER:
         return f"loop {config.loop!r} (open loop) is not batched; only closed loops are"
+    if config.external_plant is not None:
+        return f"plant {config.external_plant.name!r} is an external node: it runs only in the graph"
     control = config.controller_choice
     if control is not None and control.external:
         return f"controller {control.name!r} is an external node: it runs only in the graph"

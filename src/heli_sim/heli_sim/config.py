@@ -41,6 +41,16 @@ class EstimatorChoice:
 
 
 @dataclass(frozen=True)
+class ExternalPlant:
+    """A plant the user starts (a rig's driver, another simulator; docs/plant.md): the bringup starts no plant,
+    waits for its publisher on /heli/measurement and subscriber on /heli/command, calls its ``~/start`` and
+    records what it publishes. ``truth``: it publishes /heli/plant_truth too (a simulator can, a rig cannot)."""
+
+    name: str
+    truth: bool = False
+
+
+@dataclass(frozen=True)
 class ControllerChoice:
     """The controller of a run by catalogue name with its options (validated, complete), the PWM limits it
     saturates to and the reference it is given (:mod:`heli_controller.core.contract`)."""
@@ -110,6 +120,8 @@ class RunConfig:
     # The model the controller and every estimator use (feedforward (25), reconstructor, LQR, Kalman, PID's
     # gravity feedforward, B̄ of eq. (7)); default Table 4 (docs/decisions.md#plant-and-nominal-model).
     nominal: RigModel = field(default_factory=RigModel)
+    # A plant the user starts (docs/plant.md): ``plant`` is then only the default simulator no node runs.
+    external_plant: ExternalPlant | None = None
 
     def __post_init__(self) -> None:
         if self.loop not in LOOP_TYPES:

@@ -36,9 +36,16 @@ from heli_controller.core.controller import ControllerConfig, controller_param_s
 from heli_controller.core.gpi_schemes import gpi_option_specs
 from heli_controller.core.references import reference_from_mapping
 from heli_controller.scripted import COMMANDER_PARAMS
-from heli_estimator.core.registry import EstimatorPluginError, estimator_entry
+from heli_estimator.core.registry import EstimatorPluginError, estimator_entry, needs_truth
 from heli_plant.plant_config import PLANT_PARAMS, PlantSetup
-from heli_sim.config import LOOP_CONTROLLER, LOOP_TYPES, ControllerChoice, EstimatorChoice, RunConfig
+from heli_sim.config import (
+    LOOP_CONTROLLER,
+    LOOP_TYPES,
+    ControllerChoice,
+    EstimatorChoice,
+    ExternalPlant,
+    RunConfig,
+)
 from heli_sim.scenario_models import (
     NOMINAL_SECTION,
     PLANT_MODEL_KEY,
@@ -62,6 +69,7 @@ PLANT_FIELDS_FROM_TOP = (
     "autostart",
     "sensor_seed",
     "command_timeout_s",
+    "watchdog_s",
     "min_publishers.command",
     *(s.name for s in SENSOR_PARAMS + ACTUATOR_PARAMS + NOMINAL_PARAMS),
 )
@@ -86,6 +94,13 @@ TIMEOUT_SPECS = {
     "command_s": ParamSpec("command_s", 5.0, "lockstep: wall time the plant waits for a command [s]", 0.01, 3600.0),
     "drain_s": ParamSpec("drain_s", 30.0, "wall time the recorder may take to finish after the plant [s]", 0.1, 3600.0),
     "run_s": ParamSpec("run_s", 0.0, "wall-time limit of the whole run, 0 = none [s]", 0.0, 1e6),
+    "watchdog_s": ParamSpec(
+        "watchdog_s",
+        0.0,
+        "realtime: the plant's command watchdog, zero PWM after this long without a valid command, 0 = 2·Ts [s]",
+        0.0,
+        3600.0,
+    ),
 }
 TOP_LEVEL_KEYS = {
     "name",
@@ -144,6 +159,11 @@ class Scenario:
     @property
     def estimator(self) -> EstimatorChoice | None:
         return self.config.estimator
+
+    @property
+    def external_plant(self) -> ExternalPlant | None:
+        """The plant the user starts (``plant: {external: true}``), or None: heli-sil's plant node."""
+        return self.config.external_plant
 
     @property
     def shadow_estimators(self) -> tuple[EstimatorChoice, ...]:
@@ -487,6 +507,53 @@ def _controller_choice(data: Mapping[str, Any], where: str, nominal: RigModel) -
     return choice
 
 
+EXTERNAL_PLANT_KEYS = ("external", "name", "truth")
+EXTERNAL_PLANT_NAME = "plant"  # the node name a user's plant has unless the scenario says another
+
+
+def _external_plant(data: Mapping[str, Any], where: str) -> ExternalPlant | None:
+    """``plant: {external: true, name, truth}``: a plant node the user starts (docs/plant.md); None for
+    heli-sil's own plant (no ``external``, or ``external: false``). An external plant takes its parameters
+    itself, and its rotors too (no ``actuators``); ``sensors`` may describe its encoders for the estimators."""
+    section = mapping_field(data.get("plant"), where, "plant")
+    external = section.get("external", False)
+    if not isinstance(external, bool):
+        raise _fail(where, f"field 'plant.external' must be true or false, got {external!r}")
+    if not external:
+        return None
+    unknown = sorted(set(section) - set(EXTERNAL_PLANT_KEYS))
+    if unknown:
+        raise _fail(
+            where,
+            f"field(s) {[f'plant.{k}' for k in unknown]}: an external plant takes its parameters itself; "
+            f"known with external: true: {', '.join(EXTERNAL_PLANT_KEYS)}",
+        )
+    name = section.get("name", EXTERNAL_PLANT_NAME)
+    if not isinstance(name, str) or not ESTIMATOR_NAME_PATTERN.match(name):
+        raise _fail(where, f"field 'plant.name' must be a node name like 'my_rig', got {name!r}")
+    truth = section.get("truth", False)
+    if not isinstance(truth, bool):
+        raise _fail(where, f"field 'plant.truth' must be true or false, got {truth!r}")
+    if data.get("actuators") is not None:
+        raise _fail(where, "field 'actuators': an external plant has rotors of its own (docs/plant.md)")
+    return ExternalPlant(name, truth)
+
+
+def _check_truth_readers(
+    external: ExternalPlant | None, estimators: Sequence[tuple[EstimatorChoice, str]], where: str
+) -> None:
+    """An estimator that reads /heli/plant_truth needs a plant that publishes it."""
+    if external is None or external.truth:
+        return
+    for choice, field_name in estimators:
+        if not choice.external and needs_truth(choice.name):
+            raise _fail(
+                where,
+                f"field '{field_name}': estimator {choice.name!r} reads /heli/plant_truth, which the external "
+                f"plant {external.name!r} does not publish (plant.truth: false)",
+            )
+
+
 def _timeouts(data: Mapping[str, Any], where: str) -> dict[str, Any]:
     """The ``timeouts`` section, validated, with every default filled in."""
     timeouts: dict[str, Any] = {k: spec.default for k, spec in TIMEOUT_SPECS.items()}
@@ -572,7 +639,8 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
 
     timeouts = _timeouts(data, where)
 
-    plant_section = mapping_field(data.get("plant"), where, "plant")
+    external_plant = _external_plant(data, where)
+    plant_section = {} if external_plant is not None else mapping_field(data.get("plant"), where, "plant")
     plant = _validate_section(
         {k: v for k, v in plant_section.items() if k != PLANT_MODEL_KEY},
         PLANT_PARAMS,
@@ -603,6 +671,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         mode=top["mode"],
         autostart=False,
         command_timeout_s=timeouts["command_s"],
+        watchdog_s=timeouts["watchdog_s"],
     )
     try:
         plant_setup = PlantSetup.from_parameters(plant_node)
@@ -639,6 +708,12 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
     names = ([estimator.name] if estimator else []) + [s.name for s in shadows]
     if len(set(names)) != len(names):
         raise _fail(where, f"estimators must have distinct names, got {names}")
+    _check_truth_readers(
+        external_plant,
+        ([(estimator, "estimator")] if estimator else [])
+        + [(c, f"shadow_estimators[{i}]") for i, c in enumerate(shadows)],
+        where,
+    )
     if controller is not None and controller.reads_estimate and estimator is None:
         raise _fail(
             where,
@@ -659,6 +734,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         estimator=estimator,
         shadows=shadows,
         nominal=nominal,
+        external_plant=external_plant,
     )
     if note:
         _deprecated(note, where, written_text)
@@ -734,15 +810,25 @@ def merge_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> di
     still work, each with one :class:`ScenarioDeprecationWarning`: ``controller.scheme`` is
     ``controller.name``, a GPI setting (``controller.theta_gains.k3``) is ``controller.options.theta_gains.k3``,
     ``controller.reference`` is the top-level ``reference``; a legacy section in ``data`` is converted first
-    (:func:`upgrade_controller`)."""
+    (:func:`upgrade_controller`). The plant section likewise: an override that makes the plant external
+    (``plant.external: true``) replaces it, since the simulated plant's fields are not the user's plant's."""
     out = copy.deepcopy(dict(data))
     for key, value in overrides.items():
         path = str(key).split(".")
         if path[0] == "controller":
             _override_controller(out, path[1:], value)
         else:
+            if path[0] == "plant" and _makes_plant_external(path[1:], value):
+                out["plant"] = {}  # heli-sil's plant's fields belong to it, not to the user's plant
             _set_path(out, path, value)
     return out
+
+
+def _makes_plant_external(path: list[str], value: Any) -> bool:
+    """An override ``plant.external: true`` or ``plant: {external: true, ...}`` (it replaces the section)."""
+    if path == ["external"]:
+        return value is True
+    return not path and isinstance(value, Mapping) and value.get("external") is True
 
 
 def _merged(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:

@@ -23,6 +23,8 @@ from heli_sim.config import LOOP_SCRIPTED, RunConfig
 def run_inprocess(config: RunConfig, scenario: Mapping[str, Any] | None = None) -> RunRecord:
     """Run a configuration in-process; ``scenario`` (the scenario mapping) labels the record. Shadow
     estimators are fed the same measurements (they never influence the loop) and land in ``shadows``."""
+    if config.external_plant is not None:
+        raise ValueError(f"plant {config.external_plant.name!r} is an external node: it runs only in the graph")
     plant = config.plant.simulator()
     sensors = config.plant.config.sensors
     nominal = config.nominal.params  # docs/decisions.md#plant-and-nominal-model
