@@ -27,6 +27,8 @@ setup(
             "run_scenario = heli_bringup.run:main",
             "player = heli_bringup.player:main",
             "replay = heli_bringup.replay:main",
+            "plant_monitor = heli_bringup.plant_monitor:main",
+            "estop = heli_bringup.estop:main",
         ],
         # the sweeps' graph backend (heli_sweep.graph_tasks finds it here; the sweep does not import the bringup)
         "heli_sil.sweep_backends": [

@@ -7,6 +7,11 @@ physics and timing, the controller with one parameter per setting (``scheme``, `
 each estimator with ``estimator`` and ``options.<name>``; the plant's true model under its own names
 (``j_eq_p_kgm2``, ``k_pp``, ...), the run's nominal model as ``nominal.*`` on every node that uses it
 (docs/decisions.md#plant-and-nominal-model). `ros2 param get` shows them all.
+
+An external plant (``plant: {external: true, name}``, docs/plant.md) is no process of the run: in its place the
+``plant_monitor`` node checks what it publishes and ends the run after N steps; every node that reads its topics
+waits (``min_publishers.*``) until it has matched the plant's publisher, and the plant's own ``~/start`` is what
+the bringup calls.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from heli_sim.scenario import Scenario
 
 RECORDER = "recorder"
 VIEWER = "viewer"
+PLANT_MONITOR = "plant_monitor"
 VIEWER_ENDPOINT_FILE = "viewer.json"
 REALTIME_VIEW_TICK_HZ = 50.0
 COMPOSED = "composed"
@@ -80,6 +86,13 @@ class RunPlan:
     step_topic: str = topics.MEASUREMENT  # one message per step reached
     layout: str = LAYOUT_SEPARATE
     notes: list[str] = field(default_factory=list)  # printed in the run summary (e.g. the checkpoint choices)
+    finisher: str = ""  # the node whose finish ends the run (default: the driver); an external plant's monitor
+    external_plant: str = ""  # the name of a plant the user starts (docs/plant.md), '' for heli-sil's
+    realtime: bool = False  # the plant runs on the wall clock (its watchdog guards the command)
+
+    @property
+    def finishing_node(self) -> str:
+        return self.finisher or self.driver
 
 
 def estimator_node_name(estimator: str, shadow: bool) -> str:
@@ -93,6 +106,7 @@ def estimator_process(
     readers: int,
     sensors: SensorConfig | None = None,
     nominal: RigModel | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> NodeProcess:
     """An estimator node: in the loop on /heli/estimate, or in shadow on /heli/shadow/<name>/estimate, with the
     run's nominal model (``nominal.*``; default Table 4). An estimator that reads the sensor data sheet gets
@@ -105,6 +119,7 @@ def estimator_process(
             "ts_s": ts_s,
             "min_subscribers.estimate": readers,
         }
+        | dict(extra or {})
     )
     if estimator_entry(choice.name).uses_sensors:
         params |= flatten(sensors if sensors is not None else SensorConfig(), "sensors")
@@ -130,13 +145,40 @@ def recorder_process(
             "topics": list(recorded),
             "types": list(recorded.values()),
             "expected_messages": n_steps,
-            "event_topics": [topics.PARAMETER_EVENTS],
-            "event_types": [topics.PARAMETER_EVENT_TYPE],
+            "event_topics": list(EVENT_TYPES),
+            "event_types": list(EVENT_TYPES.values()),
             "scenario_yaml": source_text,
             "checkpoints_yaml": checkpoints_yaml,
             "external_topics": external or [""],
         },
         gated=bool(external),
+    )
+
+
+# What the recorder records as it comes, not counted: every parameter change, and the safety topics (a plant's
+# watchdog / e-stop action, the e-stop itself: docs/plant.md#stale-command-and-e-stop).
+EVENT_TYPES = {
+    topics.PARAMETER_EVENTS: topics.PARAMETER_EVENT_TYPE,
+    topics.SAFETY: topics.MSG_TYPES[topics.SAFETY],
+    topics.ESTOP: topics.MSG_TYPES[topics.ESTOP],
+}
+
+
+def plant_monitor_process(s: Scenario, gated: list[str]) -> NodeProcess:
+    """The stand-in for an external plant (:mod:`heli_bringup.plant_monitor`): it checks every measurement of
+    the user's plant (steps, stamps, finite, rate) and its safety events, and finishes after N steps."""
+    assert s.external_plant is not None
+    return NodeProcess(
+        PLANT_MONITOR,
+        "heli_bringup.plant_monitor",
+        {
+            "plant_name": s.external_plant.name,
+            "ts_s": s.ts_s,
+            "n_steps": s.n_steps,
+            "mode": s.mode,
+            "stale_s": s.timeouts["command_s"],
+            "gated_nodes": [*gated, PLANT_MONITOR],
+        },
     )
 
 
@@ -168,34 +210,46 @@ def checkpoints_yaml(choices: dict[str, CheckpointChoice]) -> str:
 def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[str, str]]:
     """Processes of a scenario with their parameters, and the recorded topics with their types."""
     config = s.config
-    recorded: dict[str, str] = {
-        t: topics.MSG_TYPES[t] for t in (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK, topics.COMMAND)
-    }
+    external_plant = config.external_plant
+    # An external plant (docs/plant.md) publishes the measurement (and truth, if it says so), never /clock.
+    plant_topics = (
+        (topics.MEASUREMENT, topics.PLANT_TRUTH, topics.CLOCK)
+        if external_plant is None
+        else (topics.MEASUREMENT, *((topics.PLANT_TRUTH,) if external_plant.truth else ()))
+    )
+    recorded: dict[str, str] = {t: topics.MSG_TYPES[t] for t in (*plant_topics, topics.COMMAND)}
     estimators = config.estimators()
     control = config.controller_choice
     external_controller = control is not None and control.external
     external_topics = [topics.COMMAND] if external_controller else []  # published by a user's own node
+    # the readers of an external plant's topics wait until they have matched its publishers
+    from_plant: dict[str, Any] = {}
+    if external_plant is not None:
+        external_topics += list(plant_topics)
+        from_plant = {"min_publishers.measurement": 1}
     controller_uses_estimate = control is not None and control.reads_estimate and not control.external
     if control is not None and not external_controller:
         recorded[topics.TRACKING] = topics.MSG_TYPES[topics.TRACKING]
-    if s.mode == MODE_REALTIME:
+    if s.mode == MODE_REALTIME and external_plant is None:
         recorded[topics.TIMING] = topics.MSG_TYPES[topics.TIMING]
     n_measurement_readers = 1 + 1 + len(estimators)  # recorder, loop node, estimators
     n_truth_readers = 1 + sum(needs_truth(c.name) for c, _ in estimators if not c.external)
-    nodes = [
-        NodeProcess(
-            "plant",
-            "heli_plant.plant_node",
-            dict(s.plant_node)
-            | {
-                "min_subscribers.measurement": n_measurement_readers,
-                "min_subscribers.truth": n_truth_readers,
-                "min_subscribers.clock": 1,
-                # the user's own controller: the plant waits (bounded) for its /heli/command publisher
-                "min_publishers.command": int(external_controller),
-            },
+    nodes = []
+    if external_plant is None:
+        nodes.append(
+            NodeProcess(
+                "plant",
+                "heli_plant.plant_node",
+                dict(s.plant_node)
+                | {
+                    "min_subscribers.measurement": n_measurement_readers,
+                    "min_subscribers.truth": n_truth_readers,
+                    "min_subscribers.clock": 1,
+                    # the user's own controller: the plant waits (bounded) for its /heli/command publisher
+                    "min_publishers.command": int(external_controller),
+                },
+            )
         )
-    ]
     for choice, shadow in estimators:
         if choice.external:  # the user's own node: recorded and waited for, not started
             recorded[topics.ESTIMATE] = topics.MSG_TYPES[topics.ESTIMATE]
@@ -208,6 +262,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             readers=1 + (1 if (not shadow and controller_uses_estimate) else 0),
             sensors=config.plant.config.sensors,
             nominal=config.nominal,
+            extra=from_plant | ({"min_publishers.truth": 1} if from_plant and needs_truth(choice.name) else {}),
         )
         recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
         nodes.append(node)
@@ -216,7 +271,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             NodeProcess(
                 "scripted_commander",
                 "heli_controller.scripted_commander",
-                dict(config.scripted) | config.nominal_parameters() | {"min_subscribers.command": 2},
+                dict(config.scripted) | config.nominal_parameters() | {"min_subscribers.command": 2} | from_plant,
             )
         )
     elif not external_controller:  # an external controller is the user's node: recorded, waited for, not started
@@ -230,9 +285,12 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                     "min_subscribers.command": 2,
                     "min_subscribers.tracking": 1,
                     "min_publishers.estimate": int(config.estimator is not None and config.estimator.external),
-                },
+                }
+                | from_plant,
             )
         )
+    if external_plant is not None:
+        nodes.append(plant_monitor_process(s, [n.name for n in nodes if n.gated] + [RECORDER]))
     nodes.insert(
         0,
         recorder_process(
@@ -268,8 +326,9 @@ def viewer_process(s: Scenario, nodes: list[NodeProcess], recorded: dict[str, st
         {
             "topics": list(recorded),
             "types": list(recorded.values()),
-            "event_topics": [topics.PARAMETER_EVENTS],
-            "event_types": [topics.PARAMETER_EVENT_TYPE],
+            # /heli/estop (std_msgs/String) has no stamp of its own: recorded, not shown live
+            "event_topics": [t for t in EVENT_TYPES if t != topics.ESTOP],
+            "event_types": [m for t, m in EVENT_TYPES.items() if t != topics.ESTOP],
             "host": s.view.host,
             "port": s.view.port,
             "endpoint_file": str(endpoint),
@@ -293,6 +352,9 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
     choice = s.config.controller_choice
     if choice is not None:
         headline += f", controller={choice.name}{' (external node)' if choice.external else ''}"
+    external = s.external_plant
+    if external is not None:
+        headline += f", plant={external.name} (external node)"
     return RunPlan(
         s.name,
         headline + f", layout={s.layout}" + viewer_note(s),
@@ -305,4 +367,8 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         s.source_text,
         layout=s.layout,
         notes=[c.describe() for c in checkpoint_choices(s).values()],
+        driver=external.name if external is not None else "plant",
+        finisher=PLANT_MONITOR if external is not None else "",
+        external_plant=external.name if external is not None else "",
+        realtime=s.mode == MODE_REALTIME,
     )

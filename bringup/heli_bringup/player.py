@@ -1,5 +1,6 @@
 """ROS 2 node ``player``: replays the measurements (and plant truth) of a recorded bag into a graph of
-estimators, in lockstep: step k+1 is published only once every estimator answered step k.
+estimators, in lockstep: step k+1 is published only once every estimator answered step k. A bag without plant
+truth (a rig's, docs/plant.md) replays its measurements alone.
 
 The recorded CDR bytes are published unchanged, so an estimator sees exactly the messages it saw live; no
 plant and no controller run. Started by :mod:`heli_bringup.replay` (``~/start``, like the plant).
@@ -36,13 +37,19 @@ PLAYER_PARAMS = [
 ] + min_subscriber_specs(PLAYED_TOPICS)
 
 
+OPTIONAL_TOPICS = ("truth",)  # a rig records no plant truth
+
+
 def load_steps(bag: Path) -> dict[str, list[bytes]]:
-    """Raw CDR messages of the played topics, in step order (steps must be 0..N-1 without gaps)."""
+    """Raw CDR messages of the played topics the bag has, in step order (steps must be 0..N-1 without gaps);
+    the measurement is required, the plant truth is not (:data:`OPTIONAL_TOPICS`)."""
     store = heli_typestore()
     out: dict[str, list[bytes]] = {}
     with Reader(bag) as reader:
         for label, topic in PLAYED_TOPICS.items():
-            conns = [c for c in reader.connections if c.topic == topic]
+            conns = [c for c in reader.connections if c.topic == topic and c.msgcount > 0]
+            if not conns and label in OPTIONAL_TOPICS:
+                continue
             if not conns:
                 raise ParameterValidationError(f"parameter 'source_bag': {bag} has no topic {topic}")
             rows = []
@@ -69,9 +76,9 @@ class Player(FinishableNode):
         self.n_steps = len(self.steps["measurement"])
         from heli_msgs.msg import Estimate, Measurement, PlantTruth
 
+        types = {"measurement": Measurement, "truth": PlantTruth}
         self.pubs = {
-            "measurement": self.create_publisher(Measurement, topics.MEASUREMENT, STEP_DATA_QOS),
-            "truth": self.create_publisher(PlantTruth, topics.PLANT_TRUTH, STEP_DATA_QOS),
+            label: self.create_publisher(types[label], PLAYED_TOPICS[label], STEP_DATA_QOS) for label in self.steps
         }
         wait = [t for t in self.p["wait_topics"] if t]
         self.answered = dict.fromkeys(wait, -1)

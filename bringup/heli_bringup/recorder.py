@@ -9,7 +9,9 @@
   (:func:`heli_bringup.bag_recover.recover_bag`) rebuilds a complete bag from the rest.
 * Subscriptions are raw (the CDR bytes go to the bag unchanged), reliable and keep-all: nothing is dropped.
   Log time is the wall-clock receive time, as ``ros2 bag record`` does; simulated time is in the stamps.
-* With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages.
+* With ``expected_messages`` = N > 0 the recorder finishes by itself once every topic has N messages, and
+  keeps at most N of each: a plant that runs on by itself (an external rig's driver, docs/plant.md) may
+  publish past the run's last step while its other topics complete.
   ``event_topics`` (``/parameter_events``: every accepted parameter change of every node) are recorded as
   they come, with their publishers' QoS, and not counted: they have no fixed number per run.
   On Ctrl-C/SIGINT (the bringup's stop) or a fault it closes the bag, so what was written stays readable.
@@ -156,6 +158,7 @@ class Recorder(FinishableNode):
             code = EXIT_DISK_FULL if is_disk_full(exc) else EXIT_RUNTIME_FAULT
             raise RunFault(f"recorder: cannot create the bag {bag}: {exc}", code) from None
         self._closed = False
+        self._past_end: set[str] = set()
         self.counts: dict[str, int] = {}
         self._subs = []
         try:
@@ -208,9 +211,10 @@ class Recorder(FinishableNode):
         counts = self.counts
 
         def on_message(raw: bytes) -> None:
-            if self._closed:
-                if self.writer.disk_full is None:
-                    self.get_logger().warning(f"message on {topic} after the bag was complete; not recorded")
+            if self._closed or (self.expected and counts[topic] >= self.expected):
+                if self.writer.disk_full is None and topic not in self._past_end:
+                    self._past_end.add(topic)  # once per topic: a rig's driver publishes on after the last step
+                    self.get_logger().warning(f"messages on {topic} past its {self.expected} steps; not recorded")
                 return
             try:
                 writer.write(conn, time.time_ns(), raw)

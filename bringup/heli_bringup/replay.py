@@ -50,10 +50,15 @@ def replay_plan(
     if not estimators:
         raise ScenarioError("replay: name at least one estimator")
     n_steps = counts[topics.MEASUREMENT]
-    recorded = {
-        topics.MEASUREMENT: topics.MSG_TYPES[topics.MEASUREMENT],
-        topics.PLANT_TRUTH: topics.MSG_TYPES[topics.PLANT_TRUTH],
-    }
+    with_truth = counts.get(topics.PLANT_TRUTH, 0) > 0  # a rig's bag has none (docs/plant.md)
+    recorded = {topics.MEASUREMENT: topics.MSG_TYPES[topics.MEASUREMENT]}
+    if with_truth:
+        recorded[topics.PLANT_TRUTH] = topics.MSG_TYPES[topics.PLANT_TRUTH]
+    for choice in estimators:
+        if not with_truth and needs_truth(choice.name):
+            raise ScenarioError(
+                f"replay: estimator {choice.name!r} reads {topics.PLANT_TRUTH}, which {source_bag} does not hold"
+            )
     # The estimators see the recorded run's sensors (a learned estimator picks its checkpoint by them) and its
     # nominal model (recorded with a model file's content: docs/decisions.md#plant-and-nominal-model).
     try:
@@ -88,7 +93,7 @@ def replay_plan(
             "source_bag": str(source_bag),
             "wait_topics": [n.params["output_topic"] for n in est_nodes],
             "min_subscribers.measurement": 1 + len(est_nodes),
-            "min_subscribers.truth": 1 + sum(needs_truth(c.name) for c in estimators),
+            "min_subscribers.truth": (1 + sum(needs_truth(c.name) for c in estimators)) if with_truth else 0,
         },
     )
     nodes = [recorder_process(bag_path, recorded, n_steps, source_text), *est_nodes, player]

@@ -9,6 +9,12 @@ wait until the graph is connected, start the plant, supervise, stop everything c
 * Supervision: any process exiting before the run is complete stops the run; the bringup names it, shows
   its last log lines and exits non-zero. Stopping sends SIGINT to the loop nodes first and to the recorder
   last, so the bag is always closed and readable. Ctrl-C does the same.
+* A plant's safety (docs/decisions.md#command-watchdog): in real time, a loop process that dies is the
+  plant's watchdog's to handle first — the supervisor waits (bounded) for the plant to apply zero PWM and
+  stop, then exits with the plant's code (5 watchdog, 6 e-stop) and one line naming the process that died.
+* Ctrl-C: the first stops the run (loop nodes one by one, then the recorder); a second while it stops prints
+  one line and the stop goes on; a third SIGKILLs every node process still running (the bag is then
+  recovered from what reached the disk). No traceback either way (docs/faults.md#ctrl-c).
 * A full disk: before the start, the free space of the run directory is compared with an estimate of the
   bag (:func:`space_problem`); too little, and the run does not start. ENOSPC during the run: the recorder
   finishes the bag in place and exits with :data:`EXIT_DISK_FULL`; the run stops with that exit code and
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import select
 import signal
 import subprocess
@@ -34,11 +41,21 @@ import yaml
 
 from heli_bringup.composed import read_status
 from heli_bringup.dds import PROFILES_ENV, dds_environment
-from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess, RunPlan, scenario_plan
+from heli_bringup.graph import (
+    COMPOSED,
+    LAYOUT_SEPARATE,
+    PLANT_MONITOR,
+    RECORDER,
+    VIEWER,
+    NodeProcess,
+    RunPlan,
+    scenario_plan,
+)
 from heli_common import topics
 from heli_common.domains import DomainLease
 from heli_common.execution import PARENT_PID_ENV
 from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a full disk (run.py)
+from heli_plant.core.safety import EXIT_ESTOP, EXIT_WATCHDOG, watchdog_bound_s
 from heli_sim.scenario import Scenario
 
 STOP_GRACE_S = 10.0
@@ -51,6 +68,10 @@ START_CALL_RETRY_S = 1.0  # a ~/start call unanswered this long is made again (u
 EXIT_RUN_FAILED = 1
 EXIT_INTERRUPTED = 130
 EXIT_SETUP_FAILED = 3
+SAFETY_EXIT_CODES = (EXIT_WATCHDOG, EXIT_ESTOP)  # a plant that applied zero PWM and stopped (its own exit code)
+# A loop process died in real time: the plant's watchdog acts within its bound; the supervisor waits this much
+# longer (a loaded machine) for the plant to stop by itself before it stops the run.
+SAFETY_GRACE_S = 3.0
 # Bytes of a recorded message beyond its CDR payload: the MCAP message record (opcode, length, channel,
 # sequence, log and publish time: 31 B) and its message index entry (16 B); plus a margin per message for
 # strings (source, estimator names).
@@ -113,7 +134,12 @@ def write_params_file(path: Path, node: NodeProcess) -> None:
 
 # ---------------------------------------------------------------------------------------- the runner
 class RunFailed(RuntimeError):
-    """The run failed; the message names the cause."""
+    """The run failed; the message names the cause; ``exit_code`` is the run's (1 unless a plant's safety
+    stopped it: 5 watchdog, 6 e-stop)."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_RUN_FAILED):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 class DiskFull(RunFailed):
@@ -162,6 +188,9 @@ class Runner:
         self.processes: list[NodeProcess] = []  # what runs: one per node (separate) or one for all (composed)
         self.stop_times: dict[str, float] = {}  # process -> wall time [s] from its SIGINT to its exit
         self.stop_sent: dict[str, float] = {}  # process -> when its SIGINT was sent (time.monotonic)
+        self.interrupts = 0  # Ctrl-C (SIGINT) received by the bringup during this run
+        self._stopping = False
+        self._stop_interrupts = 0  # of them, those that came while the run was stopping
 
     def log(self, text: str) -> None:
         if self.echo:
@@ -204,7 +233,7 @@ class Runner:
             "--spec",
             str(spec_path),
             "--driver",
-            self.plan.driver,
+            self.plan.finishing_node,
             "--status",
             str(self._status_path),
             "--executor",
@@ -249,6 +278,10 @@ class Runner:
         who = f"process '{n.name}'"
         if code == EXIT_DISK_FULL and RECORDER in n.hosts:
             return DiskFull(f"{n.name} exited with code {code} (disk full)")
+        if code in SAFETY_EXIT_CODES and self.plan.finishing_node in n.hosts:
+            return self._safety_stop(n, culprit=None)
+        if code != 0 and n.name == PLANT_MONITOR:  # an external plant broke the contract: its one line
+            return RunFailed(self._reason_line(n) or f"{who} {how}")
         if n.name == COMPOSED:  # one process for every node: the status file names the node that failed
             status = read_status(self._status_path)
             who = f"node '{status['node']}' (composed layout)" if status.get("node") else "the composed process"
@@ -260,6 +293,41 @@ class Runner:
         return RunFailed(
             f"{who} {how}{context}; " + "".join(f"{s}; " for s in stalled) + f"its last log lines:\n{n.tail()}"
         )
+
+    @property
+    def _realtime(self) -> bool:
+        return self.plan.realtime
+
+    def _reason_line(self, n: NodeProcess) -> str:
+        """The one line a node process printed for its failure (``[ERROR] <node>: <reason>``), or ''."""
+        if n.name == COMPOSED:
+            return str(read_status(self._status_path).get("reason", ""))
+        node = re.escape(self.plan.finishing_node if self.plan.finishing_node in n.hosts else n.name)
+        found = re.findall(rf"^\[ERROR\] {node}: (.+)$", n.tail(), re.M)
+        return found[-1] if found else ""
+
+    def _safety_stop(self, plant: NodeProcess, culprit: NodeProcess | None) -> RunFailed:
+        """The plant applied zero PWM and stopped (watchdog, e-stop): its exit code, its line, and the process
+        whose death made it (if one died)."""
+        line = self._reason_line(plant) or f"process '{plant.name}' exited with code {plant.proc.returncode}"
+        if culprit is not None:
+            code = culprit.proc.returncode
+            how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
+            line += f"; process '{culprit.name}' {how} during the run"
+        return RunFailed(line, plant.proc.returncode)
+
+    def _await_plant_safety(self, plant: NodeProcess, dead: NodeProcess) -> RunFailed:
+        """Real time, a loop process died: the plant's watchdog applies zero PWM within its bound. Wait (bounded)
+        for the plant to stop by itself; its safety stop names the dead process, else the dead process is the
+        failure, as in lockstep."""
+        bound = watchdog_bound_s(self.plan.timeouts.get("watchdog_s", 0.0), self.plan.ts_s)
+        deadline = time.monotonic() + 2.0 * bound + SAFETY_GRACE_S
+        while plant.proc.poll() is None and time.monotonic() < deadline:
+            if plant.pidfd is not None:
+                select.select([plant.pidfd], [], [], max(0.0, deadline - time.monotonic()))
+        if plant.proc.poll() in SAFETY_EXIT_CODES:
+            return self._safety_stop(plant, culprit=dead)
+        return self._exited(dead, " during the run")
 
     def _fail_dead(self, context: str) -> None:
         dead = self._dead()
@@ -346,16 +414,18 @@ class Runner:
             while pending:
                 self._fail_dead(" while the graph was starting")
                 if time.monotonic() >= deadline:
-                    raise RunFailed(
-                        f"graph not connected within {self.plan.timeouts['startup_s']} s; waiting on: "
-                        + "; ".join(f"{name} ({self._gate_reason(node, gates[name])})" for name in pending)
-                    )
+                    reasons = {name: self._gate_reason(node, gates[name]) for name in pending}
+                    raise RunFailed(self._not_connected_line(reasons))
                 rclpy.spin_once(node, timeout_sec=max(0.0, deadline - time.monotonic()))
                 pending = [name for name in gates if f"/{name}" not in announced]
             while not start.service_is_ready():
                 self._fail_dead(" while the graph was starting")
                 if time.monotonic() >= deadline:
-                    raise RunFailed(f"{self.plan.driver} ~/start service not available")
+                    what = "external plant " if self.plan.external_plant else ""
+                    raise RunFailed(
+                        f"{what}{self.plan.driver} ~/start service (std_srvs/Trigger) not available within "
+                        f"{self.plan.timeouts['startup_s']} s"
+                    )
                 rclpy.spin_once(node, timeout_sec=min(SERVICE_POLL_S, max(0.0, deadline - time.monotonic())))
             # ~/start is idempotent ("already started"), so a call whose response was lost (it can be, while
             # the service's reply writer and our reader still discover each other) is simply made again.
@@ -372,6 +442,20 @@ class Runner:
                 watch.close()
             node.destroy_node()
             rclpy.try_shutdown()
+
+    def _not_connected_line(self, reasons: dict[str, str]) -> str:
+        """The start-up failure: every gate not open with its reason; an external plant that never appeared
+        first, by name (docs/plant.md)."""
+        line = f"graph not connected within {self.plan.timeouts['startup_s']} s; waiting on: " + "; ".join(
+            f"{name} ({why})" for name, why in reasons.items()
+        )
+        if self.plan.external_plant and PLANT_MONITOR in reasons:
+            domain = os.environ.get("ROS_DOMAIN_ID", "?")
+            line = (
+                f"external plant '{self.plan.external_plant}' did not appear within {self.plan.timeouts['startup_s']} s"
+                f": no publisher on {topics.MEASUREMENT} (start it with ROS_DOMAIN_ID={domain}; docs/plant.md); " + line
+            )
+        return line
 
     def _gate_reason(self, node: Any, client: Any) -> str:
         """Why a gate is not open, from its ``~/ready`` (one call, bounded): for the start-up failure line."""
@@ -391,7 +475,7 @@ class Runner:
         return future.result() if future.done() else None
 
     def _supervise(self, run_deadline: float | None) -> None:
-        plant = next(n for n in self.processes if self.plan.driver in n.hosts)
+        plant = next(n for n in self.processes if self.plan.finishing_node in n.hosts)
         recorder = next(n for n in self.processes if RECORDER in n.hosts)
         if plant is recorder:  # composed: the process ends when both are done, or on the first failure
             while plant.proc.poll() is None:
@@ -405,6 +489,8 @@ class Runner:
             for n in self._dead():
                 if n is recorder and n.proc.returncode == 0:
                     continue  # complete before the plant finished its exit handshake
+                if n is not plant and self._realtime and n is not recorder and n.name != VIEWER:
+                    raise self._await_plant_safety(plant, n)  # the plant's watchdog stops the rotors first
                 if n is not plant:
                     raise self._exited(n, " during the run")
             if run_deadline is not None and time.monotonic() > run_deadline:
@@ -414,6 +500,8 @@ class Runner:
             # A process killed by a signal is the cause, not the plant that failed after it (e.g. a publish that
             # fails once a reliable reader is gone): both may have died before this loop looked.
             killed = [n for n in self._dead() if n is not plant and n.proc.returncode < 0]
+            if plant.proc.returncode in SAFETY_EXIT_CODES:
+                raise self._safety_stop(plant, culprit=killed[0] if killed else None)
             raise self._exited(killed[0] if killed else plant, " during the run" if killed else "")
         drain_deadline = time.monotonic() + self.plan.timeouts["drain_s"]
         while recorder.proc.poll() is None and time.monotonic() < drain_deadline:
@@ -458,6 +546,7 @@ class Runner:
         t_start = time.monotonic()
         wall_s = 0.0
         completed = False
+        previous_sigint = self._catch_interrupts()
         try:
             self._start_graph(env, time.monotonic() + self.plan.timeouts["startup_s"])
             t_start = time.monotonic()
@@ -470,17 +559,22 @@ class Runner:
             exit_code, failure = EXIT_DISK_FULL, str(exc)
             wall_s = time.monotonic() - t_start
         except RunFailed as exc:
-            exit_code, failure = EXIT_RUN_FAILED, str(exc)
+            self._stopping = True
+            exit_code, failure = exc.exit_code, str(exc)
             wall_s = time.monotonic() - t_start
-            self.log(f"run failed: {exc}")
+            self.log(f"run {'stopped' if exc.exit_code in SAFETY_EXIT_CODES else 'failed'}: {exc}")
         except KeyboardInterrupt:
+            self._stopping = True  # from here on a Ctrl-C is counted, never raised (_on_interrupt)
             exit_code, failure = EXIT_INTERRUPTED, "interrupted (Ctrl-C)"
             wall_s = time.monotonic() - t_start
             self.log("interrupted; stopping all nodes, closing the bag")
         finally:
+            self._stopping = True
             t_stop = time.monotonic()
-            self._stop_all(at_once=completed or exit_code in (EXIT_RUN_FAILED, EXIT_DISK_FULL))
+            self._stop_all(at_once=completed or exit_code in (EXIT_RUN_FAILED, EXIT_DISK_FULL, *SAFETY_EXIT_CODES))
             stop_s = time.monotonic() - t_stop
+            if previous_sigint is not None:
+                signal.signal(signal.SIGINT, previous_sigint)
             lease.release()
             for k, v in saved_env.items():
                 if v is None:
@@ -498,7 +592,7 @@ class Runner:
             failure = self._disk_full_line(counts.get(self.plan.step_topic, 0))
         if exit_code == 0 and counts != expected:
             exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.plan.n_steps} per topic"
-        if topics.TIMING in self.plan.recorded and counts.get(topics.TIMING):
+        if self.plan.realtime and counts.get(self.plan.step_topic):  # an external plant has no /heli/timing
             notes += realtime_notes(self.bag_path, self.plan.ts_s)
         steps_run = counts.get(self.plan.step_topic, 0)
         return RunResult(
@@ -515,6 +609,42 @@ class Runner:
             stop_s=stop_s,
             notes=notes,
         )
+
+    # ------------------------------------------------------------------------------------ Ctrl-C
+    def _catch_interrupts(self) -> Any:
+        """Ctrl-C during the run (main thread only): the first raises KeyboardInterrupt (the run stops as
+        before); any that comes while the run is stopping is :meth:`_on_interrupt`'s. Returns the handler to
+        restore (None: not the main thread, nothing installed)."""
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        return signal.signal(signal.SIGINT, self._on_interrupt)
+
+    def _on_interrupt(self, signum: int, frame: Any) -> None:
+        """SIGINT, as ROS 2 launch handles a repeated one: one line, and the stop goes on; once more, SIGKILL to
+        every node process still running (the recorder's bag is then recovered from what reached the disk)."""
+        self.interrupts += 1
+        if not self._stopping:
+            self._stopping = True
+            raise KeyboardInterrupt
+        self._stop_interrupts += 1
+        live = [n for n in self.processes if n.proc is not None and n.proc.poll() is None]
+        if self._stop_interrupts == 1 and live:
+            print(
+                f"[bringup] Ctrl-C again: still stopping {len(live)} node process(es) "
+                f"({', '.join(n.name for n in live)}); "
+                "Ctrl-C once more kills them",
+                file=sys.stderr,
+                flush=True,
+            )
+            return
+        if live:
+            print(
+                f"[bringup] Ctrl-C a third time: SIGKILL to {', '.join(n.name for n in live)}",
+                file=sys.stderr,
+                flush=True,
+            )
+            for node in live:
+                node.proc.kill()
 
     def _disk_full_line(self, steps_recorded: int) -> str:
         from heli_bringup.bag_storage import free_bytes

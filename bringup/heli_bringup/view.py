@@ -55,7 +55,7 @@ def load_bag(bag_dir: Path) -> tuple[dict[str, tuple[str, str]], list[BagMessage
                 if schema is None:
                     continue
                 channels.setdefault(channel.topic, (schema.name, schema.data.decode("utf-8")))
-                if channel.topic == topics.PARAMETER_EVENTS:
+                if channel.topic in (topics.PARAMETER_EVENTS, topics.ESTOP):  # no stamp: placed by log time
                     events.append((message.log_time, channel.topic, message.data))
                     continue
                 t_ns = stamp_ns(message.data)

@@ -15,6 +15,9 @@
   (``/<node>.<parameter>``, e.g. ``/controller.theta_gains.k3``); a set goes to ``/<node>/set_parameters``
   (only with ``parameter_writes``), a refusal is shown to the client with the node's reason, and every
   change on ``/parameter_events`` is pushed to the clients.
+* The e-stop: a parameter of the viewer's own, ``/viewer.estop`` (false), in the same panel; a client that sets
+  it to true (only with ``parameter_writes``) sends the e-stop on ``/heli/estop``, as ``heli-sil estop`` does
+  (docs/plant.md#stale-command-and-e-stop).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from heli_bringup.view_server import (
 from heli_common import topics
 from heli_common.bags import heli_typestore
 from heli_common.ros import (
+    LATCHED_QOS,
     READY_READER_QOS,
     VIEWER_EVERY_STEP_QOS,
     VIEWER_QOS,
@@ -57,6 +61,7 @@ from heli_common.ros import (
 from heli_common.view_config import DEFAULT_VIEW_PORT, LOCAL_HOST
 
 SERVICE_TIMEOUT_S = 2.0
+ESTOP_PARAMETER = "/viewer.estop"  # the panel's e-stop: set it to true
 
 VIEWER_PARAMS = [
     ParamSpec("topics", [""], "topics to forward"),
@@ -106,6 +111,8 @@ class ParameterBridge:
         self._get = {n: node.create_client(GetParameters, f"{n}/get_parameters") for n in self.nodes}
         self._set = {n: node.create_client(SetParameters, f"{n}/set_parameters") for n in self.nodes}
         self.server: Any = None
+        self.pub_estop = node.create_publisher(String, topics.ESTOP, LATCHED_QOS)
+        self.estop_sent = False
 
     def _call(self, client: Any, request: Any) -> Any:
         if not client.wait_for_service(timeout_sec=SERVICE_TIMEOUT_S):
@@ -131,6 +138,8 @@ class ParameterBridge:
                 if listed is not None:
                     wanted[node] = list(listed.result.names)
         out = []
+        if not full_names or ESTOP_PARAMETER in full_names:
+            out.append(Parameter(ESTOP_PARAMETER, value=self.estop_sent))
         for node, names in wanted.items():
             got = self._call(self._get[node], GetParameters.Request(names=names))
             if got is None:
@@ -154,6 +163,9 @@ class ParameterBridge:
         current = {p.name: p.get_value() for p in self.values(names)}
         by_node: dict[str, list[RosParameter]] = {}
         for p in parameters:
+            if p.name == ESTOP_PARAMETER:
+                self._estop(p.get_value())
+                continue
             try:
                 node, name = split_name(p.name)
             except ValueError as exc:
@@ -179,6 +191,19 @@ class ParameterBridge:
                 else:
                     self._status(f"{node}.{param.name} = {param.value} refused: {result.reason}", StatusLevel.Warning)
         return self.values(names)
+
+    def _estop(self, value: Any) -> None:
+        """``/viewer.estop`` set: true sends the e-stop (once; the plant latches it), false does nothing (an
+        e-stop is not undone: the run stops)."""
+        from foxglove import StatusLevel
+
+        if value is not True:
+            return
+        if not self.estop_sent:
+            self.pub_estop.publish(String(data="viewer: a Foxglove client set /viewer.estop"))
+            self.estop_sent = True
+            self.node.get_logger().warning("e-stop sent on /heli/estop by a viewer client")
+        self._status("e-stop sent: the plant applies zero PWM and the run stops", StatusLevel.Error)
 
     def _status(self, text: str, level: Any = None) -> None:
         from foxglove import StatusLevel

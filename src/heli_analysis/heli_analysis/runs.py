@@ -24,9 +24,11 @@ def load_run(bag_dir: str | os.PathLike) -> RunRecord:
 
 def load_replay(bag_dir: str | os.PathLike) -> RunRecord:
     """One replay bag, on the steps present in measurement and plant truth (``command`` and ``tracking`` are
-    None). Case, scheme and name are those of the replayed run (its scenario is copied into the replay's);
-    ``estimator`` is the estimator on /heli/estimate."""
-    return RunRecord.from_bag(bag_dir).aligned(REPLAY_REQUIRED)
+    None); the replay of a rig's bag, which holds no plant truth (docs/plant.md), on the measurement's. Case,
+    scheme and name are those of the replayed run (its scenario is copied into the replay's); ``estimator``
+    is the estimator on /heli/estimate."""
+    record = RunRecord.from_bag(bag_dir)
+    return record.aligned(REPLAY_REQUIRED if record.truth is not None else REPLAY_REQUIRED[:1])
 
 
 def run_group(record: RunRecord) -> str:

@@ -11,6 +11,7 @@
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
     heli-sil param get | set | describe NODE NAME    a node's parameters, live (ros2cli stand-in)
     heli-sil view BAG [--port 8765]                  a bag to Foxglove / PlotJuggler (live: run --view)
+    heli-sil estop [--domain-id N] [--reason TEXT]   e-stop: the running graph's plant applies zero PWM
 
 Each verb takes ``--help``; usage and error lines name it as typed (``heli-sil run``). Every verb is also a
 module with ``python -m`` (listed by ``heli-sil --help``). The verbs are loaded by name when called, so that
@@ -55,6 +56,7 @@ VERBS: dict[str, Verb] = {
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
     "param": Verb("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
     "view": Verb("heli_bringup.view", "serve a recorded bag to Foxglove / PlotJuggler (Foxglove WebSocket)"),
+    "estop": Verb("heli_bringup.estop", "e-stop the running graph: its plant applies zero PWM, the run stops"),
 }
 # Verbs with verbs of their own.
 GROUPS: dict[str, tuple[str, dict[str, Verb]]] = {
