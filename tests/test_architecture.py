@@ -10,7 +10,8 @@ point); the pure layers never import rclpy, so the in-process simulation and the
 No module imports itself back through others (:func:`test_no_module_imports_itself_back`). Each
 ``package.xml`` declares exactly the project packages its code imports. The scripts beside the packages
 (``bringup/*.py``) sit at the top; the examples use what a third party would: a plug-in estimator the cores,
-the external node only the interfaces, the bringup script only the public API (``heli_sil``).
+the external node only the interfaces, the rig emulator the shared layer and the plant core (not the plant node;
+docs/decisions.md#examples-and-the-plant-core), the bringup script only the public API (``heli_sil``).
 """
 
 from __future__ import annotations
@@ -47,11 +48,13 @@ PROJECT = set(LAYER) | INTERFACES
 TOP = max(LAYER.values())
 # Modules that are ROS shells by design (nodes and the rclpy helpers they share).
 ROS_SHELLS = {"heli_common.ros"}
-# Files outside the packages, with the project packages each may import (None: any, like the top layer).
+# Files outside the packages, with the project packages each may import (None: any, like the top layer); an
+# entry with a dot allows that module and those below it only ("heli_plant.core": not the plant node).
 SCRIPTS: dict[str, set[str] | None] = {
     "bringup/*.py": None,
     "examples/estimator_plugin/**/*.py": {"heli_common", "heli_estimator"},
     "examples/external_estimator/**/*.py": set(),
+    "examples/rig_emulator/**/*.py": {"heli_common", "heli_plant.core"},
     "examples/*.py": {"heli_sil"},
 }
 MODULE_STRING = re.compile(r"^heli_[a-z]+(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -153,7 +156,9 @@ def script_violations(path: Path, allowed: set[str] | None) -> list[str]:
     name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
     for imported in sorted(imported_modules(path)):
         top = imported.split(".")[0]
-        if top in PROJECT and allowed is not None and top not in allowed | INTERFACES:
+        if top not in PROJECT or allowed is None or top in INTERFACES:
+            continue
+        if not any(imported == a or imported.startswith(f"{a}.") for a in allowed):
             out.append(f"{name} imports {imported} (allowed: {sorted(allowed) or 'none'})")
     return out
 
@@ -312,6 +317,12 @@ def test_a_violation_is_detected(tmp_path):
         "example.py imports heli_bringup.supervisor"
     ]
     assert script_violations(example, None) == []
+    emulator = tmp_path / "emulator.py"
+    emulator.write_text("from heli_plant.core.safety import CommandSafety\nfrom heli_plant import plant_node\n")
+    assert [v.split(" (")[0] for v in script_violations(emulator, {"heli_common", "heli_plant.core"})] == [
+        "emulator.py imports heli_plant",
+        "emulator.py imports heli_plant.plant_node",
+    ]
 
 
 def test_a_wrong_manifest_is_detected(tmp_path):
