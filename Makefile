@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source ./env.sh &&
 
-.PHONY: setup lint test test-core test-fast test-loaded demo publish-results compare study study-controllers study-sensors bench train train-check clean
+.PHONY: setup lint test test-core test-fast test-loaded demo publish-results compare study study-controllers study-controllers-tuned tune study-sensors bench train train-check clean
 
 setup:
 	@./tools/setup.sh
@@ -11,22 +11,29 @@ setup:
 lint: setup
 	@$(ENV) ./tools/lint.sh
 
+# The test targets run on every core: pytest-xdist workers (-n auto: one per core), --dist loadgroup (tests that
+# share one run carry an xdist_group mark and go to one worker, so the run is made once). Graph tests take a
+# machine-wide ROS_DOMAIN_ID lease each (heli_bringup.domains), so runs of two workers never meet.
+# TEST_WORKERS=0 runs every test in the pytest process itself.
+TEST_WORKERS ?= auto
+PYTEST := python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
+
 test: setup
-	@$(ENV) python -m pytest tests
+	@$(ENV) $(PYTEST)
 
 # without ROS graphs (no processes, no DDS)
 test-core: setup
-	@$(ENV) python -m pytest tests -m "not graph"
+	@$(ENV) $(PYTEST) -m "not graph"
 
 # without ROS graphs and without the `slow` tests (long closed loops, training, report figures): the edit-test loop
 test-fast: setup
-	@$(ENV) python -m pytest tests -m "not slow and not graph"
+	@$(ENV) $(PYTEST) -m "not slow and not graph"
 
 # the whole suite while a bounded background load keeps every core busy (tools/cpu_load.py: one busy process per
 # core, each stopping by itself after LOAD_LIMIT_S or when the suite ends): it must pass as make test does
 LOAD_LIMIT_S ?= 3600
 test-loaded: setup
-	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- python -m pytest tests
+	@$(ENV) python tools/cpu_load.py --limit-s $(LOAD_LIMIT_S) -- $(PYTEST)
 
 # writes runs/demo-<time>/ only (bags, report, report/results.json)
 demo: setup
@@ -52,6 +59,19 @@ study: setup
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
+# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 200 trials x 24 validation plants
+# each, heli-sil tune) into runs/tune-<method>/, each best published as sweeps/tuned/<method>.yaml; resumable
+# (run it again after an interruption); TUNE_ARGS passes tune options, e.g. TUNE_ARGS="--trials 20" for a try
+TUNE_FILES := $(sort $(wildcard sweeps/tune_*.yaml))
+tune: setup
+	@$(ENV) for f in $(TUNE_FILES); do m=$${f#sweeps/tune_}; m=$${m%.yaml}; \
+	  python -m heli_sweep.tune $$f --out runs/tune-$$m --publish sweeps/tuned/$$m.yaml $(TUNE_ARGS) || exit $$?; done
+
+# the controller study with the tuned methods (make tune first) and the paper's Table 1 gains as one more row
+# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report
+study-controllers-tuned: tune
+	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned
+
 # the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1440 runs, batched engine), then the
 # headline block of docs/studies.md regenerated from it (and sweeps/results/sensor_generalisation.json)
 study-sensors: setup
@@ -59,12 +79,14 @@ study-sensors: setup
 	  && python -m heli_sweep.readme runs/study-sensor_generalisation \
 	  && cp runs/study-sensor_generalisation/report/ratio_vs_axes.png sweeps/results/sensor_generalisation_ratio.png
 
-# speed (lockstep graph, forward pass, batched engine), then the stop time after a fault (20 SIGKILL trials)
+# speed (lockstep graph, forward pass, batched engine), the stop time after a fault (20 SIGKILL trials), the bag
+# writer, and heli-sil identify on two 120 s bags
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 --trials pid,lqr \
 		&& python -m heli_bringup.bench_stops --trials 4 \
-		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5
+		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5 \
+		&& python -m heli_bringup.bench_identify --duration 120
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

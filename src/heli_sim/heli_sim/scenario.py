@@ -183,10 +183,15 @@ def _fail(where: str, message: str) -> ScenarioError:
 
 
 def mapping_field(
-    value: Any, where: str, field_name: str, fail: Callable[[str, str], Exception] = _fail
+    value: Any,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+    known: Iterable[str] | None = None,
 ) -> dict[str, Any]:
-    """A field that must be a mapping with string keys, as a dict (``None``: empty); anything else raises
-    ``fail(where, message)`` naming the field (scenario files here, sweep files in ``heli_sweep.spec``)."""
+    """A field that must be a mapping with string keys, as a dict (``None``: empty), with only ``known`` keys
+    when given (:func:`reject_unknown`); anything else raises ``fail(where, message)`` naming the field
+    (scenario files here, sweep and tune files in ``heli_sweep``)."""
     if value is None:
         return {}
     if not isinstance(value, Mapping):
@@ -194,7 +199,25 @@ def mapping_field(
     for key in value:
         if not isinstance(key, str):
             raise fail(where, f"field '{field_name}': keys must be strings, got {key!r}")
+    if known is not None:
+        reject_unknown(value, known, where, field_name, fail)
     return dict(value)
+
+
+def reject_unknown(
+    data: Mapping[str, Any],
+    known: Iterable[str],
+    where: str,
+    field_name: str = "",
+    fail: Callable[[str, str], Exception] = _fail,
+) -> None:
+    """``fail(where, "unknown field(s) ['<field_name>.<key>', ...]; known: a, b")`` when ``data`` has a key not in
+    ``known`` (no ``field_name``: the document's top level, the keys alone)."""
+    known = sorted(set(known))
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        names = [f"{field_name}.{k}" if field_name else k for k in unknown]
+        raise fail(where, f"unknown field(s) {names}; known: {', '.join(known)}")
 
 
 def document_header(
@@ -204,10 +227,7 @@ def document_header(
     mapping (:func:`mapping_field`): only ``known`` fields, a ``name`` (letters, digits, '_', '-', '.') and an
     optional string ``description``; returns ``(name, description)``. A mistake raises ``fail(where, message)``
     naming the field."""
-    known = set(known)
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise fail(where, f"unknown field(s) {unknown}; known: {sorted(known)}")
+    reject_unknown(data, known, where, fail=fail)
     name = data.get("name")
     if not isinstance(name, str) or not NAME_PATTERN.match(name):
         raise fail(where, f"field 'name' is required: letters, digits, '_', '-', '.', got {name!r}")
@@ -254,10 +274,7 @@ def _validate_section(
 def _estimator_choice(value: Any, where: str, field_name: str) -> EstimatorChoice:
     if isinstance(value, str):
         value = {"name": value}
-    value = mapping_field(value, where, field_name)
-    unknown = sorted(set(value) - {"name", "options", "external"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: name, options, external")
+    value = mapping_field(value, where, field_name, known=("name", "options", "external"))
     external = value.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field '{field_name}.external' must be true or false, got {external!r}")
@@ -467,11 +484,7 @@ def _controller_choice(data: Mapping[str, Any], where: str, nominal: RigModel) -
         controller = {"name": DEFAULT_CONTROLLER}
     if "ts_s" in controller:
         raise _fail(where, "field 'controller.ts_s' is set by the bringup from the top-level field 'ts_s'")
-    unknown = sorted(set(controller) - set(CONTROLLER_KEYS))
-    if unknown:
-        raise _fail(
-            where, f"unknown field(s) {[f'controller.{k}' for k in unknown]}; known: {', '.join(CONTROLLER_KEYS)}"
-        )
+    reject_unknown(controller, CONTROLLER_KEYS, where, "controller")
     external = controller.get("external", False)
     if not isinstance(external, bool):
         raise _fail(where, f"field 'controller.external' must be true or false, got {external!r}")
@@ -939,6 +952,45 @@ def scenario_from_mapping(
     return scenario
 
 
+INCLUDE_KEY = "include"
+
+
+def resolve_include(
+    value: Mapping[str, Any],
+    base_dir: Path | None,
+    where: str,
+    field_name: str,
+    fail: Callable[[str, str], Exception] = _fail,
+) -> dict[str, Any]:
+    """A mapping of scenario fields with its ``include: FILE`` (if any) replaced by that scenario fragment's
+    fields, the mapping's own merged over them (:func:`merge_overrides`); FILE relative to ``base_dir`` (the
+    including file's directory). A fragment is a YAML mapping of scenario fields (nested or dotted keys, e.g.
+    the best options ``heli-sil tune`` writes) and includes no other. Scenario files include at their top
+    level (:func:`load_scenario`), sweep files in ``set``, ``base`` and the choices of choice axes
+    (docs/decisions.md#scenario-fragments). A mistake raises ``fail(where, message)`` naming
+    ``field_name.include`` and the file."""
+    if INCLUDE_KEY not in value:
+        return dict(value)
+    name = f"{field_name}.{INCLUDE_KEY}" if field_name else INCLUDE_KEY
+    target = value[INCLUDE_KEY]
+    if not isinstance(target, str) or not target:
+        raise fail(where, f"field '{name}' must be the path of a scenario fragment (a YAML file), got {target!r}")
+    path = Path(target)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        fragment = load_yaml(read_text(path, ScenarioError, "fragment"), str(path))
+    except ScenarioError as exc:
+        raise fail(where, f"field '{name}': {str(exc).removeprefix('scenario ')}") from exc
+    if fragment is None:
+        fragment = {}
+    if not isinstance(fragment, Mapping) or not all(isinstance(k, str) for k in fragment):
+        raise fail(where, f"field '{name}': fragment {path} must hold a mapping of scenario fields")
+    if INCLUDE_KEY in fragment:
+        raise fail(where, f"field '{name}': fragment {path} includes another fragment (one level only)")
+    return merge_overrides(dict(fragment), {k: v for k, v in value.items() if k != INCLUDE_KEY})
+
+
 def load_scenario(
     path: str | Path,
     overrides: Mapping[str, Any] | None = None,
@@ -954,6 +1006,9 @@ def load_scenario(
     path = Path(path)
     text = read_text(path, ScenarioError, "scenario")
     data = load_yaml(text, str(path))
+    if isinstance(data, Mapping) and INCLUDE_KEY in data:
+        data = resolve_include(data, path.parent, str(path), "")
+        text = yaml.safe_dump(data, sort_keys=False)
     if data is not None and not isinstance(data, Mapping):
         raise ScenarioError(f"scenario {path}: field '<document>' must be a mapping")
     written, note = text, ""
