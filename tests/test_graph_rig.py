@@ -236,9 +236,11 @@ def test_a_sigkilled_controller_gets_the_rotors_stopped_by_the_plants_watchdog(t
 def test_the_emulators_watchdog_stops_the_run_when_the_controller_dies(tmp_path, monkeypatch):
     """The rig emulator as the plant: its watchdog acts, its SafetyEvent ends the run (the monitor), exit 5
     naming the controller."""
-    s = rig_scenario(duration_s=3.0, ts_s=0.02, estimator="kalman", timeouts={})  # the CNN's checkpoints: 10 ms
-    monkeypatch.setenv(FAULTS_ENV, "controller.kill_at_step=60")  # the emulator reads only rig_emulator.* faults
-    _, result, log, _ = run_with_emulator(tmp_path, s, "-p", "ts_s:=0.02")
+    # Ts = 50 ms: the default bound 2·Ts must not trip before the kill on a loaded machine (at 20 ms and load 13 a
+    # Kalman chain once left two periods unanswered); the CNN's checkpoints are for 10 ms, so the Kalman filter
+    s = rig_scenario(duration_s=3.0, ts_s=0.05, estimator="kalman", timeouts={})
+    monkeypatch.setenv(FAULTS_ENV, "controller.kill_at_step=30")  # the emulator reads only rig_emulator.* faults
+    _, result, log, _ = run_with_emulator(tmp_path, s, "-p", "ts_s:=0.05")
     assert result.exit_code == EXIT_WATCHDOG, result.summary() + log
     line = one_line(result)
     assert line.startswith("watchdog: external plant 'rig_emulator' applies zero PWM from step"), line
@@ -288,10 +290,11 @@ def test_heli_sil_estop_stops_the_rotors_within_one_period(tmp_path):
     assert sent.startswith("heli-sil estop (pid ") and sent.endswith(": test")
     step = int(bag[topics.SAFETY]["step"][0])
     assert bag[topics.SAFETY]["kind"][0] == "estop"
-    # within one period: the plant was at most one step past the last measurement recorded before the e-stop
+    # within one period: zero PWM from at most one step past the last measurement the recorder had when it got
+    # the e-stop (it may get the e-stop after the plant did: the order of two readers is not the plant's)
     m = bag[topics.MEASUREMENT]
     before = int(np.asarray(m["step"])[np.asarray(m["log_time_ns"]) <= bag[topics.ESTOP]["log_time_ns"][0]][-1])
-    assert before <= step <= before + 1, (before, step)
+    assert 0 < step <= before + 1, (before, step)
     after = np.asarray(m["step"]) > step
     assert after.any() and np.all(m["u_theta_pwm"][after] == 0.0) and np.all(m["u_psi_pwm"][after] == 0.0)
     assert_readable(tmp_path / "run" / "bag")

@@ -317,16 +317,22 @@ class Runner:
         return RunFailed(line, plant.proc.returncode)
 
     def _await_plant_safety(self, plant: NodeProcess, dead: NodeProcess) -> RunFailed:
-        """Real time, a loop process died: the plant's watchdog applies zero PWM within its bound. Wait (bounded)
-        for the plant to stop by itself; its safety stop names the dead process, else the dead process is the
-        failure, as in lockstep."""
+        """Real time (or an external plant), a loop process died: the plant's watchdog applies zero PWM within
+        its bound. Wait (bounded) for the plant (an external plant's monitor) to stop by itself; its safety stop
+        names the dead process; an external plant that broke the contract is the failure; else the dead process
+        is, as in lockstep."""
         bound = watchdog_bound_s(self.plan.timeouts.get("watchdog_s", 0.0), self.plan.ts_s)
         deadline = time.monotonic() + 2.0 * bound + SAFETY_GRACE_S
         while plant.proc.poll() is None and time.monotonic() < deadline:
             if plant.pidfd is not None:
                 select.select([plant.pidfd], [], [], max(0.0, deadline - time.monotonic()))
-        if plant.proc.poll() in SAFETY_EXIT_CODES:
+        code = plant.proc.poll()
+        if code in SAFETY_EXIT_CODES:
             return self._safety_stop(plant, culprit=dead)
+        if code not in (None, 0) and plant.name == PLANT_MONITOR and self._reason_line(plant):
+            # an external plant that broke the contract (a NaN, another Ts) is the cause: a reader of its
+            # measurement (an estimator refusing the NaN) may have stopped first
+            return RunFailed(self._reason_line(plant))
         return self._exited(dead, " during the run")
 
     def _fail_dead(self, context: str) -> None:
@@ -495,7 +501,12 @@ class Runner:
             for n in self._dead():
                 if n is recorder and n.proc.returncode == 0:
                     continue  # complete before the plant finished its exit handshake
-                if n is not plant and self._realtime and n is not recorder and n.name != VIEWER:
+                if (
+                    n is not plant
+                    and n is not recorder
+                    and n.name != VIEWER
+                    and (self._realtime or self.plan.external_plant)
+                ):
                     raise self._await_plant_safety(plant, n)  # the plant's watchdog stops the rotors first
                 if n is not plant:
                     raise self._exited(n, " during the run")
