@@ -80,13 +80,14 @@ study-sensors: setup
 	  && cp runs/study-sensor_generalisation/report/ratio_vs_axes.png sweeps/results/sensor_generalisation_ratio.png
 
 # speed (lockstep graph, forward pass, batched engine), the stop time after a fault (20 SIGKILL trials), the bag
-# writer, and heli-sil identify on two 120 s bags
+# writer, heli-sil identify on two 120 s bags, and the command watchdog (10 SIGKILLs of the controller in real time)
 bench: setup
 	@$(ENV) python -m heli_bringup.bench && python -m heli_bringup.bench_viewer && python -m heli_estimator.bench_forward --calls 5000 \
 		&& python -m heli_sim.batched_bench --runs 1000 --duration 120 --trials pid,lqr \
 		&& python -m heli_bringup.bench_stops --trials 4 \
 		&& python -m heli_bringup.bench_bag_writer --messages 100000 --repeat 5 \
-		&& python -m heli_bringup.bench_identify --duration 120
+		&& python -m heli_bringup.bench_identify --duration 120 \
+		&& python -m heli_bringup.bench_watchdog --kills 10
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log ros2_ws/build.log .stamps

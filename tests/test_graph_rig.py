@@ -8,6 +8,7 @@ Ctrl-C while a run stops. Real time, runs of 1-3 s simulated."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -362,3 +363,15 @@ def test_ctrl_c_while_the_run_stops_is_one_line_then_a_kill(tmp_path, presses):
     assert ("[bringup] Ctrl-C a third time: SIGKILL to" in text) == (presses == 3), text
     assert_readable(tmp_path / "run" / "bag")
     assert [pid for pid in children if Path(f"/proc/{pid}").exists()] == []
+
+
+def test_the_watchdog_bench_runs_one_kill(tmp_path):
+    """`make bench`'s watchdog figure (heli_bringup.bench_watchdog): one kill, its row in the JSON table."""
+    from heli_bringup import bench_watchdog
+
+    assert bench_watchdog.main(["--kills", "1", "--ts", "0.05", "--out", str(tmp_path)]) == 0
+    (table,) = [json.loads(p.read_text()) for p in tmp_path.glob("bench-watchdog-*.json")]
+    (row,) = table["trials"]
+    assert row["exit_code"] == EXIT_WATCHDOG and row["cause"] in ("kill", bench_watchdog.EARLY), row
+    if row["cause"] == "kill":
+        assert row["named"] and 0 < row["gap_periods"] <= 2, row
