@@ -134,13 +134,15 @@ def test_the_rig_emulator_through_the_whole_chain(tmp_path):
     assert "rig_cnn" in text and "No run with plant truth and an estimate." in text
     assert np.isfinite(report.run_metrics[0].whole["theta"].iae_rad_s)
 
-    # the rig's bag into another estimator: measurements only (no truth to copy)
-    plan = replay_plan(result.bag_path, [estimator_choice("kalman")], tmp_path / "replay" / "bag", s.ts_s)
+    # the rig's bag into other estimators: measurements only (no truth to copy); the second one in shadow
+    others = [estimator_choice("kalman"), estimator_choice("levant")]
+    plan = replay_plan(result.bag_path, others, tmp_path / "replay" / "bag", s.ts_s)
     replayed = run_scenario(plan, tmp_path / "replay", echo=False)
     assert replayed.exit_code == 0, replayed.summary()
-    assert replayed.counts == {topics.MEASUREMENT: s.n_steps, topics.ESTIMATE: s.n_steps}
+    shadow = topics.shadow_estimate_topic("levant")
+    assert replayed.counts == {topics.MEASUREMENT: s.n_steps, topics.ESTIMATE: s.n_steps, shadow: s.n_steps}
     again = read_bag(replayed.bag_path)
-    assert set(again[topics.ESTIMATE]["estimator"]) == {"kalman"}
+    assert set(again[topics.ESTIMATE]["estimator"]) == {"kalman"} and set(again[shadow]["estimator"]) == {"levant"}
     assert np.array_equal(again[topics.MEASUREMENT]["theta_rad"], m["theta_rad"])
     build_report([result.bag_path, replayed.bag_path], tmp_path / "report-replay")
 
@@ -299,6 +301,39 @@ def test_heli_sil_estop_stops_the_rotors_within_one_period(tmp_path):
     after = np.asarray(m["step"]) > step
     assert after.any() and np.all(m["u_theta_pwm"][after] == 0.0) and np.all(m["u_psi_pwm"][after] == 0.0)
     assert_readable(tmp_path / "run" / "bag")
+
+
+def test_the_emulator_obeys_heli_sil_estop(tmp_path):
+    """The e-stop reaches an external plant too: `heli-sil estop`, sent while the run starts (it repeats until a
+    plant answers), stops the emulator's rotors within one period; the monitor ends the run with exit 6."""
+    domain = free_domain()
+    emulator = Emulator(domain, *CALM_RIG)
+    estop = subprocess.Popen(
+        CLI + ["estop", "--domain-id", str(domain), "--reason", "rig test", "--wait", "120"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        result = Runner(rig_scenario(duration_s=60.0), tmp_path / "run", domain_id=domain, echo=False).run()
+        said, _ = estop.communicate(timeout=120)
+    finally:
+        if estop.poll() is None:
+            estop.kill()
+        log = emulator.stop()
+    assert result.exit_code == EXIT_ESTOP, result.summary() + log
+    assert one_line(result).startswith("estop: external plant 'rig_emulator' applies zero PWM from step"), log
+    assert estop.returncode == 0 and said.startswith("e-stop: rig_emulator: zero PWM from step "), said
+    bag = read_bag(result.bag_path)
+    event = {k: v[0] for k, v in bag[topics.SAFETY].items()}
+    assert event["kind"] == "estop" and event["source"] == "rig_emulator" and "rig test" in event["reason"]
+    m = bag[topics.MEASUREMENT]
+    sent = bag[topics.ESTOP]["log_time_ns"][-1]  # repeated until answered: the obeyed one or a later repeat
+    before = int(np.asarray(m["step"])[np.asarray(m["log_time_ns"]) <= sent][-1])
+    assert 0 < int(event["step"]) <= before + 1, (before, event)
+    after = np.asarray(m["step"]) > int(event["step"])
+    assert np.all(np.asarray(m["u_theta_pwm"])[after] == 0.0) and np.all(np.asarray(m["u_psi_pwm"])[after] == 0.0)
+    assert "0 PWM written, amplifier disabled (estop)" in log, log
 
 
 def test_the_viewers_estop_parameter_when_writes_are_enabled(tmp_path):

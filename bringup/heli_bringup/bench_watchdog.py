@@ -80,19 +80,28 @@ def _trial(plant: str, ts_s: float, kill_step: int, tmp: Path) -> dict[str, Any]
         "gap_periods": None,
         "gap_ms": None,
         "command_age_ms": None,
+        "caught_up_periods": None,
+        "event_step": None,
         "failure": result.failure,
     }
-    bag = read_bag(result.bag_path, [topics.SAFETY, topics.COMMAND])
+    bag = read_bag(result.bag_path, [topics.SAFETY, topics.COMMAND, topics.TIMING])
     if bag.get(topics.SAFETY) and bag.get(topics.COMMAND):
         event_stamp = float(bag[topics.SAFETY]["header.stamp_s"][0])
         last_command = float(bag[topics.COMMAND]["header.stamp_s"][-1])
         # the kill's trip: the newest valid command the plant had is the dead controller's last, Command(kill-1);
         # an older one means the watchdog tripped on a late controller before the kill (a loaded machine)
         newest = int(bag[topics.SAFETY]["last_command_step"][0])
+        row["event_step"] = int(bag[topics.SAFETY]["step"][0])
         row["cause"] = "kill" if newest == kill_step - 1 and row["named"] else EARLY
         row["gap_ms"] = (event_stamp - last_command) * 1e3
         row["gap_periods"] = round((event_stamp - last_command) / ts_s)
         row["command_age_ms"] = float(bag[topics.SAFETY]["command_age_s"][0]) * 1e3
+        timing = bag.get(topics.TIMING)  # heli-sil's plant: periods it integrated in a catch-up of a late tick,
+        if timing:  # which its watchdog does not hold against the controller (they widen the gap by one each)
+            steps, late = timing["step"], timing["lateness_s"]
+            row["caught_up_periods"] = int(
+                sum(1 for k, x in zip(steps, late, strict=True) if newest < k <= int(row["event_step"]) and x >= ts_s)
+            )
     return row
 
 
@@ -124,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(
                     f"  kill at step {r['kill_step']}: exit {r['exit_code']}, {r['cause']}: zero PWM "
                     f"{r['gap_ms']:.1f} ms after the last command recorded (stamps), {r['command_age_ms']:.1f} ms "
-                    "after the newest valid command's arrival (wall)",
+                    f"after the newest valid command's arrival (wall); {r['caught_up_periods']} period(s) caught up",
                     flush=True,
                 )
     kills = [r for r in rows if r["cause"] == "kill"]
