@@ -62,27 +62,24 @@ PWM_LIMIT_PARAMS = [
     for f in fields(PwmLimits)
 ]
 # Parameters every controller node has; the chosen controller's options are declared after ``scheme`` is read.
-COMMON_PARAMS = (
-    [
-        ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
-        *PWM_LIMIT_PARAMS,
-        *reference_param_specs(),
-        *NOMINAL_PARAMS,
-        ParamSpec(
-            "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
-        ),
-        ParamSpec(
-            "min_publishers.estimate",
-            0,
-            "matched /heli/estimate publishers required before the node reports "
-            "ready (1 when the estimator is an external node the bringup does not start)",
-            0,
-            64,
-        ),
-    ]
-    + min_subscriber_specs(("command", "tracking"))
-    + min_publisher_specs(("measurement",))
-)
+COMMON_PARAMS = [
+    ParamSpec("ts_s", 0.01, "control sample period Ts [s]", 1e-4, 1.0),
+    *PWM_LIMIT_PARAMS,
+    *reference_param_specs(),
+    *NOMINAL_PARAMS,
+    ParamSpec(
+        "max_pending_steps", 1000, "measurements buffered while waiting for their estimate [samples]", 1, 1_000_000
+    ),
+    ParamSpec(
+        "min_publishers.estimate",
+        0,
+        "matched /heli/estimate publishers required before the node reports "
+        "ready (1 when the estimator is an external node the bringup does not start)",
+        0,
+        64,
+    ),
+] + min_subscriber_specs(("command", "tracking"))
+COMMON_PARAMS += min_publisher_specs(("measurement",))  # an external plant's topics (docs/plant.md)
 
 
 def scheme_spec() -> ParamSpec:

@@ -37,28 +37,21 @@ from heli_common.timing import DEFAULT_TS_S
 from heli_estimator.core.base import OPTION_PREFIX, warm_up
 from heli_estimator.core.registry import estimator_entry
 
-ESTIMATOR_PARAMS = (
-    [
-        ParamSpec(
-            "estimator",
-            "truth",
-            "estimator to run, by name (cnn, mlp, dnn, reconstructor, truth, or a "
-            "third-party entry point of heli_sil.estimators)",
-        ),
-        ParamSpec("output_topic", topics.ESTIMATE, "topic of the heli_msgs/Estimate output"),
-        ParamSpec("ts_s", DEFAULT_TS_S, "control / estimation sample period Ts [s]", 1e-4, 1.0),
-        ParamSpec(
-            "max_pending_steps",
-            1000,
-            "measurements / truths buffered while waiting for their pair [samples]",
-            1,
-            1_000_000,
-        ),
-        *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
-    ]
-    + min_subscriber_specs(("estimate",))
-    + min_publisher_specs(("measurement", "truth"))
-)
+ESTIMATOR_PARAMS = [
+    ParamSpec(
+        "estimator",
+        "truth",
+        "estimator to run, by name (cnn, mlp, dnn, reconstructor, truth, or a "
+        "third-party entry point of heli_sil.estimators)",
+    ),
+    ParamSpec("output_topic", topics.ESTIMATE, "topic of the heli_msgs/Estimate output"),
+    ParamSpec("ts_s", DEFAULT_TS_S, "control / estimation sample period Ts [s]", 1e-4, 1.0),
+    ParamSpec(
+        "max_pending_steps", 1000, "measurements / truths buffered while waiting for their pair [samples]", 1, 1_000_000
+    ),
+    *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
+] + min_subscriber_specs(("estimate",))
+ESTIMATOR_PARAMS += min_publisher_specs(("measurement", "truth"))  # an external plant's topics (docs/plant.md)
 
 
 class EstimatorNode(FinishableNode):
