@@ -168,6 +168,15 @@ def test_selection_overrides_and_errors(randomised_dirs, tmp_path):
         options=opts | {"checkpoint_family": "realistic", "allow_sensor_mismatch": True},
     )
     assert (est.checkpoint_choice.family, est.checkpoint_choice.rule) == ("realistic", REASON_FAMILY_OPTION)
+    # a model_dir that does not exist is named, not silently replaced by the shipped models
+    with pytest.raises(CheckpointSelectionError, match="model_dir .*missing-models.* is not a directory"):
+        make_estimator(
+            KIND,
+            ts_s=DEFAULT_TS_S,
+            params=HeliParams(),
+            sensors=CUSTOM,
+            options={"model_dir": str(tmp_path / "missing-models")},
+        )
     # The randomised family on preset sensors, by the option; given files win over the rule.
     est = make_estimator(
         KIND,

@@ -170,6 +170,8 @@ def select_checkpoints(
     if family not in FAMILY_CHOICES:
         raise CheckpointSelectionError(f"checkpoint_family {family!r} is not one of {list(FAMILY_CHOICES)}")
     directory = Path(model_dir) if model_dir else default_model_dir()
+    if not directory.is_dir():  # a directory the user named and mistyped must not fall back unseen
+        raise CheckpointSelectionError(f"model_dir {str(directory)!r} is not a directory")
     paths: dict[str, Path] = {a: Path(p) for a, p in (given or {}).items() if p}
     ts_s = float(ts_s)
     rule_choice = _by_rule(kind, sensors, ts_s, directory, family, allow_ts_mismatch) if len(paths) < 2 else None
