@@ -1,5 +1,7 @@
 """``heli-sil bag info DIR``: what ``ros2 bag info`` prints for a rosbag2 directory, from its metadata (a
-stand-in for rosbag2's command, which the package registries do not carry)."""
+stand-in for rosbag2's command, which the package registries do not carry). A bag with ``/heli/measurement``
+but no ``/heli/plant_truth`` (a rig's) gets one more line saying what the analysis measures its estimators
+against (docs/decisions.md#bags-without-truth)."""
 
 from __future__ import annotations
 
@@ -8,8 +10,21 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from heli_common import topics
 from heli_common.command_line import parse_args, prog
 from heli_common.timing import NS_PER_S
+
+
+def truth_line(topic_names: set[str]) -> str | None:
+    """The line of a bag with a measurement and no plant truth (None otherwise)."""
+    if topics.PLANT_TRUTH in topic_names or topics.MEASUREMENT not in topic_names:
+        return None
+    from heli_sim.velocity_reference import reference_label
+
+    return (
+        f"Plant truth:       none ({topics.PLANT_TRUTH} not recorded): heli-sil report, Run.metrics() and the "
+        f"sweeps measure the estimators against the {reference_label()} of {topics.MEASUREMENT}"
+    )
 
 
 def info_text(bag_dir: Path) -> str:
@@ -42,6 +57,9 @@ def info_text(bag_dir: Path) -> str:
             lines.append(
                 f"{head}Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | Serialization Format: cdr"
             )
+        truth = truth_line({c.topic for c in conns})
+        if truth is not None:
+            lines.append(truth)
     return "\n".join(lines)
 
 

@@ -17,7 +17,7 @@ from typing import Any
 from heli_bringup.bag_writer import BagWriter
 from heli_common import topics
 from heli_common.bags import heli_typestore
-from heli_common.record import RECORD_TOPICS, SCENARIO_FILE, RunRecord
+from heli_common.record import SCENARIO_FILE, RunRecord, shadow_name
 
 EPOCH_NS = 1_760_000_000_000_000_000
 RIG_TOPICS = (topics.MEASUREMENT, topics.COMMAND)  # what a rig records: no plant truth
@@ -45,25 +45,22 @@ def write_record_bag(
     *,
     scenario: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write the record's tables (``topic_names``: those of :data:`RECORD_TOPICS` to write, default all it
-    has) as a bag in ``bag_dir`` (must not exist); stamps are the ``t_s`` column, else step·``ts_s``."""
+    """Write the record's tables (``topic_names``: those of :data:`RECORD_TOPICS` and the shadow estimate topics
+    to write, default all it has) as a bag in ``bag_dir`` (must not exist); stamps are the ``t_s`` column, else
+    step·``ts_s``."""
     from rosbags.typesys.store import Nodetype
 
     store = heli_typestore()
-    by_name = {topic: name for name, topic in RECORD_TOPICS.items()}
-    wanted = (
-        list(topic_names)
-        if topic_names is not None
-        else [t for n, t in RECORD_TOPICS.items() if getattr(record, n) is not None]
-    )
+    present = record.tables()  # topic -> table, the shadows' included
+    wanted = list(topic_names) if topic_names is not None else list(present)
     writer = BagWriter(bag_dir)
     with writer:
         tables = []
         for topic in wanted:
-            table = getattr(record, by_name[topic])
+            table = present.get(topic)
             if table is None:
                 raise ValueError(f"the record has no table for {topic}")
-            msgtype = topics.MSG_TYPES[topic]
+            msgtype = topics.MSG_TYPES[topics.ESTIMATE if shadow_name(topic) else topic]
             conn = writer.add_connection(topic, msgtype, typestore=store)
             tables.append((topic, msgtype, conn, table))
         n = max((len(t[3]) for t in tables), default=0)

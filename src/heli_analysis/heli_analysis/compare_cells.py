@@ -1,6 +1,9 @@
 """The cells of a comparison (:mod:`heli_analysis.compare`): per (case, condition, estimator) the velocity and
 friction-torque errors (from the shadow run) and the closed-loop numbers (from the loop run), computed from the
-run entries of :mod:`heli_analysis.compare_runs`, and a :class:`Failure` for every planned cell without a number."""
+run entries of :mod:`heli_analysis.compare_runs`, and a :class:`Failure` for every planned cell without a number.
+A run whose bag has no plant truth gives velocity cells against the offline reference of its measurement
+(:func:`heli_sim.velocity_reference.velocity_reference`), each saying so (``against``;
+docs/decisions.md#bags-without-truth)."""
 
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ from heli_analysis.run_metrics import AXES, MetricOptions, VelocityResult, estim
 from heli_common.record import RunRecord
 from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
 from heli_sim.batched_metrics import DEFAULT_TRACKING_WINDOW_START_S, DEFAULT_VELOCITY_WARMUP_S
+from heli_sim.velocity_reference import TRUTH, velocity_reference
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,11 @@ class VelocityCell:
     run: str
     own_loop: bool
     per_axis: Mapping[str, VelocityResult]
+    against: str = TRUTH  # what the errors are against: "truth" or the offline reference's label
+
+    @property
+    def against_truth(self) -> bool:
+        return self.against == TRUTH
 
     def rmse(self, axis: str) -> float:
         return self.per_axis[axis].stats.rmse_rad_s
@@ -112,6 +121,12 @@ class CompareResults:
     def candidates(self) -> list[str]:
         """The estimators ranked in the statements: every one but the oracle."""
         return [e for e in self.estimators if e != ORACLE]
+
+    @property
+    def references(self) -> list[str]:
+        """What velocity cells are against other than plant truth (the offline reference's label), [] when
+        every one is against truth."""
+        return sorted({v.against for v in self.velocity.values() if not v.against_truth})
 
 
 def loop_cell(record: RunRecord, name: str, window_start_s: float) -> LoopCell:
@@ -195,19 +210,22 @@ def compute_compare(
             rank = (n_shadows, entry.name)  # the dedicated loop run (fewest shadows) wins; same numbers anyway
             if key not in loop or rank < loop[key][0]:
                 loop[key] = (rank, loop_cell(record, entry.name, options.window_start_s))
-        if record.truth is None:
-            continue
         sources: list[tuple[str, Any, bool]] = [(s, table, False) for s, table in record.shadows.items()]
         if record.estimate is not None and name is not None and name != IR_SCHEME:
             sources.append((name, record.estimate, n_shadows == 0))
+        if not sources:
+            continue
+        against = velocity_reference(record)  # the plant truth, else the offline reference of the measurement
+        if against.table is None:
+            continue
         for est, table, own_loop in sources:
             key = (case, condition, est)
             vrank = (int(own_loop), -n_shadows, entry.name)  # a shadow run first, the one with most shadows
             if key not in velocity or vrank < velocity[key][0]:
                 per_axis = {
-                    axis: estimate_result(record.t_s, table, record.truth, axis, metric_options) for axis in AXES
+                    axis: estimate_result(record.t_s, table, against.table, axis, metric_options) for axis in AXES
                 }
-                velocity[key] = (vrank, VelocityCell(entry.name, own_loop, per_axis))
+                velocity[key] = (vrank, VelocityCell(entry.name, own_loop, per_axis, against.label))
     cases = [int(c) for c in plan.get("cases") or sorted({e.case for e in entries if e.case is not None})]
     seen_conditions = list(dict.fromkeys(e.condition for e in entries))
     conditions = list(

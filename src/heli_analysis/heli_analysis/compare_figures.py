@@ -110,7 +110,9 @@ def make_compare_figures(results: CompareResults, out_dir: Path) -> list[Path]:
             results.candidates,
             _rmse,
             "velocity",
-            f"Velocity RMSE after {results.options.warmup_s:g} s (shadow run) [rad/s]",
+            f"Velocity RMSE after {results.options.warmup_s:g} s (shadow run)"
+            + (f", vs {' / '.join(['truth', *results.references])}" if results.references else "")
+            + " [rad/s]",
             "RMSE [rad/s]",
             out_dir / VELOCITY_FIGURE,
         ),

@@ -65,7 +65,7 @@ def condition_table(results: CompareResults, condition: str) -> str:
                 if v is None:
                     row += [FAILED if results.failed("velocity", case, condition, name) else MISSING] * 6
                 else:
-                    mark = " †" if v.own_loop else ""
+                    mark = (" †" if v.own_loop else "") + ("" if v.against_truth else " ‡")
                     row += (
                         [_num(v.rmse(a)) + mark for a in AXES]
                         + [_num(v.max_abs(a)) for a in AXES]
@@ -277,7 +277,14 @@ def render_markdown(results: CompareResults, figures: Sequence[Path] = ()) -> st
         "about a second). From the *shadow run* of each case and condition: the paper's scheme with the truth "
         "oracle in the loop and every other estimator in shadow, so all of them see the same measurements "
         "(the oracle's error is 0 by construction). † marks a number from the estimator's own loop run, when no "
-        "shadow run held it.",
+        "shadow run held it."
+        + (
+            f" ‡ marks a number against the {' / '.join(results.references)} instead of plant truth: the run's bag "
+            "has no /heli/plant_truth, so the reference is a smoother over its measurement with the run's nominal "
+            "model (docs/decisions.md#bags-without-truth)."
+            if results.references
+            else ""
+        ),
         f"- **Closed loop** (IAE [rad·s], MSE [rad²] of e = γ − γ*, {window}"
         + (
             ", where the reference motions of Table 3 start"

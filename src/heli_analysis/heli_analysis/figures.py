@@ -1,6 +1,10 @@
 """The report's PNG figures (matplotlib, Agg canvas, no display): per case the tracking (Figs. 8, 9), the
 errors, the integral error IE(t) (Fig. 10) and the velocity estimates; the velocity estimates of the CNN
-scheme (Fig. 7, whole run and first seconds); each replay bag's estimators; φ(t) (Fig. 6)."""
+scheme (Fig. 7, whole run and first seconds); each replay bag's estimators; φ(t) (Fig. 6).
+
+The velocities are drawn against what the metrics measured them against (``against`` of the results): plant
+truth ("true"), or for a bag without it the offline reference, named so in the legend and the title
+(docs/decisions.md#bags-without-truth)."""
 
 from __future__ import annotations
 
@@ -25,9 +29,10 @@ from heli_analysis.run_metrics import (
     case_key,
     estimate_sources,
     is_cnn_scheme,
+    versus_labels,
 )
 from heli_analysis.runs import run_group
-from heli_common.record import RunRecord
+from heli_common.record import RunRecord, Table
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 
 FIGSIZE_IN = (7.0, 4.5)
@@ -111,21 +116,35 @@ def plot_per_axis(
     return _save(fig, out_dir / f"{stem}_{_case_name(case)}.png")
 
 
+def _against_table(r: RunMetrics | ReplayMetrics) -> Table | None:
+    """What the results' velocities were measured against: the plant truth or the offline reference."""
+    if r.against is not None:
+        return r.against.table
+    return r.run.truth
+
+
+def _against_name(r: RunMetrics | ReplayMetrics) -> str:
+    """The legend's name of it: "true" for plant truth, else the reference's label."""
+    return "true" if r.against_truth else r.against.label if r.against is not None else "true"
+
+
 def plot_velocity(case: int | None, results: list[RunMetrics], out_dir: Path) -> Path | None:
-    """True vs estimated velocities (Fig. 7); None when no run of the case has truth and an estimate."""
-    usable = [r for r in results if r.run.truth is not None and (r.run.estimate is not None or r.run.shadows)]
+    """True (or reference) vs estimated velocities (Fig. 7); None when no run of the case has truth (or an
+    offline reference) and an estimate."""
+    usable = [r for r in results if _against_table(r) is not None and (r.run.estimate is not None or r.run.shadows)]
     if not usable:
         return None
     fig, axes = _new_figure(2)
     for ax, axis in zip(axes, AXES, strict=True):
         for i, r in enumerate(usable):  # every run has its own trajectory, hence its own truth
-            assert r.run.truth is not None
+            truth = _against_table(r)
+            assert truth is not None
             ax.plot(
                 r.run.t_s,
-                r.run.truth[f"{axis}_dot_rad_s"],
+                truth[f"{axis}_dot_rad_s"],
                 "k-" if i == 0 else "k:",
                 lw=1.4 if i == 0 else 1.0,
-                label="true" if len(usable) == 1 else f"true ({run_group(r.run)})",
+                label=_against_name(r) if len(usable) == 1 else f"{_against_name(r)} ({run_group(r.run)})",
             )
         for r in usable:
             group = run_group(r.run)
@@ -135,7 +154,8 @@ def plot_velocity(case: int | None, results: list[RunMetrics], out_dir: Path) ->
                 ax.plot(r.run.t_s, table[f"{axis}_dot_rad_s"], lw=0.9, alpha=0.85, label=label)
         ax.set_ylabel(f"{AXIS_SYMBOLS[axis]}̇ [rad/s]")
         ax.legend(loc="best", fontsize=7)
-    axes[0].set_title(f"{_case_title(case)}: velocity estimates")
+    versus = versus_labels(usable)
+    axes[0].set_title(f"{_case_title(case)}: velocity estimates" + ("" if versus == "truth" else f" vs {versus}"))
     axes[-1].set_xlabel("t [s]")
     return _save(fig, out_dir / f"velocity_{_case_name(case)}.png")
 
@@ -167,17 +187,18 @@ def plot_fig7(
         for ax, axis in zip(row, AXES, strict=True):
             for i, r in enumerate(chosen[case]):
                 run = r.run
-                assert run.truth is not None  # r.velocity is non-empty only with plant truth
+                against = _against_table(r)
+                assert against is not None  # r.velocity is non-empty only with plant truth or the reference
                 t = run.t_s - run.t_s[0] if zoom_s is not None else run.t_s
                 keep = t <= zoom_s if zoom_s is not None else np.ones(t.shape, dtype=bool)
-                truth = run.truth[f"{axis}_dot_rad_s"]
+                truth = against[f"{axis}_dot_rad_s"]
                 suffix = "" if len(chosen[case]) == 1 else f" ({run.name})"
                 ax.plot(
                     t[keep],
                     truth[keep],
                     ("k-", "k--", "k:", "k-.")[i % 4],
                     lw=1.4 if i == 0 else 1.1,
-                    label=f"true{suffix}",
+                    label=f"{_against_name(r)}{suffix}",
                 )
                 if zoom_s is not None:
                     ax.fill_between(
@@ -211,28 +232,36 @@ def plot_fig7(
             ax.legend(loc="best", fontsize=6)
     for ax in grid[-1]:
         ax.set_xlabel("t − t₀ [s]" if zoom_s is not None else "t [s]")
+    versus = versus_labels([r for rs in chosen.values() for r in rs])
     if zoom_s is not None:
-        fig.suptitle(f"Velocity estimates, first {zoom_s:g} s (dashed: convergence time t_c)", fontsize=10)
+        fig.suptitle(
+            f"Velocity estimates, first {zoom_s:g} s (dashed: convergence time t_c)"
+            + ("" if versus == "truth" else f", vs {versus}"),
+            fontsize=10,
+        )
     else:
-        fig.suptitle("Velocity estimates vs truth (cf. Fig. 7)", fontsize=10)
+        fig.suptitle(f"Velocity estimates vs {versus} (cf. Fig. 7)", fontsize=10)
     name = "fig7_velocity_start.png" if zoom_s is not None else "fig7_velocity.png"
     return _save(fig, out_dir / name)
 
 
 def plot_replay(rp: ReplayMetrics, out_dir: Path) -> Path | None:
-    """θ̇, ψ̇ and β̂θ, β̂ψ of every estimator of one replay bag against the recorded truth."""
+    """θ̇, ψ̇ and β̂θ, β̂ψ of every estimator of one replay bag against the recorded truth (or the offline
+    reference of a bag without it)."""
     run = rp.run
     sources = estimate_sources(run)
-    if run.truth is None or not sources:
+    against = _against_table(rp)
+    if against is None or not sources:
         return None
+    name = _against_name(rp)
     fig = Figure(figsize=(10.0, 5.5), dpi=DPI)
     FigureCanvasAgg(fig)
     grid = fig.subplots(2, 2, sharex=True, squeeze=False)
     for col, axis in enumerate(AXES):
         ax_v, ax_b = grid[0][col], grid[1][col]
-        ax_v.plot(run.t_s, run.truth[f"{axis}_dot_rad_s"], "k-", lw=1.4, label="true")
-        if f"friction_{axis}_nm" in run.truth:
-            ax_b.plot(run.t_s, run.truth[f"friction_{axis}_nm"], "k-", lw=1.4, label="true friction")
+        ax_v.plot(run.t_s, against[f"{axis}_dot_rad_s"], "k-", lw=1.4, label=name)
+        if f"friction_{axis}_nm" in against:
+            ax_b.plot(run.t_s, against[f"friction_{axis}_nm"], "k-", lw=1.4, label=f"{name} friction")
         for name, table in sources.values():
             ax_v.plot(run.t_s, table[f"{axis}_dot_rad_s"], lw=0.9, alpha=0.9, label=name)
             if f"beta_{axis}_nm" in table:
@@ -244,7 +273,8 @@ def plot_replay(rp: ReplayMetrics, out_dir: Path) -> Path | None:
         for ax in (ax_v, ax_b):
             ax.legend(loc="best", fontsize=6)
     fig.suptitle(
-        f"Estimators on the same recorded data: replay {rp.label} (case {run.case if run.case is not None else '?'})",
+        f"Estimators on the same recorded data: replay {rp.label} (case {run.case if run.case is not None else '?'})"
+        + ("" if rp.against_truth else f", vs {name}"),
         fontsize=10,
     )
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in rp.label)

@@ -45,6 +45,7 @@ from heli_common.command_line import parse_args, prog
 from heli_common.paper_tables import PAPER_CONVERGENCE_S, PAPER_TABLE2, PAPER_TABLES
 from heli_common.params import HeliParams
 from heli_common.record import RunRecord
+from heli_sim.velocity_reference import VelocityReference
 
 RESULTS_FILE = "results.json"
 RESULTS_PAGE = Path("docs") / "results.md"  # the page holding the block (relative to the repository root)
@@ -81,10 +82,15 @@ def _tracking(results: list[RunMetrics], windowed: bool) -> dict[str, dict[str, 
     return out
 
 
-def _velocity_entry(case: int | None, source: str, axis: str, v: VelocityResult, run: RunRecord) -> dict[str, Any]:
-    truth = run.truth[f"{axis}_dot_rad_s"] if run.truth is not None else np.array([])
+def _velocity_entry(
+    case: int | None, source: str, axis: str, v: VelocityResult, run: RunRecord, against: VelocityReference | None
+) -> dict[str, Any]:
+    """One CNN estimate's numbers; one measured against the offline reference (no plant truth) says so in
+    ``against`` and its ``truth_min_rad_s`` is the reference's."""
+    table = against.table if against is not None else run.truth
+    truth = table[f"{axis}_dot_rad_s"] if table is not None else np.array([])
     finite = truth[np.isfinite(truth)]
-    return {
+    entry: dict[str, Any] = {
         "case": case,
         "source": source,
         "axis": axis,
@@ -92,6 +98,9 @@ def _velocity_entry(case: int | None, source: str, axis: str, v: VelocityResult,
         "max_abs_error_rad_s": _finite(v.stats.max_abs_rad_s),
         "truth_min_rad_s": _finite(float(np.min(finite))) if finite.size else None,
     }
+    if against is not None and not against.is_truth:
+        entry["against"] = against.label
+    return entry
 
 
 def _cnn_velocity(results: list[RunMetrics], replays: Sequence[ReplayMetrics]) -> list[dict[str, Any]]:
@@ -101,14 +110,14 @@ def _cnn_velocity(results: list[RunMetrics], replays: Sequence[ReplayMetrics]) -
         for source, per_axis in r.velocity.items():
             if is_cnn(r.velocity_estimators.get(source)):
                 out += [
-                    _velocity_entry(r.run.case, f"run {r.run.name}, {source}", axis, v, r.run)
+                    _velocity_entry(r.run.case, f"run {r.run.name}, {source}", axis, v, r.run, r.against)
                     for axis, v in per_axis.items()
                 ]
     for rp in replays:
         for name, per_axis in rp.estimators.items():
             if is_cnn(name):
                 out += [
-                    _velocity_entry(rp.run.case, f"replay {rp.label}, {name}", axis, v, rp.run)
+                    _velocity_entry(rp.run.case, f"replay {rp.label}, {name}", axis, v, rp.run, rp.against)
                     for axis, v in per_axis.items()
                 ]
     return out

@@ -36,6 +36,7 @@ from heli_analysis.run_metrics import (
     compute_run_metrics,
     convergence_entries,
     mean_cells,
+    versus_labels,
 )
 from heli_analysis.runs import bag_label, load_replay, load_run, split_replays
 from heli_common.bags import ParameterChange, read_parameter_changes
@@ -125,6 +126,17 @@ def render_markdown(
         "",
         tables.runs_table(results) if results else "No closed-loop run.",
     ]
+    notes = tables.reference_notes(results, replays)
+    if notes:
+        parts += [
+            "",
+            "Without plant truth (a rig's bag): tracking metrics as for any run; every velocity and friction error "
+            "below is against the offline reference (RTS) — a smoother over the whole record from the measured "
+            "angles, the applied PWM and the run's nominal model, with an error of its own "
+            "(docs/decisions.md#bags-without-truth) — and labelled so.",
+            "",
+            *notes,
+        ]
     if results:
         for windowed, title in ((False, "whole run"), (True, window)):
             for number, metric in zip((5, 6, 7), mt.TRACKING_METRIC_NAMES, strict=True):
@@ -139,11 +151,12 @@ def render_markdown(
     parts += list(table2_parts)
     fig7 = [p for p in figures if p.name.startswith("fig7_")]
     tol = options.convergence_tolerance_rad_s
+    versus = versus_labels(results)
     parts += [
         "",
-        "## Velocity estimates vs truth (cf. Fig. 7)",
+        f"## Velocity estimates vs {versus} (cf. Fig. 7)",
         "",
-        f"Convergence time t_c: the first time after the start of the run from which |estimate − truth| stays "
+        f"Convergence time t_c: the first time after the start of the run from which |estimate − {versus}| stays "
         f'below {tol:g} rad/s for the rest of the run ("not converged": still outside at the end). The '
         f"paper: the CNN converges in about {PAPER_CONVERGENCE_S:g} s. Figures: CNN-scheme runs "
         "(/heli/estimate and shadow estimators); the per-case figures further down show every run.",
@@ -156,7 +169,8 @@ def render_markdown(
         parts.append("No run with plant truth and an estimate.")
     parts += [
         "",
-        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)",
+        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)"
+        + ("" if versus == "truth" else f", vs {versus}"),
         "",
         tables.velocity_table(results, options)
         if any(r.velocity for r in results)
@@ -171,7 +185,12 @@ def render_markdown(
             "Each replay bag feeds the measurements of one recorded run to several estimators at once "
             "(`heli_bringup.replay`); errors against the recorded plant truth, after a "
             f"{options.velocity_warmup_s:g} s warm-up; β̂ is compared with the true friction torque "
-            "(friction_theta_nm / friction_psi_nm).",
+            "(friction_theta_nm / friction_psi_nm)"
+            + (
+                "."
+                if versus_labels(replays) == "truth"
+                else f"; a bag without plant truth against the offline reference instead ({versus_labels(replays)})."
+            ),
             "",
             tables.replay_table(replays, options),
             "",

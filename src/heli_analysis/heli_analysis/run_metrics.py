@@ -3,8 +3,11 @@
 
 Per run (:func:`compute_run_metrics`): IE, IAE, MSE of both axes over the whole run and from the tracking
 window's start, every velocity estimate (/heli/estimate and shadows) against plant truth, PWM statistics.
-Per replay bag (:func:`compute_replay_metrics`): every estimator against the copied plant truth. The formulas
-are :mod:`heli_analysis.metrics`'; the labels :mod:`heli_analysis.runs`'.
+Per replay bag (:func:`compute_replay_metrics`): every estimator against the copied plant truth. A record
+without plant truth (a rig's bag) has its estimates measured against the offline reference of its measurement
+instead (:func:`heli_sim.velocity_reference.velocity_reference`, docs/decisions.md#bags-without-truth), and its
+result says so (``against``), so every table and figure can label it. The formulas are
+:mod:`heli_analysis.metrics`'; the labels :mod:`heli_analysis.runs`'.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from heli_sim.batched_metrics import (
     record_period_s,
     source_prefix,
 )
+from heli_sim.velocity_reference import NONE, VelocityReference, reference_label, velocity_reference
 
 AXIS_LABELS = {"theta": "Pitch", "psi": "Yaw"}
 AXIS_SYMBOLS = {"theta": "θ", "psi": "ψ"}
@@ -56,6 +60,12 @@ class RunMetrics:
     velocity: dict[str, dict[str, VelocityResult]] = field(default_factory=dict)  # source → axis → result
     pwm: dict[str, mt.PwmStats] = field(default_factory=dict)
     velocity_estimators: dict[str, str] = field(default_factory=dict)  # source label → estimator name
+    against: VelocityReference | None = None  # what ``velocity`` is measured against (truth or the reference)
+
+    @property
+    def against_truth(self) -> bool:
+        """The velocity results are against plant truth (or there are none)."""
+        return self.against is None or self.against.is_truth
 
 
 @dataclass
@@ -64,6 +74,11 @@ class ReplayMetrics:
 
     run: RunRecord
     estimators: dict[str, dict[str, VelocityResult]]
+    against: VelocityReference | None = None  # what ``estimators`` are measured against
+
+    @property
+    def against_truth(self) -> bool:
+        return self.against is None or self.against.is_truth
 
     @property
     def label(self) -> str:
@@ -151,37 +166,58 @@ def _tracking(values: dict[str, float], axis: str, window: str) -> mt.TrackingMe
     )
 
 
-def compute_run_metrics(run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS) -> RunMetrics:
+def record_reference(run: RunRecord, reference: VelocityReference | None = None) -> VelocityReference:
+    """What the record's estimates are measured against: ``reference`` when given, else its plant truth, else
+    the offline reference of its measurement (:func:`heli_sim.velocity_reference.velocity_reference`; not
+    computed for a record without any estimate)."""
+    if reference is not None:
+        return reference
+    if run.truth is None and not estimate_sources(run):
+        return VelocityReference(NONE, None, "no estimate recorded", reference_label())
+    return velocity_reference(run)
+
+
+def compute_run_metrics(
+    run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS, reference: VelocityReference | None = None
+) -> RunMetrics:
     """Tracking metrics (whole run and from ``window_start_s``), velocity-estimate errors, PWM statistics of
     one aligned closed-loop record (:func:`heli_analysis.runs.load_run`). IE/IAE/MSE and the velocity errors
-    are :func:`heli_sim.batched_metrics.metrics_from_arrays`' (the in-process and batched engines' function)."""
+    are :func:`heli_sim.batched_metrics.metrics_from_arrays`' (the in-process and batched engines' function).
+    The velocity errors are against :func:`record_reference` (``reference`` when given): plant truth, or for a
+    record without it the offline reference, said in ``against``."""
     if run.tracking is None or run.command is None:
         raise ValueError(f"{run.name}: a closed-loop run needs command and tracking")
     values = _run_values(run, {}, run.truth, options)
     whole = {axis: _tracking(values, axis, "whole") for axis in AXES}
     window = {axis: _tracking(values, axis, "window") for axis in AXES}
     pwm = {axis: mt.pwm_stats(run.command[f"u_{axis}_pwm"], -options.pwm_limit, options.pwm_limit) for axis in AXES}
-    if run.truth is None:
-        return RunMetrics(run, whole, window, {}, pwm, {})
+    against = record_reference(run, reference)
+    if against.table is None:
+        return RunMetrics(run, whole, window, {}, pwm, {}, against)
     return RunMetrics(
         run,
         whole,
         window,
-        _velocity_results(run, run.truth, options),
+        _velocity_results(run, against.table, options),
         pwm,
         {label: name for label, (name, _) in estimate_sources(run).items()},
+        against,
     )
 
 
-def compute_replay_metrics(run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS) -> ReplayMetrics:
-    """Every estimator of a replay bag against the copied plant truth (estimator name → axis → result; a
-    name seen twice keeps its source label)."""
+def compute_replay_metrics(
+    run: RunRecord, options: MetricOptions = DEFAULT_METRIC_OPTIONS, reference: VelocityReference | None = None
+) -> ReplayMetrics:
+    """Every estimator of a replay bag against the copied plant truth, or without it against the offline
+    reference (:func:`record_reference`; estimator name → axis → result; a name seen twice keeps its source
+    label)."""
     out: dict[str, dict[str, VelocityResult]] = {}
-    if run.truth is not None:
+    against = record_reference(run, reference)
+    if against.table is not None:
         for label, (name, table) in estimate_sources(run).items():
             key = name if name not in out else label
-            out[key] = estimate_results(run.t_s, table, run.truth, options)
-    return ReplayMetrics(run, out)
+            out[key] = estimate_results(run.t_s, table, against.table, options)
+    return ReplayMetrics(run, out, against)
 
 
 # ---------------------------------------------------------------- aggregation
@@ -245,22 +281,38 @@ def mean_cells(results: list[RunMetrics], windowed: bool) -> dict[Cell, dict[str
     return out
 
 
+def versus_suffix(against: VelocityReference | None) -> str:
+    """`` (vs offline reference (RTS))`` for results not against plant truth, '' for truth."""
+    return "" if against is None or against.is_truth else f" ({against.versus})"
+
+
+def versus_labels(items: list[RunMetrics] | list[ReplayMetrics]) -> str:
+    """What the results' velocity errors are against, for a heading: ``truth``, ``offline reference (RTS)`` or
+    both (``truth / offline reference (RTS)``); ``truth`` when there is none."""
+    labels = [i.against.label for i in items if i.against is not None and i.against.table is not None]
+    return " / ".join(dict.fromkeys(labels)) or "truth"
+
+
 def convergence_entries(results: list[RunMetrics], replays: list[ReplayMetrics]) -> list[paper.ConvergenceEntry]:
-    """Every CNN velocity estimate with plant truth: the CNN-scheme runs' estimate, CNN shadows of any run, CNN
-    estimators of the replay bags."""
+    """Every CNN velocity estimate with plant truth (or the offline reference, said in the source): the
+    CNN-scheme runs' estimate, CNN shadows of any run, CNN estimators of the replay bags."""
     out = []
     for r in results:
+        vs = versus_suffix(r.against)
         for source, per_axis in r.velocity.items():
             if is_cnn(r.velocity_estimators.get(source)):
                 for axis, v in per_axis.items():
                     out.append(
                         paper.ConvergenceEntry(
-                            r.run.case, f"run {r.run.name} ({run_group(r.run)}), {source}", axis, v.convergence_s
+                            r.run.case, f"run {r.run.name} ({run_group(r.run)}), {source}{vs}", axis, v.convergence_s
                         )
                     )
     for rp in replays:
+        vs = versus_suffix(rp.against)
         for name, per_axis in rp.estimators.items():
             if is_cnn(name):
                 for axis, v in per_axis.items():
-                    out.append(paper.ConvergenceEntry(rp.run.case, f"replay {rp.label}, {name}", axis, v.convergence_s))
+                    out.append(
+                        paper.ConvergenceEntry(rp.run.case, f"replay {rp.label}, {name}{vs}", axis, v.convergence_s)
+                    )
     return out

@@ -25,6 +25,7 @@ from heli_analysis.run_metrics import (
     is_cnn,
     is_cnn_scheme,
     sorted_by_case,
+    versus_suffix,
 )
 from heli_analysis.runs import run_group
 from heli_common.paper_tables import PAPER_CONVERGENCE_S, PAPER_TABLES
@@ -96,19 +97,28 @@ def runs_table(results: list[RunMetrics]) -> str:
     return "\n".join(lines)
 
 
+def _against(item: RunMetrics | ReplayMetrics) -> str:
+    return item.against.label if item.against is not None else "truth"
+
+
 def velocity_table(results: list[RunMetrics], options: MetricOptions) -> str:
-    """Per run, estimate source and axis: velocity error statistics, convergence time, β̂ RMSE."""
+    """Per run, estimate source and axis: velocity error statistics, convergence time, β̂ RMSE; with a run
+    without plant truth among them, a column "against" (truth or the offline reference)."""
+    labelled = not all(r.against_truth for r in results)
     lines = [
-        "| Run | Source | Axis | RMSE [rad/s] | max abs [rad/s] | mean [rad/s] | "
+        "| Run | Source | "
+        + ("Against | " if labelled else "")
+        + "Axis | RMSE [rad/s] | max abs [rad/s] | mean [rad/s] | "
         f"convergence time [s] (tol {options.convergence_tolerance_rad_s:g} rad/s) | β̂ RMSE [N·m] |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|" + ("---|" if labelled else ""),
     ]
     for r in results:
+        against = f"{_against(r)} | " if labelled else ""
         for source, per_axis in r.velocity.items():
             for axis, v in per_axis.items():
                 fric = _g(v.friction.rmse) if v.friction is not None else MISSING
                 lines.append(
-                    f"| {r.run.name} | {source} | {AXIS_SYMBOLS[axis]}̇ | {v.stats.rmse_rad_s:.4g} | "
+                    f"| {r.run.name} | {source} | {against}{AXIS_SYMBOLS[axis]}̇ | {v.stats.rmse_rad_s:.4g} | "
                     f"{v.stats.max_abs_rad_s:.4g} | {v.stats.mean_rad_s:.3g} | {_conv(v.convergence_s)} | "
                     f"{fric} |"
                 )
@@ -127,7 +137,7 @@ def convergence_table(results: list[RunMetrics]) -> str:
             name = r.velocity_estimators.get(source, source)
             paper_text = "≈ " + format(PAPER_CONVERGENCE_S, "g") if is_cnn(name) else MISSING
             lines.append(
-                f"| {_case(r.run.case)} | {r.run.name} | {run_group(r.run)} | {source} | "
+                f"| {_case(r.run.case)} | {r.run.name} | {run_group(r.run)} | {source}{versus_suffix(r.against)} | "
                 f"{_conv(per_axis['theta'].convergence_s)} | {_conv(per_axis['psi'].convergence_s)} | "
                 f"{paper_text} |"
             )
@@ -136,24 +146,49 @@ def convergence_table(results: list[RunMetrics]) -> str:
 
 def replay_table(replays: list[ReplayMetrics], options: MetricOptions) -> str:
     """Per replay bag, estimator and axis: velocity RMSE and max |error| after the warm-up, friction-torque
-    RMSE and max |error| (β̂ vs plant truth), convergence time."""
+    RMSE and max |error| (β̂ vs plant truth), convergence time; with a bag without plant truth among them, a
+    column "against" (truth or the offline reference)."""
+    labelled = not all(rp.against_truth for rp in replays)
     lines = [
-        "| Replay | Replayed run (case) | Estimator | Axis | velocity RMSE [rad/s] | velocity max abs [rad/s] | "
+        "| Replay | Replayed run (case) | Estimator | "
+        + ("Against | " if labelled else "")
+        + "Axis | velocity RMSE [rad/s] | velocity max abs [rad/s] | "
         "β̂ RMSE [N·m] | β̂ max abs [N·m] | "
         f"convergence time [s] (tol {options.convergence_tolerance_rad_s:g} rad/s) | samples |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if labelled else ""),
     ]
     for rp in replays:
         source = f"{rp.run.replay_of or '?'} ({_case(rp.run.case)})"
+        against = f"{_against(rp)} | " if labelled else ""
         for name, per_axis in rp.estimators.items():
             for axis, v in per_axis.items():
                 fr = v.friction
                 lines.append(
-                    f"| {rp.label} | `{source}` | {name} | {AXIS_SYMBOLS[axis]}̇ | {_g(v.stats.rmse_rad_s)} | "
+                    f"| {rp.label} | `{source}` | {name} | {against}{AXIS_SYMBOLS[axis]}̇ | {_g(v.stats.rmse_rad_s)} | "
                     f"{_g(v.stats.max_abs_rad_s)} | {_g(fr.rmse) if fr else MISSING} | "
                     f"{_g(fr.max_abs) if fr else MISSING} | {_conv(v.convergence_s)} | {v.stats.n_samples} |"
                 )
     return "\n".join(lines)
+
+
+def reference_notes(results: list[RunMetrics], replays: list[ReplayMetrics]) -> list[str]:
+    """One line per run or replay bag without plant truth: what its estimates are measured against (the
+    offline reference, how it was made) or why they are not (docs/decisions.md#bags-without-truth)."""
+    lines = []
+    items: list[tuple[str, RunMetrics | ReplayMetrics]] = [(f"run {r.run.name}", r) for r in results]
+    items += [(f"replay {rp.label}", rp) for rp in replays]
+    for name, item in items:
+        ref = item.against
+        if ref is None or ref.is_truth:
+            continue
+        if ref.table is not None:
+            lines.append(
+                f"- {name}: no /heli/plant_truth; velocity and friction errors are against the {ref.label} "
+                f"({ref.note})."
+            )
+        else:
+            lines.append(f"- {name}: no /heli/plant_truth and no {ref.label}: {ref.note}; no velocity errors.")
+    return lines
 
 
 def pwm_table(results: list[RunMetrics]) -> str:

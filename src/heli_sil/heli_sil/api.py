@@ -24,6 +24,7 @@ from heli_sim.scenario import load_scenario as _load_scenario_file
 from heli_sim.scenario import scenario_from_mapping as _scenario_from_mapping
 from heli_sim.scenario_run import run_inprocess as _run_config_inprocess
 from heli_sim.shipped import scenario_source, shipped_scenario
+from heli_sim.velocity_reference import velocity_reference
 from heli_sweep.runner import SweepOptions, SweepOutcome
 from heli_sweep.runner import run_sweep as _run_sweep
 from heli_sweep.spec import SweepError, SweepSpec, load_sweep, with_base_overrides
@@ -124,8 +125,15 @@ class Run:
 
     def metrics(self, options: MetricOptions | None = None) -> RunMetrics:
         """Tracking metrics (IE, IAE, MSE per axis, whole run and tracking window), velocity-estimate errors and
-        PWM statistics of a closed-loop run (``heli-sil report`` computes the same)."""
-        return compute_run_metrics(self.record(), options or MetricOptions())
+        PWM statistics of a closed-loop run (``heli-sil report`` computes the same). Without plant truth in the
+        record (a rig's bag), the velocity errors are against the offline reference of its measurement with the
+        run's nominal model and sensors, and ``against`` says so (docs/decisions.md#bags-without-truth)."""
+        record = self.record()
+        reference = None
+        if record.truth is None:
+            config = self.scenario.config
+            reference = velocity_reference(record, nominal=config.nominal, sensors=config.plant.config.sensors)
+        return compute_run_metrics(record, options or MetricOptions(), reference)
 
     def summary(self) -> str:
         """What ``heli-sil run`` prints for a graph run; steps and tracking metrics for an in-process run."""

@@ -189,6 +189,8 @@ def make_row(spec: SweepSpec, point: Point, result: Mapping[str, Any], backend: 
         "artifact": result.get("artifact", ""),
         "finished_at": now_utc(),
     }
+    if result.get("velocity_against"):  # a bag without plant truth: what its velocity errors are against
+        row["velocity_against"] = str(result["velocity_against"])
     if result.get("excluded"):  # shadow estimators left out of a graph run (they could not start)
         row["excluded"] = json.dumps(result["excluded"], sort_keys=True)
     row |= dict(result.get("metrics") or {})

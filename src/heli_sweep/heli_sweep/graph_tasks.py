@@ -311,10 +311,22 @@ def _out_of_space(code: int | None, log_path: Path, run_dir: Path) -> bool:
 
 
 def _graph_metrics(point: Mapping[str, Any], bag: Path, payload: Mapping[str, Any]) -> dict[str, Any]:
+    """The metrics of a graph run's bag; a bag without plant truth has its velocity errors against the offline
+    reference with the point's nominal model and sensors, said in ``velocity_against``
+    (docs/decisions.md#bags-without-truth)."""
     from heli_common.record import RunRecord
     from heli_sim.batched_metrics import MetricOptions
+    from heli_sim.velocity_reference import velocity_reference
 
     scenario = parse_point(point["scenario"])
     record = RunRecord.from_bag(bag).aligned()
-    metrics = record_metrics(record, scenario.config, MetricOptions(**payload.get("metrics", {})))
-    return {"status": "ok", "error": "", "steps_run": len(record.measurement), "metrics": metrics, "exit_code": 0}
+    config = scenario.config
+    reference = None
+    if record.truth is None:
+        reference = velocity_reference(record, nominal=config.nominal, sensors=config.plant.config.sensors)
+    truth = reference.table if reference is not None else None
+    metrics = record_metrics(record, config, MetricOptions(**payload.get("metrics", {})), truth)
+    out = {"status": "ok", "error": "", "steps_run": len(record.measurement), "metrics": metrics, "exit_code": 0}
+    if reference is not None:
+        out["velocity_against"] = reference.versus
+    return out

@@ -35,7 +35,7 @@ from heli_sweep.directory import REPORT_DIR, REPORT_FILE, SUMMARY_FILE, load_row
 from heli_sweep.report_figures import Figures, make_figures
 from heli_sweep.report_markdown import markdown
 from heli_sweep.report_numbers import analyse
-from heli_sweep.report_settings import analysis_settings
+from heli_sweep.report_settings import VELOCITY_AGAINST, analysis_settings, velocity_against
 
 
 def write_report(directory: str | Path, out: Path | None = None) -> Path:
@@ -49,6 +49,9 @@ def write_report(directory: str | Path, out: Path | None = None) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = analysis_settings(rows, doc)
     numbers = analyse(rows, settings)
+    against = velocity_against(rows)
+    if against:  # some bag had no plant truth (docs/decisions.md#bags-without-truth)
+        numbers[VELOCITY_AGAINST] = against
     numbers["runs"] = {
         "planned": planned,
         "finished": len(rows),

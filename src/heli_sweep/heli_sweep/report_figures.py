@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from heli_sweep import stats
-from heli_sweep.report_settings import METRIC_LABELS, group_name
+from heli_sweep.report_settings import METRIC_LABELS, group_name, metric_labels
 from heli_sweep.table import column, label
 
 RATIO_FIGURE = "ratio_vs_axes.png"
@@ -166,6 +166,7 @@ def make_figures(
 
     paths: list[Path] = []
     group_by, metrics = settings["group_by"], settings["metrics"]
+    labels = metric_labels(numbers)
     groups = stats.group_rows([r for r in rows if r.get("status") == "ok"], group_by)
     names = [group_name(dict(zip([label(c) for c in group_by], key, strict=True))) for key in groups]
     ncols = 2
@@ -180,7 +181,7 @@ def make_figures(
     )
     for ax, m in zip(axes.flat, metrics, strict=False):
         data = [[r[m] for r in members if r.get(m) is not None and math.isfinite(r[m])] for members in groups.values()]
-        _boxplot_panel(ax, data, METRIC_LABELS.get(m, m))
+        _boxplot_panel(ax, data, labels.get(m, m))
     for ax in axes[:, 0]:
         ax.set_yticks(range(1, len(names) + 1), names, fontsize=7)
         ax.set_ylim(len(names) + 0.5, 0.5)  # the first group on top, as in the tables
@@ -235,7 +236,7 @@ def make_figures(
                 ax.set_yscale("log")
                 _log_axis(ax.yaxis, positives + [p["p95"] for e in curve["metrics"][m] for p in e["points"]])
             ax.set_xlabel(curve["x"])
-            ax.set_title(METRIC_LABELS.get(m, m), fontsize=9)
+            ax.set_title(labels.get(m, m), fontsize=9)
             ax.tick_params(labelsize=7)
             ax.grid(True, alpha=0.3)
         for ax in list(axes.flat)[len(metrics) :]:

@@ -190,6 +190,28 @@ METRIC_LABELS = {
     "mse_psi_whole": "MSE ψ whole run [rad²]",
 }
 
+VELOCITY_METRICS = ("vel_rmse_theta", "vel_rmse_psi")
+VELOCITY_AGAINST = "velocity_against"  # a row's (and the numbers') key: what its velocity errors are against
+
+
+def velocity_against(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """What the successful runs' velocity errors are against when some had no plant truth (a graph run's bag
+    without /heli/plant_truth: ``vs offline reference (RTS)``), with ``vs truth`` for the others; [] when every
+    run had truth (docs/decisions.md#bags-without-truth)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    labels = [str(r.get(VELOCITY_AGAINST) or "vs truth") for r in ok]
+    return sorted(set(labels)) if any(r.get(VELOCITY_AGAINST) for r in ok) else []
+
+
+def metric_labels(numbers: Mapping[str, Any]) -> dict[str, str]:
+    """:data:`METRIC_LABELS`, the velocity RMSEs' naming what they are against when the report's numbers say
+    (``numbers["velocity_against"]``)."""
+    against = numbers.get(VELOCITY_AGAINST) or []
+    if not against:
+        return dict(METRIC_LABELS)
+    return METRIC_LABELS | {m: f"{METRIC_LABELS[m]} {' / '.join(against)}" for m in VELOCITY_METRICS}
+
+
 DEFAULT_A, DEFAULT_B = "cnn", "integral_reconstructor"
 
 CONDITION_COLUMNS = ("case", "sensors", "actuators")

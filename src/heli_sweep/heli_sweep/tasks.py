@@ -46,10 +46,11 @@ def parse_point(scenario: Mapping[str, Any]) -> Any:
     )
 
 
-def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
+def record_metrics(record: Any, config: Any, settings: Any, truth: Any = None) -> dict[str, float]:
     """The metrics of a whole run record (in-process or from a bag), by the batched engine's accumulator. The
     loop's velocities: the estimate (paper's scheme) or the integral reconstructor's, replayed on the
-    measurements exactly as the controller computed them (comparison scheme)."""
+    measurements exactly as the controller computed them (comparison scheme). The velocity errors are against
+    ``truth`` when given (the offline reference of a bag without plant truth), else the record's truth."""
     from heli_common.schemes import SCHEME_INTEGRAL_RECONSTRUCTOR
     from heli_estimator.core.registry import make_estimator
     from heli_sim.batched_metrics import LOOP_SOURCE, metrics_from_arrays
@@ -70,7 +71,8 @@ def record_metrics(record: Any, config: Any, settings: Any) -> dict[str, float]:
         loop = {k: table[k] for k in ("theta_dot_rad_s", "psi_dot_rad_s")}
     estimates: dict[str, Any] = {LOOP_SOURCE: loop}
     estimates.update(dict(record.shadows))
-    return metrics_from_arrays(config.ts_s, record.tracking, record.command, record.truth, estimates, settings)
+    against = record.truth if truth is None else truth
+    return metrics_from_arrays(config.ts_s, record.tracking, record.command, against, estimates, settings)
 
 
 def trajectory_columns(record: Any) -> dict[str, Any]:
