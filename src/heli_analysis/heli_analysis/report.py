@@ -11,7 +11,9 @@ Fig. 5) when a summary is given; velocity estimates vs truth (Fig. 7) with conve
 friction-estimate errors; estimators on the same recorded data (replay bags; a replay bag given as a run is
 moved there); PWM statistics; paper claims with verdicts computed from the numbers (:mod:`heli_analysis.paper`).
 Numbers: :mod:`heli_analysis.run_metrics`; tables: :mod:`heli_analysis.tables`; figures:
-:mod:`heli_analysis.figures`.
+:mod:`heli_analysis.figures`. A bag without ``/heli/plant_truth`` (a rig's) gets its tracking metrics as any
+run and its estimator errors against the offline reference (RTS) of its measurement, said under "Runs" and in
+every velocity table, heading and figure (docs/decisions.md#bags-without-truth).
 """
 
 from __future__ import annotations
