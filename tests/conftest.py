@@ -11,6 +11,11 @@ tests/README.md maps every test file to what it tests.
 from __future__ import annotations
 
 import importlib.util
+import json
+import os
+import resource
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -33,6 +38,10 @@ WORKSPACE_PACKAGES = (
 # Graph tests: the slowest takes ~20 s, and their own bounds (start-up 60 s, drain 30 s, the Ctrl-C test's two
 # 60 s waits) must fire before pytest-timeout does, so that a failure names what hung.
 LONG_TEST_TIMEOUT_S = 300
+# HELI_TEST_CPU_DIR=DIR: every test's wall time and CPU time (this process and its reaped children: the node
+# processes, workers, subprocesses it ran) appended to DIR/<xdist worker>.jsonl; `python tools/test_cpu.py DIR`
+# lists the most expensive. CPU time, unlike the durations, hardly moves with the machine's load.
+CPU_LOG_DIR = os.environ.get("HELI_TEST_CPU_DIR")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -51,6 +60,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.get_closest_marker("graph") is not None or item.get_closest_marker("slow") is not None
         ):
             item.add_marker(pytest.mark.timeout(LONG_TEST_TIMEOUT_S))
+
+
+def _cpu_s() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    if not CPU_LOG_DIR:
+        yield
+        return
+    wall0, cpu0 = time.monotonic(), _cpu_s()
+    yield
+    row = {"test": item.nodeid, "wall_s": time.monotonic() - wall0, "cpu_s": _cpu_s() - cpu0}
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    Path(CPU_LOG_DIR).mkdir(parents=True, exist_ok=True)
+    with open(Path(CPU_LOG_DIR) / f"{worker}.jsonl", "a", encoding="utf-8") as f:
+        f.write(json.dumps(row) + "\n")
 
 
 @pytest.fixture(scope="session")
