@@ -131,7 +131,7 @@ def test_the_rig_emulator_through_the_whole_chain(tmp_path):
 
     report = build_report([result.bag_path], tmp_path / "report")
     text = report.markdown_path.read_text(encoding="utf-8")
-    assert "rig_cnn" in text and "No run with plant truth and an estimate." in text
+    assert "rig_cnn" in text and "against the offline reference (RTS)" in text  # no truth: labelled so
     assert np.isfinite(report.run_metrics[0].whole["theta"].iae_rad_s)
 
     # the rig's bag into other estimators: measurements only (no truth to copy); the second one in shadow
