@@ -68,8 +68,8 @@ def test_compare_end_to_end_and_resume(compare_script, tmp_path, capsys):
             assert cells[(condition, name)]["loop"]["psi"]["iae_rad_s"] > 0.0
         assert cells[(condition, "integral_reconstructor")]["loop"]["theta"]["mse_rad2"] > 0.0
         assert cells[(condition, "truth")]["velocity"]["psi"]["rmse_rad_s"] == 0.0  # the oracle, in the shadow run
-        assert "/nonexistent/models/cnn_theta" in cells[(condition, "cnn")]["loop_failure"]
-        assert "/nonexistent/models/cnn_theta" in cells[(condition, "cnn")]["velocity_failure"]
+        assert "model_dir '/nonexistent/models' is not a directory" in cells[(condition, "cnn")]["loop_failure"]
+        assert "model_dir '/nonexistent/models' is not a directory" in cells[(condition, "cnn")]["velocity_failure"]
         shadows = by_label[(condition, "shadows")]
         assert shadows["status"] == "ok" and shadows["backend"] == "graph"
         assert list(json.loads(shadows["excluded"])) == ["cnn"]

@@ -20,7 +20,9 @@ if [[ ! -x "$VENV/bin/python" || "$(cat "$STAMPS/venv" 2>/dev/null)" != "$venv_h
   if [[ ! -x "$VENV/bin/python" ]]; then
     "$PYTHON" -m venv "$VENV"
   fi
-  "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check -q -r "$ROOT/requirements.txt" \
+  # --no-compile: pip would byte-compile every module of every wheel (torch, sympy, scipy, dask: tens of
+  # seconds of a fresh set-up); Python compiles what is imported, once, on first import.
+  "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check --no-compile -q -r "$ROOT/requirements.txt" \
     -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   "$VENV/bin/python" "$ROOT/tools/fix_ros_wheels.py"
   echo "$venv_hash" > "$STAMPS/venv"
