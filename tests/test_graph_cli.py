@@ -48,6 +48,8 @@ def test_topic_list_echo_hz_on_a_running_graph(tmp_path):
             "realtime",
             "--duration",
             "600",  # a bound only: the test stops the run with Ctrl-C once its tools are done
+            "--set",
+            "timeouts.watchdog_s=2.0",  # not this test's subject (tests/test_graph_rig.py)
             "--out",
             str(tmp_path / "run"),
         ],

@@ -32,7 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.params import PwmLimits
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_publisher_specs, min_subscriber_specs
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
@@ -79,6 +79,7 @@ COMMON_PARAMS = [
         64,
     ),
 ] + min_subscriber_specs(("command", "tracking"))
+COMMON_PARAMS += min_publisher_specs(("measurement",))  # an external plant's topics (docs/plant.md)
 
 
 def scheme_spec() -> ParamSpec:
@@ -139,6 +140,8 @@ class ControllerNode(FinishableNode):
         sources = {}
         if self.sub_estimate is not None and self.p["min_publishers.estimate"] > 0:
             sources["estimate (external estimator)"] = (self.sub_estimate, self.p["min_publishers.estimate"])
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
         self.gate = ReadinessGate(
             self,
             {
