@@ -1,4 +1,4 @@
-"""``examples/your_rig/your_rig.py`` (issue 24, the whole loop): on a hidden rig, ``--short`` (16 s bags, a
+"""``examples/your_rig/your_rig.py`` (issue 24, the whole loop): on a hidden rig, ``--short`` (10 s bags, a
 40-step CNN, 12 s loops of case 2), the script writes the hidden truth apart, bags without plant truth whose
 scenario names no model, a model file from ``heli-sil identify`` whose values the truth lies within reach of
 their intervals, rig checkpoints that record that model file (not the truth), and a summary whose every IAE
@@ -54,7 +54,7 @@ def test_the_truth_is_kept_apart_and_the_bags_hold_what_a_rig_records(run):
     truth_file = out / "hidden" / "true_model.yaml"
     truth = read_model(truth_file)
     assert truth.params.j_eq_p_kgm2 != read_model(out / "start_model.yaml").params.j_eq_p_kgm2  # not Table 4
-    bags = sorted((out / "bags").glob("ident_*/bag"))
+    bags = sorted(p for p in (out / "bags").glob("ident_*") if p.is_dir())
     assert len(bags) == 3
     for bag in bags:
         metadata = (bag / "metadata.yaml").read_text(encoding="utf-8")
@@ -87,7 +87,7 @@ def test_the_rig_checkpoints_record_the_identified_model_not_the_truth(run):
     out, _ = run
     model = read_model(out / "rig_model.yaml")
     digest = hashlib.sha256((out / "rig_model.yaml").read_bytes()).hexdigest()
-    bag = yaml.safe_load((out / "bags" / "ident_24" / "bag" / "scenario.yaml").read_text(encoding="utf-8"))
+    bag = yaml.safe_load((out / "bags" / "ident_24" / "scenario.yaml").read_text(encoding="utf-8"))
     for axis in ("theta", "psi"):
         ck = read_checkpoint_file(out / "models" / checkpoint_file_name("cnn", axis, "custom"), tensors=False)
         assert ck["model_file"]["sha256"] == digest and ck["model_file"]["values"] == model.values()

@@ -97,7 +97,7 @@ class Sizes:
         reference_check_s: float | None = None,
     ) -> None:
         self.short = short
-        self.bag_s = 16.0 if short else 120.0
+        self.bag_s = 10.0 if short else 120.0
         self.loop_s = 12.0 if short else 120.0
         self.window_start_s = 6.0 if short else MetricOptions().window_start_s
         self.max_steps = max_steps if max_steps is not None else (40 if short else None)
@@ -169,7 +169,7 @@ def record_bags(rig: HiddenRig, truth_file: Path, out: Path, sizes: Sizes) -> tu
         run = heli_sil.run_inprocess(heli_sil.build_scenario(data))
         # What the rig's recorder knows: Ts, the encoders; not the plant's model (the run's scenario embeds it).
         recorded = {k: data[k] for k in ("name", "ts_s", "duration_s", "sensors")}
-        paths.append(write_record_bag(run.record(), out / f"ident_{seed}" / "bag", RIG_TOPICS, scenario=recorded))
+        paths.append(write_record_bag(run.record(), out / f"ident_{seed}", RIG_TOPICS, scenario=recorded))
         reach[f"ident_{seed}"] = excursions(run.record())
     write_text(out / "experiment.json", json.dumps(reach, indent=2) + "\n")
     return paths[:2], paths[2]
@@ -269,7 +269,7 @@ def report_warnings(model_file: Path) -> tuple[list[str], dict[str, Any]]:
     for row in results["parameters"]:
         width = row.get("relative_halfwidth_percent")
         if width is None or width > 10.0:
-            warnings.append(f"{row['name']}: 95 % interval ±{width} %")
+            warnings.append(f"{row['name']}: 95 % interval ±{'∞' if width is None else f'{width:.3g}'} %")
     return warnings, held
 
 
