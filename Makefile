@@ -59,7 +59,7 @@ study: setup
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
-# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 200 trials x 24 validation plants
+# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 56 trials x 24 validation plants
 # each, heli-sil tune) into runs/tune-<method>/, each best published as sweeps/tuned/<method>.yaml; resumable
 # (run it again after an interruption); TUNE_ARGS passes tune options, e.g. TUNE_ARGS="--trials 20" for a try
 TUNE_FILES := $(sort $(wildcard sweeps/tune_*.yaml))
@@ -68,9 +68,11 @@ tune: setup
 	  python -m heli_sweep.tune $$f --out runs/tune-$$m --publish sweeps/tuned/$$m.yaml $(TUNE_ARGS) || exit $$?; done
 
 # the controller study with the tuned methods (make tune first) and the paper's Table 1 gains as one more row
-# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report
+# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report, then its
+# results into sweeps/results/controllers_tuned.json and the generated blocks of docs/studies.md and README.md
 study-controllers-tuned: tune
-	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned
+	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned \
+	  && python -m heli_sweep.readme runs/study-controllers-tuned --tunings runs
 
 # the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1440 runs, batched engine), then the
 # headline block of docs/studies.md regenerated from it (and sweeps/results/sensor_generalisation.json)

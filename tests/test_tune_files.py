@@ -39,7 +39,7 @@ def test_one_tune_file_per_method_with_the_same_plants_objective_budget_and_samp
     plants = [p.scenario for p in first.points(first.method(first.defaults()))]
     assert len(plants) == 24
     for spec in specs.values():
-        assert (spec.trials, spec.parallel, spec.sampler_seed, spec.startup_trials) == (200, 8, 26, 16)
+        assert (spec.trials, spec.parallel, spec.sampler_seed, spec.startup_trials) == (56, 8, 26, 16)
         assert spec.objective == first.objective and spec.objective.reference is not None
         mine = spec.points(spec.method(spec.defaults()))
         strip = ("name", "controller", "estimator", "shadow_estimators")
@@ -92,6 +92,46 @@ def test_the_study_includes_the_tuned_fragments_and_never_uses_a_validation_plan
     assert not validation & _plant_keys(points)
     assert not validation & _plant_keys(expand(load_sweep(SWEEPS / "controllers.yaml")))
     assert study.report.method == "controller" and study.report.tails is not None
+
+
+MISMATCH = ("j_eq_p_kgm2", "j_eq_y_kgm2", "k_pp", "k_yp", "k_yy", "k_py")
+
+
+def _mismatch_points(points) -> list:
+    """Per point: the factors of its labels, the true plant over Table 4 and the nominal over Table 4."""
+    from heli_common.params import HeliParams
+
+    table4 = HeliParams()
+    out = []
+    for p in points:
+        cfg = p.parsed.config
+        out.append(
+            (
+                [p.labels[f"plant.model.{f}"] for f in MISMATCH],
+                [getattr(cfg.plant.params, f) / getattr(table4, f) for f in MISMATCH],
+                [getattr(cfg.nominal.params, f) / getattr(table4, f) for f in MISMATCH],
+            )
+        )
+    return out
+
+
+def test_validation_and_test_plants_have_the_model_mismatch_and_the_controllers_keep_table4(specs, tmp_path):
+    spec = specs["lqr_kalman"]
+    validation = _mismatch_points(spec.points(spec.method(spec.defaults())))
+    (tmp_path / "sweeps" / "tuned").mkdir(parents=True)
+    shutil.copy(SWEEPS / "controllers_tuned.yaml", tmp_path / "sweeps")
+    (tmp_path / "bringup").symlink_to(ROOT / "bringup")
+    for method, s in specs.items():
+        fragment = {"controller": {"name": s.controller}, "estimator": s.estimator}
+        (tmp_path / "sweeps" / "tuned" / f"{method}.yaml").write_text(yaml.safe_dump(fragment), encoding="utf-8")
+    study = _mismatch_points(expand(load_sweep(tmp_path / "sweeps" / "controllers_tuned.yaml")))
+    for points in (validation, study):
+        factors = [f for labels, _, _ in points for f in labels]
+        assert min(factors) >= 0.8 and max(factors) <= 1.2 and max(factors) - min(factors) > 0.3
+        for labels, true, nominal in points:
+            assert true == pytest.approx(labels, rel=1e-12)  # the plant is the factor times Table 4
+            assert nominal == [1.0] * len(MISMATCH)  # the controllers' and estimators' model stays Table 4
+    assert len({tuple(labels) for labels, _, _ in study}) == 50  # one draw per plant, every method the same
 
 
 def test_the_make_targets_exist():
