@@ -1,14 +1,19 @@
 """``python -m heli_sweep.readme DIR``: a study's headline table into docs/studies.md, generated, never hand-copied.
 
     python -m heli_sweep.readme runs/study-sensor_generalisation [--page docs/studies.md] [--results FILE]
+    python -m heli_sweep.readme runs/study-controllers-tuned [--tunings runs] [--readme README.md]
 
-reads the ratio analysis of ``DIR/report/summary.json`` (``report.ratio`` of the sweep file; ``heli-sil sweep
-report DIR`` writes it), stores it as ``sweeps/results/<sweep name>.json`` (committed: the data the page
-shows) and rewrites the page's block between ``<!-- sweep:<name>:begin -->`` and ``<!-- sweep:<name>:end -->``
-with :func:`heli_sweep.report_markdown.ratio_headline` of it. The page is docs/studies.md (the block lived in
-the README until issue 27 gave the studies their own page, hence the module's name). ``--check`` changes
-nothing and exits 1 when the page's block is not what the committed results give
-(``tests/test_sensor_generalisation.py`` runs the same check).
+A ratio study (``report.ratio`` of the sweep file): reads the ratio analysis of ``DIR/report/summary.json``
+(``heli-sil sweep report DIR`` writes it), stores it as ``sweeps/results/<sweep name>.json`` (committed: the data
+the page shows) and rewrites the page's block between ``<!-- sweep:<name>:begin -->`` and
+``<!-- sweep:<name>:end -->`` with :func:`heli_sweep.report_markdown.ratio_headline` of it. A controller study
+(``report.pairwise`` and ``report.tails``, e.g. ``sweeps/controllers_tuned.yaml``): the results are reduced from
+the directory's rows and the tunings' reports (``--tunings``: where the ``tune-<method>/`` directories are) by
+:func:`heli_sweep.controller_verdict.results_from_directory`; its table is the page's block and its verdict and
+ranking the README's block ``<!-- sweep:<name>:verdict:begin -->`` ... ``:end -->``. The page is
+docs/studies.md (the block lived in the README until issue 27 gave the studies their own page, hence the
+module's name). ``--check`` changes nothing and exits 1 when a block is not what the committed results give
+(``tests/test_sensor_generalisation.py`` and ``tests/test_controllers_tuned_results.py`` run the same check).
 """
 
 from __future__ import annotations
@@ -23,10 +28,22 @@ from typing import Any
 from heli_sweep.directory import REPORT_DIR, SUMMARY_FILE, SWEEP_FILE
 from heli_sweep.report_markdown import ratio_headline
 
-__all__ = ["STUDIES_PAGE", "block_markers", "main", "read_block", "render_block", "replace_block", "results_path"]
+__all__ = [
+    "README_PAGE",
+    "STUDIES_PAGE",
+    "block_markers",
+    "blocks",
+    "main",
+    "read_block",
+    "render_block",
+    "replace_block",
+    "results_path",
+]
 
 RESULTS_DIR = "sweeps/results"  # relative to the repository root, where the command runs
 STUDIES_PAGE = Path("docs") / "studies.md"  # the page holding the studies' generated blocks (same root)
+README_PAGE = Path("README.md")  # a controller study's verdict and ranking (same root)
+VERDICT_SUFFIX = ":verdict"
 
 
 def results_path(name: str, root: Path = Path(".")) -> Path:
@@ -39,7 +56,12 @@ def block_markers(name: str) -> tuple[str, str]:
 
 
 def render_block(results: Mapping[str, Any]) -> str:
-    """The block of a study's results: where they come from, then the headline table."""
+    """The page's block of a study's results: where they come from, then the headline table (a controller
+    study's: :func:`heli_sweep.controller_verdict.render_table`)."""
+    from heli_sweep import controller_verdict
+
+    if results.get("kind") == controller_verdict.KIND:
+        return controller_verdict.render_table(results)
     ratio = results["ratio"]
     runs = results.get("runs", {})
     return (
@@ -47,6 +69,20 @@ def render_block(results: Mapping[str, Any]) -> str:
         f"({runs.get('finished', '?')} runs, {runs.get('failed', '?')} failed; conditions: "
         f"{', '.join(ratio['by'])}).\n\n" + ratio_headline(ratio)
     )
+
+
+def blocks(
+    results: Mapping[str, Any], page: Path = STUDIES_PAGE, readme: Path = README_PAGE
+) -> list[tuple[Path, str, str]]:
+    """Every generated block of a study's results: (page, block name, text). A controller study has two: its
+    table on ``page`` and its verdict and ranking (:func:`heli_sweep.controller_verdict.render_verdict`) on
+    ``readme``."""
+    from heli_sweep import controller_verdict
+
+    out = [(page, str(results["name"]), render_block(results))]
+    if results.get("kind") == controller_verdict.KIND:
+        out.append((readme, str(results["name"]) + VERDICT_SUFFIX, controller_verdict.render_verdict(results)))
+    return out
 
 
 def read_block(text: str, name: str) -> str | None:
@@ -67,14 +103,21 @@ def replace_block(text: str, name: str, block: str) -> str:
     return f"{head}{begin}\n{block}\n{end}{tail}"
 
 
-def results_from_summary(directory: Path) -> dict[str, Any]:
-    """What is committed of a study: its name, run counts and ratio analysis (from the report's summary)."""
-    summary = json.loads((directory / REPORT_DIR / SUMMARY_FILE).read_text(encoding="utf-8"))
-    if not summary.get("ratio"):
-        raise ValueError(f"{directory}: the report has no ratio analysis (report.ratio of the sweep file)")
+def results_from_summary(directory: Path, tunings: Path | None = None) -> dict[str, Any]:
+    """What is committed of a study: its name, run counts and ratio analysis (from the report's summary); for
+    a controller study (``report.pairwise`` and ``report.tails``) what
+    :func:`heli_sweep.controller_verdict.results_from_directory` reduces."""
     import yaml
 
     doc = yaml.safe_load((directory / SWEEP_FILE).read_text(encoding="utf-8")) or {}
+    report = doc.get("report") or {}
+    if not report.get("ratio") and report.get("pairwise") and report.get("tails"):
+        from heli_sweep.controller_verdict import results_from_directory
+
+        return results_from_directory(directory, tunings)
+    summary = json.loads((directory / REPORT_DIR / SUMMARY_FILE).read_text(encoding="utf-8"))
+    if not summary.get("ratio"):
+        raise ValueError(f"{directory}: the report has no ratio analysis (report.ratio of the sweep file)")
     return {"name": str(doc.get("name", directory.name)), "runs": summary.get("runs", {}), "ratio": summary["ratio"]}
 
 
@@ -83,6 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("directory", type=Path, nargs="?", help="a reported sweep directory (omit with --check)")
     ap.add_argument("--name", default=None, help="the study (with --check; default: the directory's sweep name)")
     ap.add_argument("--page", type=Path, default=STUDIES_PAGE, help="the page holding the block (docs/studies.md)")
+    ap.add_argument("--readme", type=Path, default=README_PAGE, help="a controller study's verdict (README.md)")
+    ap.add_argument("--tunings", type=Path, default=Path("runs"), help="a controller study's tune-<method>/ dirs")
     ap.add_argument("--results", type=Path, default=None, help="results file (default sweeps/results/<name>.json)")
     ap.add_argument("--check", action="store_true", help="only compare the page's block with the results")
     args = ap.parse_args(argv)
@@ -91,23 +136,31 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("error: --check needs --name", file=sys.stderr)
             return 3
         results = json.loads((args.results or results_path(args.name)).read_text(encoding="utf-8"))
-        ok = read_block(args.page.read_text(encoding="utf-8"), args.name) == render_block(results).strip()
-        print(f"{args.page}: block {args.name} " + ("matches" if ok else "differs from") + " the results")
+        ok = True
+        for page, name, block in blocks(results, args.page, args.readme):
+            same = read_block(page.read_text(encoding="utf-8"), name) == block.strip()
+            print(f"{page}: block {name} " + ("matches" if same else "differs from") + " the results")
+            ok = ok and same
         return 0 if ok else 1
     if args.directory is None:
         print("error: give a sweep directory (or --check --name NAME)", file=sys.stderr)
         return 3
     try:
-        results = results_from_summary(args.directory)
+        results = results_from_summary(args.directory, args.tunings)
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     path = args.results or results_path(results["name"])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    text = args.page.read_text(encoding="utf-8")
-    args.page.write_text(replace_block(text, results["name"], render_block(results)), encoding="utf-8")
-    print(f"{path}\n{args.page}: block {results['name']} regenerated")
+    print(path)
+    for page, name, block in blocks(results, args.page, args.readme):
+        try:
+            page.write_text(replace_block(page.read_text(encoding="utf-8"), name, block), encoding="utf-8")
+        except ValueError as exc:
+            print(f"error: {page}: {exc}", file=sys.stderr)
+            return 3
+        print(f"{page}: block {name} regenerated")
     return 0
 
 
