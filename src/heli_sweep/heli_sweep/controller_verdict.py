@@ -270,7 +270,13 @@ def render_verdict(results: Mapping[str, Any]) -> str:
         verdict += (
             f" Against the first ({_name(best)}) it wins on all four metrics at once (IAE and MSE of both axes) "
             f"on {_win_text(_win(results, PAPER_LABEL, best))} of the plants"
-            f"; {_name(best).split(',')[0]} beats it so on {_win_text(_win(results, best, PAPER_LABEL))}."
+            f"; the first beats it so on {_win_text(_win(results, best, PAPER_LABEL))}."
+        )
+    if PAPER_LABEL in place and TABLE1_LABEL in place:
+        verdict += (
+            " Tuned against Table 1's gains (both fed by the CNN), the paper's scheme has the lower IAE θ on "
+            f"{_win_text(_win(results, PAPER_LABEL, TABLE1_LABEL, 'iae_theta_window'))} of the plants and the lower "
+            f"IAE ψ on {_win_text(_win(results, PAPER_LABEL, TABLE1_LABEL, 'iae_psi_window'))}."
         )
     failing = [f"{_name(m)} {f} of {k}" for m in results["methods"] for f, k in [_failures(results, m)] if f]
     verdict += " Failed runs (diverged, saturated or stopped): " + ("; ".join(failing) if failing else "none") + "."
