@@ -368,7 +368,7 @@ def render_table(results: Mapping[str, Any]) -> str:
         )
         t = results["tuned"].get(m)
         if t is None:
-            tuned, edge = "not tuned (defaults)", "—"
+            tuned, edge = "not tuned: the controller's defaults (for the GPI, Table 1's gains)", "—"
         else:
             params = ", ".join(f"{k} = {_fmt(float(v))}" for k, v in sorted((t["params"] or {}).items()))
             tuned = f"{params} (trial {t['best_trial']}, {_fmt(t['best_value'])})"
