@@ -59,7 +59,7 @@ study: setup
 study-controllers: setup
 	@$(ENV) python -m heli_sweep run sweeps/controllers.yaml --out runs/study-controllers
 
-# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 56 trials x 24 validation plants
+# every built-in controller tuned with the same budget (sweeps/tune_*.yaml: 200 trials x 24 validation plants
 # each, heli-sil tune) into runs/tune-<method>/, each best published as sweeps/tuned/<method>.yaml; resumable
 # (run it again after an interruption); TUNE_ARGS passes tune options, e.g. TUNE_ARGS="--trials 20" for a try
 TUNE_FILES := $(sort $(wildcard sweeps/tune_*.yaml))

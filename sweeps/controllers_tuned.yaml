@@ -1,12 +1,11 @@
 # The controller study with every method tuned alike: each built-in controller tuned by `make tune`
-# (sweeps/tune_*.yaml: the same 56 trials x 24 validation plants each -- the issue's 200 trials did not fit the time
-# on the shared 2-core machine, so every method got 56 --, TPE, the objective the mean IAE ratio to the truth
-# oracle) and included from the fragment it published (sweeps/tuned/<method>.yaml), plus the paper's scheme with
-# Table 1's gains as one more row; then 50 test plants (true friction 0.7-1.3 x nominal, a random case-2 step
-# schedule, and model mismatch: the true J_eq,p, J_eq,y, K_pp, K_yp, K_yy, K_py each uniform in 0.8-1.2 x Table 4,
-# per plant, while the controllers and estimators keep Table 4 as their nominal model; drawn from seed 16016 as
-# sweeps/controllers.yaml's, but the mismatch axes make them other plants; none a validation plant), cases 2 and 3,
-# exact and realistic sensors, the rig's actuators (rotor lag, slew).
+# (sweeps/tune_*.yaml: the same 200 trials x 24 validation plants each, TPE, the objective the mean IAE ratio to
+# the truth oracle) and included from the fragment it published (sweeps/tuned/<method>.yaml), plus the paper's
+# scheme with Table 1's gains as one more row; then 50 test plants (true friction 0.7-1.3 x nominal, a random
+# case-2 step schedule, and model mismatch: the true J_eq,p, J_eq,y, K_pp, K_yp, K_yy, K_py each uniform in
+# 0.8-1.2 x Table 4, per plant, while the controllers and estimators keep Table 4 as their nominal model; drawn
+# from seed 16016 as sweeps/controllers.yaml's, but the mismatch axes make them other plants; none a validation
+# plant), cases 2 and 3, exact and realistic sensors, the rig's actuators (rotor lag, slew).
 # 2 cases x 2 sensor sets x 6 methods x 50 plants = 1200 runs of 120 s.
 #   make study-controllers-tuned  (= make tune, then heli-sil sweep run sweeps/controllers_tuned.yaml
 #                                  --out runs/study-controllers-tuned)

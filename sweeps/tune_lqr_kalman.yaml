@@ -1,8 +1,8 @@
 # Tuning the LQR baseline fed by the Kalman filter: every state weight (angle errors over the ParamSpec range;
 # rates and the integral ratio over six decades each, their ParamSpec reaching 0), the input weight r held at 1
 # (the gains depend on Q / R only), on the validation plants every tune file shares, with the budget every tune
-# file has (56 trials x 24 plants; the issue's 200 did not fit the time on the shared machine, so every method got
-# 56). It replaces the 14-setting grid of the former heli_bringup.controller_tuning.
+# file has (200 trials x 24 plants; docs/decisions.md#controller-tuning says how the shipped tunings reached it).
+# It replaces the 14-setting grid of the former heli_bringup.controller_tuning.
 #   make tune  (= heli-sil tune sweeps/tune_lqr_kalman.yaml --out runs/tune-lqr_kalman --publish sweeps/tuned/lqr_kalman.yaml, ...)
 name: lqr_kalman
 description: LQR + Kalman, tuned by its state weights (r = 1).
@@ -21,5 +21,5 @@ objective:
   reference: {controller: feedforward_estimates, estimator: truth}
   aggregate: mean
   failure_score: 100
-budget: {trials: 56, parallel: 8}
+budget: {trials: 200, parallel: 8}
 sampler: {seed: 26, startup_trials: 16}

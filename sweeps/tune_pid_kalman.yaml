@@ -1,6 +1,6 @@
 # Tuning the PID baseline fed by the Kalman filter: the bandwidth of each axis' triple pole, over the ParamSpec
-# ranges, on the validation plants every tune file shares, with the budget every tune file has (56 trials x 24
-# plants; the issue's 200 did not fit the time on the shared machine, so every method got 56). It replaces the
+# ranges, on the validation plants every tune file shares, with the budget every tune file has (200 trials x 24
+# plants; docs/decisions.md#controller-tuning says how the shipped tunings reached it). It replaces the
 # 14-setting grid of the former heli_bringup.controller_tuning.
 #   make tune  (= heli-sil tune sweeps/tune_pid_kalman.yaml --out runs/tune-pid_kalman --publish sweeps/tuned/pid_kalman.yaml, ...)
 name: pid_kalman
@@ -16,5 +16,5 @@ objective:
   reference: {controller: feedforward_estimates, estimator: truth}
   aggregate: mean
   failure_score: 100
-budget: {trials: 56, parallel: 8}
+budget: {trials: 200, parallel: 8}
 sampler: {seed: 26, startup_trials: 16}

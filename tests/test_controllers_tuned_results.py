@@ -98,6 +98,22 @@ def test_win_score_ranking_and_tails_on_hand_made_rows(made):
     assert "C 2 of 20" in verdict  # its failed runs
     assert "| C | — | not tuned: the controller's defaults" in table  # no planned run of C
     assert "Tuning budget: not recorded." in verdict
+    budget = {"trials": 3, "plants": 2, "runs": 6}
+    tuned = {
+        "budget": budget,
+        "trials_complete": 3,
+        "objective": "",
+        "best_trial": 2,
+        "best_value": 0.5,
+        "params": {"omega": 9.9},
+        "options": {},
+        "edge_warnings": ["omega = 9.9 lies within 2% of the upper edge"],
+    }
+    verdict = render_verdict({**made, "tuned": {"A": tuned, "B": {**tuned, "edge_warnings": []}}})  # fmt: skip
+    assert "3 trials × 2 validation plants = 6 runs (the same for every tuned method" in verdict
+    assert "range's edge (the tuning report's warning): A: omega = 9.9." in verdict
+    unequal = {"A": tuned, "B": {**tuned, "budget": {**budget, "trials": 4}}}
+    assert "NOT the same for every method" in render_verdict({**made, "tuned": unequal})
 
 
 def test_committed_results_have_every_method_tuned_with_the_same_budget():

@@ -39,7 +39,7 @@ def test_one_tune_file_per_method_with_the_same_plants_objective_budget_and_samp
     plants = [p.scenario for p in first.points(first.method(first.defaults()))]
     assert len(plants) == 24
     for spec in specs.values():
-        assert (spec.trials, spec.parallel, spec.sampler_seed, spec.startup_trials) == (56, 8, 26, 16)
+        assert (spec.trials, spec.parallel, spec.sampler_seed, spec.startup_trials) == (200, 8, 26, 16)
         assert spec.objective == first.objective and spec.objective.reference is not None
         mine = spec.points(spec.method(spec.defaults()))
         strip = ("name", "controller", "estimator", "shadow_estimators")

@@ -280,7 +280,11 @@ def render_verdict(results: Mapping[str, Any]) -> str:
         )
     failing = [f"{_name(m)} {f} of {k}" for m in results["methods"] for f, k in [_failures(results, m)] if f]
     verdict += " Failed runs (diverged, saturated or stopped): " + ("; ".join(failing) if failing else "none") + "."
-    lines += [verdict.strip(), "", _budget_line(results) + " Details: [docs/studies.md](docs/studies.md)."]
+    edges = [f"{_name(m)}: {w.split(' lies ')[0]}" for m, tu in results["tuned"].items() for w in tu["edge_warnings"]]
+    budget = _budget_line(results)
+    if edges:
+        budget += " Optima within 2 % of a range's edge (the tuning report's warning): " + "; ".join(edges) + "."
+    lines += [verdict.strip(), "", budget + " Details: [docs/studies.md](docs/studies.md)."]
     return "\n".join(lines)
 
 
