@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from heli_common.realtime import REALTIME_ARGUMENT, realtime_from_argv
 from heli_common.ros import (
     ACK_TIMEOUT_S,
     EXIT_BAD_PARAMETER,
@@ -32,6 +33,7 @@ from heli_common.ros import (
     FinishableNode,
     ParameterValidationError,
     RunFault,
+    apply_process_realtime,
     exit_process,
     make_executor,
     wait_for_acks,
@@ -40,6 +42,7 @@ from heli_common.ros import (
 
 SPIN_SLICE_S = 0.1
 RECORDER = "recorder"
+COMPOSED = "composed"
 
 
 def node_cli_args(name: str, params_file: str) -> list[str]:
@@ -70,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--driver", default="plant", help="node whose finish ends the run (with the recorder's)")
     ap.add_argument("--status", type=Path, help="where to write the outcome (JSON)")
     ap.add_argument("--executor", default="events")
+    ap.add_argument(
+        REALTIME_ARGUMENT.rstrip("="),
+        default="",
+        help="real-time settings of the process, JSON (heli_common.realtime; applied once every node is built)",
+    )
     args = ap.parse_args(argv)
     spec = json.loads(args.spec.read_text(encoding="utf-8"))
 
@@ -97,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
                 return exc.exit_code
             if getattr(module, "DRAIN", None) is not None:
                 drains[entry["name"]] = module.DRAIN
+        if args.realtime:
+            apply_process_realtime(realtime_from_argv([REALTIME_ARGUMENT + args.realtime]), COMPOSED)
         executor = make_executor(args.executor)
         for node in nodes.values():
             executor.add_node(node)

@@ -19,6 +19,7 @@ from heli_common import topics
 from heli_common.execution import LAYOUT_SEPARATE, MODE_REALTIME
 from heli_common.model_file import RigModel
 from heli_common.model_params import nominal_parameters
+from heli_common.realtime import RealtimeConfig
 from heli_common.sensing import SensorConfig, flatten
 from heli_estimator.core.checkpoint_selection import (
     CheckpointChoice,
@@ -50,6 +51,7 @@ class NodeProcess:
     proc: Any = None  # subprocess.Popen once started
     pidfd: int | None = None
     log_path: Path | None = None
+    in_loop: bool = False  # on the command's path (plant, the estimator the controller reads, the controller)
 
     def __post_init__(self) -> None:
         if not self.hosts:
@@ -80,6 +82,7 @@ class RunPlan:
     step_topic: str = topics.MEASUREMENT  # one message per step reached
     layout: str = LAYOUT_SEPARATE
     notes: list[str] = field(default_factory=list)  # printed in the run summary (e.g. the checkpoint choices)
+    realtime: RealtimeConfig = RealtimeConfig()  # applied to the processes of the nodes in the loop
 
 
 def estimator_node_name(estimator: str, shadow: bool) -> str:
@@ -178,7 +181,8 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     controller_uses_estimate = control is not None and control.reads_estimate and not control.external
     if control is not None and not external_controller:
         recorded[topics.TRACKING] = topics.MSG_TYPES[topics.TRACKING]
-    if s.mode == MODE_REALTIME:
+    realtime = s.mode == MODE_REALTIME
+    if realtime:
         recorded[topics.TIMING] = topics.MSG_TYPES[topics.TIMING]
     n_measurement_readers = 1 + 1 + len(estimators)  # recorder, loop node, estimators
     n_truth_readers = 1 + sum(needs_truth(c.name) for c, _ in estimators if not c.external)
@@ -194,6 +198,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 # the user's own controller: the plant waits (bounded) for its /heli/command publisher
                 "min_publishers.command": int(external_controller),
             },
+            in_loop=True,
         )
     ]
     for choice, shadow in estimators:
@@ -210,6 +215,9 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
             nominal=config.nominal,
         )
         recorded[node.params["output_topic"]] = topics.MSG_TYPES[topics.ESTIMATE]
+        node.in_loop = not shadow and controller_uses_estimate
+        if realtime and node.in_loop:
+            _time_steps(node, topics.ESTIMATOR_TIMING, recorded)
         nodes.append(node)
     if config.loop == LOOP_SCRIPTED:
         nodes.append(
@@ -217,6 +225,7 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                 "scripted_commander",
                 "heli_controller.scripted_commander",
                 dict(config.scripted) | config.nominal_parameters() | {"min_subscribers.command": 2},
+                in_loop=True,
             )
         )
     elif not external_controller:  # an external controller is the user's node: recorded, waited for, not started
@@ -231,8 +240,11 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
                     "min_subscribers.tracking": 1,
                     "min_publishers.estimate": int(config.estimator is not None and config.estimator.external),
                 },
+                in_loop=True,
             )
         )
+        if realtime:
+            _time_steps(nodes[-1], topics.CONTROLLER_TIMING, recorded)
     nodes.insert(
         0,
         recorder_process(
@@ -247,6 +259,12 @@ def build_graph(s: Scenario, bag_path: Path) -> tuple[list[NodeProcess], dict[st
     if s.view.enabled:
         nodes.append(viewer_process(s, nodes, recorded, bag_path.parent / "logs" / VIEWER_ENDPOINT_FILE))
     return nodes, recorded
+
+
+def _time_steps(node: NodeProcess, topic: str, recorded: dict[str, str]) -> None:
+    """Real time: a loop node publishes its step timing on ``topic`` (recorded; its gate waits for the recorder)."""
+    node.params |= {"timing_topic": topic, "min_subscribers.timing": 1}
+    recorded[topic] = topics.MSG_TYPES[topic]
 
 
 def viewer_note(s: Scenario) -> str:
@@ -295,7 +313,10 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         headline += f", controller={choice.name}{' (external node)' if choice.external else ''}"
     return RunPlan(
         s.name,
-        headline + f", layout={s.layout}" + viewer_note(s),
+        headline
+        + f", layout={s.layout}"
+        + (f", rt: {s.realtime.describe()}" if s.realtime.enabled else "")
+        + viewer_note(s),
         nodes,
         recorded,
         s.n_steps,
@@ -305,4 +326,5 @@ def scenario_plan(s: Scenario, bag_path: Path) -> RunPlan:
         s.source_text,
         layout=s.layout,
         notes=[c.describe() for c in checkpoint_choices(s).values()],
+        realtime=s.realtime,
     )

@@ -2,10 +2,13 @@
 
     heli-sil run bringup/scenarios/case1_feedforward_truth.yaml --estimator cnn --set plant.disturbance_case=3
     heli-sil run case2_feedforward_cnn --controller lqr --print-scenario     # a shipped scenario by name
+    heli-sil run case2_feedforward_cnn --mode realtime --rt --set realtime.cpus=[1]
 
 ``--set KEY=VALUE`` (repeatable) overrides one field of the file, dotted, the value read as YAML; it is
 validated like the file's fields (a mistake: one line, exit 3). ``--print-scenario`` prints the resolved
-scenario and exits.
+scenario and exits. ``--rt`` sets the scenario field ``realtime`` to SCHED_FIFO priority 50, mlockall and the
+garbage collector frozen and at safe points for the loop's processes (``--set realtime.X=...`` adjusts it;
+heli_common.realtime); each process says in one line what it could apply and what was refused.
 
 Exit code 0 when the run completed and the bag holds exactly N messages per per-step topic; non-zero
 otherwise, with the cause printed: 1 a run failure, 3 a bad scenario or run directory, 130 Ctrl-C, and
@@ -28,6 +31,7 @@ from heli_bringup.supervisor import EXIT_DISK_FULL, EXIT_SETUP_FAILED, default_r
 from heli_common.command_line import add_set_option, exit_command, prog
 from heli_common.command_line import parse_args as parse_command_line
 from heli_common.execution import LAYOUTS, MODES
+from heli_common.realtime import RT_PROFILE
 from heli_sim.scenario import ScenarioError, load_scenario, parse_set
 from heli_sim.shipped import scenario_source
 
@@ -51,6 +55,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--duration", type=float, help="override duration_s [s]")
     ap.add_argument("--ts", type=float, help="override ts_s [s]")
     ap.add_argument("--mode", choices=MODES, help="override mode")
+    ap.add_argument(
+        "--rt",
+        action="store_true",
+        help="real-time settings for the loop's processes: SCHED_FIFO 50, mlockall, gc frozen and at safe points "
+        "(the scenario field 'realtime'; what is refused is said, the run goes on)",
+    )
     ap.add_argument(
         "--layout",
         choices=LAYOUTS,
@@ -95,6 +105,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         out["mode"] = args.mode
     if args.layout:
         out["layout"] = args.layout
+    if args.rt:
+        out["realtime"] = RT_PROFILE.mapping()
     if args.view or args.view_port is not None or args.view_writable:
         out["view.enabled"] = True
     if args.view_port is not None:

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ from heli_bringup.graph import COMPOSED, LAYOUT_SEPARATE, RECORDER, NodeProcess,
 from heli_common import topics
 from heli_common.domains import DomainLease
 from heli_common.execution import PARENT_PID_ENV
+from heli_common.realtime import LINE_PREFIX as REALTIME_LINE_PREFIX
 from heli_common.ros import EXIT_DISK_FULL  # also the bringup's exit code for a full disk (run.py)
 from heli_sim.scenario import Scenario
 
@@ -175,6 +176,7 @@ class Runner:
 
     def _plan_processes(self) -> list[NodeProcess]:
         """One process per node (``separate``), or one ``composed`` process hosting every node."""
+        realtime = self.plan.realtime
         if self.plan.layout == LAYOUT_SEPARATE:
             for node in self.nodes:
                 node.command = [
@@ -182,6 +184,7 @@ class Runner:
                     "-m",
                     node.module,
                     f"--executor={self.plan.executor}",
+                    *([realtime.to_argument()] if realtime.enabled and node.in_loop else []),
                     "--ros-args",
                     "-r",
                     f"__node:={node.name}",
@@ -210,6 +213,10 @@ class Runner:
             "--executor",
             self.plan.executor,
         ]
+        if realtime.enabled:  # one process for the whole loop: only the node that closes it collects (gc)
+            closer = [n.name for n in self.nodes if n.in_loop and n.name != self.plan.driver]
+            argument = replace(realtime, safe_point_node=closer[-1] if closer else "").to_argument()
+            composed.command.append(argument)
         return [composed]
 
     @property
@@ -498,6 +505,8 @@ class Runner:
             failure = self._disk_full_line(counts.get(self.plan.step_topic, 0))
         if exit_code == 0 and counts != expected:
             exit_code, failure = EXIT_RUN_FAILED, f"message counts differ from {self.plan.n_steps} per topic"
+        if self.plan.realtime.enabled:
+            notes += realtime_process_lines(self.processes)
         if topics.TIMING in self.plan.recorded and counts.get(topics.TIMING):
             notes += realtime_notes(self.bag_path, self.plan.ts_s)
         steps_run = counts.get(self.plan.step_topic, 0)
@@ -575,24 +584,21 @@ class ExitWatch:
 
 
 def realtime_notes(bag_path: Path, ts_s: float) -> list[str]:
-    """Real-time runs: the plant's schedule (/heli/timing) and the measurement rate as `ros2 topic hz` shows it,
-    from the bag."""
+    """Real-time runs: the plant's schedule — lateness p50 / p99 / p99.9 / max, the misses by cause and when they
+    fell, the loop nodes' compute (:mod:`heli_common.step_timing`, from /heli/timing and /heli/timing/<node>) —
+    and the measurement rate as `ros2 topic hz` shows it, from the bag."""
     import numpy as np
 
     from heli_common.bags import read_bag
+    from heli_common.step_timing import summarise
 
-    data = read_bag(bag_path, [topics.TIMING, topics.MEASUREMENT])
+    node_topics = topics.NODE_TIMING_TOPICS
+    data = read_bag(bag_path, [topics.TIMING, topics.MEASUREMENT, *node_topics.values()])
     timing = data.get(topics.TIMING, {})
     lines = []
     if timing:
-        late_ms = np.asarray(timing["lateness_s"], dtype=float) * 1e3
-        misses = int(np.sum(timing["deadline_missed"]))
-        p50, p99 = np.percentile(late_ms, [50, 99])
-        lines.append(
-            f"real time: step lateness p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {late_ms.max():.3f} ms; "
-            f"{misses} deadline misses of {late_ms.size} steps (last command held); "
-            f"{int(np.sum(late_ms > 0.5 * ts_s * 1e3))} steps later than Ts/2"
-        )
+        nodes = {name: data[topic] for name, topic in node_topics.items() if topic in data}
+        lines += summarise(timing, ts_s, nodes).lines()
     meas = data.get(topics.MEASUREMENT, {})
     if meas and len(meas.get("log_time_ns", [])) > 2:
         periods = np.diff(np.asarray(meas["log_time_ns"], dtype=float)) * 1e-9
@@ -601,6 +607,19 @@ def realtime_notes(bag_path: Path, ts_s: float) -> list[str]:
             f"max {periods.max():.4f}s std dev {periods.std():.5f}s window {periods.size}"
         )
     return lines
+
+
+def realtime_process_lines(processes: list[NodeProcess]) -> list[str]:
+    """The one line each loop process wrote about its real-time settings (heli_common.realtime: what was applied,
+    what was refused and why), from its log."""
+    out = []
+    for proc in processes:
+        if proc.log_path is None or not proc.log_path.exists():
+            continue
+        for line in proc.log_path.read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.startswith(f"[INFO] {REALTIME_LINE_PREFIX} ("):
+                out.append(line.removeprefix("[INFO] "))
+    return out
 
 
 def process_state(node: NodeProcess) -> str:

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Estimate.msg"
   "msg/Tracking.msg"
   "msg/StepTiming.msg"
+  "msg/NodeTiming.msg"
   DEPENDENCIES std_msgs
 )
 

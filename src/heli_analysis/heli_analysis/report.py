@@ -9,7 +9,9 @@ docs/results.md, :mod:`heli_analysis.readme_results`). Runs are grouped by (case
 cell). Sections: runs; IE / IAE / MSE (Tables 5–7, whole run and tracking window); Table 2 (training summary,
 Fig. 5) when a summary is given; velocity estimates vs truth (Fig. 7) with convergence times; velocity and
 friction-estimate errors; estimators on the same recorded data (replay bags; a replay bag given as a run is
-moved there); PWM statistics; paper claims with verdicts computed from the numbers (:mod:`heli_analysis.paper`).
+moved there); PWM statistics; for runs in ``mode: realtime``, the step lateness, its histogram and the deadline
+misses by cause (:mod:`heli_analysis.lateness`); paper claims with verdicts computed from the numbers
+(:mod:`heli_analysis.paper`).
 Numbers: :mod:`heli_analysis.run_metrics`; tables: :mod:`heli_analysis.tables`; figures:
 :mod:`heli_analysis.figures`.
 """
@@ -25,8 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from heli_analysis import lateness, paper, readme_results, tables
 from heli_analysis import metrics as mt
-from heli_analysis import paper, readme_results, tables
 from heli_analysis.figures import make_figures
 from heli_analysis.run_metrics import (
     MetricOptions,
@@ -108,6 +110,7 @@ def render_markdown(
     claims: Sequence[paper.Claim] = (),
     table2_parts: Sequence[str] = (),
     parameter_changes: Mapping[str, Sequence[ParameterChange]] | None = None,
+    realtime_parts: Sequence[str] = (),
 ) -> str:
     """The whole ``report.md``: sections in order, figures linked by file name."""
     replays = list(replays)
@@ -179,6 +182,7 @@ def render_markdown(
         parts += [f"![{p.stem}]({p.name})" for p in replay_figs]
     if results:
         parts += ["", "## PWM statistics (controller command)", "", tables.pwm_table(results)]
+    parts += list(realtime_parts)
     if claims:
         counts = paper.verdict_counts(claims)
         parts += [
@@ -194,7 +198,7 @@ def render_markdown(
             "",
             paper.claims_markdown(claims),
         ]
-    others = [p for p in figures if p not in fig7 and p not in replay_figs]
+    others = [p for p in figures if p not in fig7 and p not in replay_figs and p.name != lateness.FIGURE_FILE]
     parts += ["", "## Figures", ""]
     parts += [f"![{p.stem}]({p.name})" for p in others]
     return "\n".join(parts) + "\n"
@@ -239,8 +243,11 @@ def build_report(
     claims = paper_claims(results, replays, summary, options)
     md_path = out / REPORT_FILE
     changes = {bag_label(d): read_parameter_changes(d) for d in run_dirs}
+    realtime_parts, realtime_figures = lateness.realtime_section({bag_label(d): Path(d) for d in run_dirs}, out)
+    figures += realtime_figures
     md_path.write_text(
-        render_markdown(results, figures, options, replays, claims, table2_parts, changes), encoding="utf-8"
+        render_markdown(results, figures, options, replays, claims, table2_parts, changes, realtime_parts),
+        encoding="utf-8",
     )
     results_path = out / readme_results.RESULTS_FILE
     numbers = readme_results.results_numbers(results, replays, summary, options)

@@ -33,6 +33,7 @@ from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
 from heli_common.faults import InjectedFaults, injected_faults
 from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.realtime import GcDelta, RealtimeConfig, apply_realtime, realtime_from_argv
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
 from heli_common.timing import NS_PER_S
 
@@ -286,6 +287,45 @@ class ReadinessGate:
         return response
 
 
+# -------------------------------------------------------------------------------------- step timing
+class LoopStepTiming:
+    """Real-time runs: a loop node's ``heli_msgs/NodeTiming`` for each of its steps, on its timing topic
+    (``/heli/timing/estimator``, ``/heli/timing/controller``): when the step began and published, how long the
+    core's step and the output's publish took, and the gc pause of its process since its step before — what
+    :mod:`heli_common.step_timing` attributes the plant's deadline misses with. One reusable message."""
+
+    def __init__(self, node: Node, topic: str) -> None:
+        from heli_msgs.msg import NodeTiming
+
+        self.publisher = node.create_publisher(NodeTiming, topic, STEP_DATA_QOS)
+        self._msg = NodeTiming()
+        self._stamp = self._msg.header.stamp
+        self._gc = GcDelta()
+
+    def publish(
+        self, step: int, t_s: float, received_s: float, computed_s: float, publish_started_s: float, published_s: float
+    ) -> None:
+        """Times on the steady clock (``time.monotonic()``): the step began, the core's step ended, the output's
+        publish began and returned."""
+        msg = self._msg
+        set_stamp(self._stamp, t_s)
+        msg.step = step
+        msg.received_s = received_s
+        msg.published_s = published_s
+        msg.compute_s = computed_s - received_s
+        msg.publish_s = published_s - publish_started_s
+        msg.gc_s, msg.gc_collections = self._gc.take()
+        self.publisher.publish(msg)
+
+
+def apply_process_realtime(config: RealtimeConfig, who: str) -> None:
+    """A loop process's real-time settings (:mod:`heli_common.realtime`), applied once its nodes are built and
+    warmed up and before its executor exists, from the thread that will spin it; ONE line in its log says what
+    was applied and what was refused and why (the run summary repeats it)."""
+    if config.enabled:
+        print(f"[INFO] {apply_realtime(config, who).line(who)}", file=sys.stderr, flush=True)
+
+
 # ----------------------------------------------------------------------------------------- executors
 
 
@@ -378,6 +418,7 @@ def run_node(
         except RunFault as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
             return exc.exit_code
+        apply_process_realtime(realtime_from_argv(argv), node.get_name())
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,

@@ -9,6 +9,10 @@ ESTIMATE = "/heli/estimate"
 TRACKING = "/heli/tracking"
 CLOCK = "/clock"
 TIMING = "/heli/timing"  # real-time mode: the plant's schedule, one StepTiming per step
+# real-time mode: each loop node's step timing, one NodeTiming per step (heli_common.step_timing)
+ESTIMATOR_TIMING = "/heli/timing/estimator"
+CONTROLLER_TIMING = "/heli/timing/controller"
+NODE_TIMING_TOPICS = {"estimator": ESTIMATOR_TIMING, "controller": CONTROLLER_TIMING}
 SHADOW_PREFIX = "/heli/shadow"
 # Every node's parameter changes (rclpy publishes them): recorded, not one per step, so not counted.
 PARAMETER_EVENTS = "/parameter_events"
@@ -26,9 +30,11 @@ MSG_TYPES = {
     TRACKING: "heli_msgs/msg/Tracking",
     CLOCK: "rosgraph_msgs/msg/Clock",
     TIMING: "heli_msgs/msg/StepTiming",
+    ESTIMATOR_TIMING: "heli_msgs/msg/NodeTiming",
+    CONTROLLER_TIMING: "heli_msgs/msg/NodeTiming",
 }
 
-HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking", "StepTiming")
+HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking", "StepTiming", "NodeTiming")
 
 
 def shadow_estimate_topic(estimator_name: str) -> str:

@@ -23,6 +23,7 @@ rclpy publishes each accepted change on ``/parameter_events``, which the recorde
 
 from __future__ import annotations
 
+import time
 from dataclasses import fields
 from typing import Any
 
@@ -33,10 +34,12 @@ from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.realtime import gc_safe_point
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
     FinishableNode,
+    LoopStepTiming,
     ParameterValidationError,
     ReadinessGate,
     RecordMessage,
@@ -77,7 +80,8 @@ COMMON_PARAMS = [
         0,
         64,
     ),
-] + min_subscriber_specs(("command", "tracking"))
+    ParamSpec("timing_topic", "", "real-time runs: topic of this node's heli_msgs/NodeTiming per step ('' for none)"),
+] + min_subscriber_specs(("command", "tracking", "timing"))
 
 
 def scheme_spec() -> ParamSpec:
@@ -138,12 +142,18 @@ class ControllerNode(FinishableNode):
         sources = {}
         if self.sub_estimate is not None and self.p["min_publishers.estimate"] > 0:
             sources["estimate (external estimator)"] = (self.sub_estimate, self.p["min_publishers.estimate"])
+        self.step_timing = LoopStepTiming(self, self.p["timing_topic"]) if self.p["timing_topic"] else None
         self.gate = ReadinessGate(
             self,
             {
                 "command": (self.pub_command, self.p["min_subscribers.command"]),
                 "tracking": (self.pub_tracking, self.p["min_subscribers.tracking"]),
-            },
+            }
+            | (
+                {"timing": (self.step_timing.publisher, self.p["min_subscribers.timing"])}
+                if self.step_timing is not None
+                else {}
+            ),
             sources,
         )
         self._last_step = -1
@@ -214,6 +224,7 @@ class ControllerNode(FinishableNode):
                     f"buffered measurements (oldest step {min(self._measurements)})",
                 )
             return
+        received = time.monotonic()
         kill_self_at(step, self.faults.kill_at_step)
         m = measurement_from_msg(self._measurements.pop(step), self.p["ts_s"])
         self._last_step = step
@@ -231,8 +242,14 @@ class ControllerNode(FinishableNode):
         except ValueError as exc:
             self.finish(EXIT_RUNTIME_FAULT, f"controller {self.source!r} fault at step {step}: {exc}")
             return
-        self.pub_command.publish(self._out_command.fill(command))
+        out = self._out_command.fill(command)
+        computed = time.monotonic()
+        self.pub_command.publish(out)
+        published = time.monotonic()
         self.pub_tracking.publish(self._out_tracking.fill(tracking))
+        if self.step_timing is not None:
+            self.step_timing.publish(step, m.t_s, received, computed, computed, published)
+        gc_safe_point(self.get_name())  # the command is out: idle until the next measurement
 
 
 NODE_CLASS = ControllerNode  # what the composed layout instantiates (heli_bringup.composed)

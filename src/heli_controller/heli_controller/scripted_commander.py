@@ -10,6 +10,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
+from heli_common.realtime import gc_safe_point
 from heli_common.ros import (
     STEP_DATA_QOS,
     FinishableNode,
@@ -54,6 +55,7 @@ class ScriptedCommander(FinishableNode):
             out.u_theta_pwm = float("nan")
             self.get_logger().warning(f"fault injection: NaN command at step {m.step}")
         self.pub_command.publish(out)
+        gc_safe_point(self.get_name())  # the command is out: idle until the next measurement
 
 
 NODE_CLASS = ScriptedCommander  # what the composed layout instantiates (heli_bringup.composed)

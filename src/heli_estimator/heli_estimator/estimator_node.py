@@ -9,16 +9,19 @@ node stops with exit code 1 naming the step.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import Any
 
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.realtime import gc_safe_point
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
     STEP_DATA_QOS,
     FinishableNode,
+    LoopStepTiming,
     ParameterValidationError,
     ReadinessGate,
     RecordMessage,
@@ -49,8 +52,9 @@ ESTIMATOR_PARAMS = [
     ParamSpec(
         "max_pending_steps", 1000, "measurements / truths buffered while waiting for their pair [samples]", 1, 1_000_000
     ),
+    ParamSpec("timing_topic", "", "real-time runs: topic of this node's heli_msgs/NodeTiming per step ('' for none)"),
     *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
-] + min_subscriber_specs(("estimate",))
+] + min_subscriber_specs(("estimate", "timing"))
 
 
 class EstimatorNode(FinishableNode):
@@ -91,7 +95,16 @@ class EstimatorNode(FinishableNode):
         self.sub_truth = None
         if self.core.needs_truth:
             self.sub_truth = self.create_subscription(TruthMsg, topics.PLANT_TRUTH, self._on_truth, STEP_DATA_QOS)
-        self.gate = ReadinessGate(self, {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])})
+        self.step_timing = LoopStepTiming(self, self.p["timing_topic"]) if self.p["timing_topic"] else None
+        self.gate = ReadinessGate(
+            self,
+            {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])}
+            | (
+                {"timing": (self.step_timing.publisher, self.p["min_subscribers.timing"])}
+                if self.step_timing is not None
+                else {}
+            ),
+        )
         self.get_logger().info(f"estimator {self.core.name!r} publishing on {self.p['output_topic']}")
         choice = getattr(self.core, "checkpoint_choice", None)  # a learned estimator: which checkpoints, why
         if choice is not None:
@@ -125,6 +138,7 @@ class EstimatorNode(FinishableNode):
     def _estimate(self, measurement: Any, truth: Any) -> None:
         if self.exit_code is not None:
             return
+        received = time.monotonic()
         kill_self_at(measurement.step, self.faults.kill_at_step)
         try:
             estimate = self.core.update(measurement, truth)
@@ -136,7 +150,11 @@ class EstimatorNode(FinishableNode):
         if measurement.step == self.faults.nan_at_step:
             self.get_logger().warning(f"fault injection: NaN estimate at step {measurement.step}")
             msg.theta_dot_rad_s = float("nan")
+        computed = time.monotonic()
         self.pub_estimate.publish(msg)
+        if self.step_timing is not None:
+            self.step_timing.publish(measurement.step, measurement.t_s, received, computed, computed, time.monotonic())
+        gc_safe_point(self.get_name())  # the estimate is out: idle until the next measurement
 
 
 NODE_CLASS = EstimatorNode  # what the composed layout instantiates (heli_bringup.composed)

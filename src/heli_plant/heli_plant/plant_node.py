@@ -5,7 +5,9 @@ Publishes, once per control step k: ``/heli/measurement`` (what a rig measures),
 
 * ``lockstep`` (default): sample k → k+1 only after a valid Command(k) arrived; if none arrives within
   ``command_timeout_s`` of wall-clock time the run stops with exit code 1 and an error naming the topic.
-* ``realtime``: a wall-clock timer at Ts advances the plant with the latest valid command held.
+* ``realtime``: a wall-clock timer at Ts advances the plant with the latest valid command held. The schedule
+  t0 + (k+1)·Ts is anchored on the timer's own phase (:class:`RealtimeSchedule`), and every step's timing is
+  published on ``/heli/timing``.
 
 A command that is non-finite or for another step is rejected (logged, counted, never integrated); more than
 ``max_rejected_commands`` rejections stop the run. All physics is in :mod:`heli_plant.core`.
@@ -23,6 +25,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from heli_common import topics
+from heli_common.realtime import GcDelta, gc_safe_point
 from heli_common.ros import (
     CLOCK_QOS,
     EXIT_OK,
@@ -40,6 +43,81 @@ from heli_common.ros import (
 )
 from heli_common.signals import Measurement, PlantTruth
 from heli_plant.plant_config import PLANT_PARAMS, WATCHDOG_PERIOD_S, PlantSetup
+
+
+class RealtimeSchedule:
+    """The timing path of real-time mode: sample k+1 is due at t0 + (k+1)·Ts of the steady clock, and what
+    ``/heli/timing`` (``heli_msgs/StepTiming``) records for each step advanced (docs/decisions.md#real-time-scheduling).
+
+    * t0 is read from the timer once it exists — the instant its period began, so the ticks fall on the due
+      instants. (It was taken before sample 0 was published and the timer made: the first publish takes
+      40-600 ms — each reliable writer's first send to each reader — and the timer's phase, fixed at its
+      creation, trailed the schedule by that time modulo Ts: every step of a run was that much late, e.g. a
+      120 s run with a p50 of 5.26 ms and every step later than Ts/2.)
+    * Start-up (:meth:`pre_roll`): the schedule begins once the loop has answered sample 0 — t0 moves on by
+      whole periods until Command(0) is in, at most ``limit_s`` (at once when no command publisher is matched). The first message over each connection is
+      slow (a first send; a reader that matches its writer after the writer matched it gets the samples from
+      the next heartbeat on: the controller's first input arrived 200 ms late), which cost the first 20-30
+      steps of every run before."""
+
+    def __init__(self, ts_s: float, msg_cls: type, limit_s: float) -> None:
+        self.ts_s = ts_s
+        self.limit_s = limit_s
+        self.t0_s = 0.0
+        self.rolling = True  # start-up: waiting for the loop's answer to sample 0
+        self.pre_roll_s = 0.0  # how long the start-up waited
+        self._since_s = 0.0
+        self._msg = msg_cls()  # reused: rclpy serialises on publish
+        self._stamp = self._msg.header.stamp
+        self._gc = GcDelta()
+        self._sample_started_s = 0.0
+        self.sample_published_s = 0.0  # publishing the latest sample ended (steady clock)
+        self.sample_publish_s = 0.0  # and took this long
+
+    def anchor(self, timer: Timer) -> None:
+        """t0 from the timer: its next call is due at t0 + Ts."""
+        until_s = timer.time_until_next_call()
+        now = time.monotonic()
+        self.t0_s = now + (until_s or 0) * 1e-9 - self.ts_s
+        self._since_s = now
+        self._gc.take()  # what came before the run (the start-up collections) is no step's
+
+    def pre_roll(self, now_s: float, answered: bool) -> bool:
+        """Start-up: True while the schedule waits for Command(0) (``answered``: it is in), t0 moved on by the
+        periods gone so that the ticks stay on the due instants; False once the schedule runs (also when
+        ``limit_s`` has passed without an answer: step 0 is then a miss, as any other)."""
+        if not self.rolling:
+            return False
+        if answered or now_s - self._since_s > self.limit_s:
+            self.rolling = False
+            self.pre_roll_s = now_s - self._since_s
+            return False
+        self.t0_s += (math.floor((now_s - self.due_s(0)) / self.ts_s) + 1) * self.ts_s
+        return True
+
+    def due_s(self, step: int) -> float:
+        """When the advance from ``step`` to ``step`` + 1 is due (steady clock)."""
+        return self.t0_s + (step + 1) * self.ts_s
+
+    def sample_publishing(self) -> None:
+        self._sample_started_s = time.monotonic()
+
+    def sample_published(self, now_s: float) -> None:
+        self.sample_published_s = now_s
+        self.sample_publish_s = now_s - self._sample_started_s
+
+    def message(self, step: int, t_s: float, tick_s: float, due_s: float, command_step: int, missed: bool) -> Any:
+        msg = self._msg
+        set_stamp(self._stamp, t_s)
+        msg.step = step
+        msg.lateness_s = tick_s - due_s
+        msg.command_step = max(command_step, 0)
+        msg.deadline_missed = missed
+        msg.tick_s = tick_s
+        msg.sample_published_s = self.sample_published_s
+        msg.publish_s = self.sample_publish_s
+        msg.gc_s, msg.gc_collections = self._gc.take()
+        return msg
 
 
 class PlantNode(FinishableNode):
@@ -67,8 +145,10 @@ class PlantNode(FinishableNode):
         self._out_measurement = RecordMessage(Measurement, self._msg("Measurement"))
         self._out_truth = RecordMessage(PlantTruth, self._msg("PlantTruth"))
         self.pub_timing = None
+        self.schedule: RealtimeSchedule | None = None
         if not self.lockstep:
             self.pub_timing = self.create_publisher(self._msg("StepTiming"), topics.TIMING, STEP_DATA_QOS)
+            self.schedule = RealtimeSchedule(self.p["ts_s"], self._msg("StepTiming"), self.p["command_timeout_s"])
         self.sub_command = self.create_subscription(
             self._msg("Command"), topics.COMMAND, self._on_command, STEP_DATA_QOS
         )
@@ -118,19 +198,23 @@ class PlantNode(FinishableNode):
     def _start(self) -> None:
         self.started = True
         self.wall_start_s = time.perf_counter()
-        self._schedule_t0_s = self._now_wall_s()
         self._publish_sample()
-        if not self.lockstep:
+        if self.schedule is not None:
             self.realtime_timer = self.create_timer(self.p["ts_s"], self._on_realtime_tick, clock=self._wall)
+            self.schedule.anchor(self.realtime_timer)
 
     # --------------------------------------------------------------------------------- stepping
     def _publish_sample(self) -> None:
         kill_self_at(self.sim.step, self.faults.kill_at_step)
+        if self.schedule is not None:
+            self.schedule.sample_publishing()
         self.pub_measurement.publish(self._out_measurement.fill(self.sim.measurement()))
         self.pub_truth.publish(self._out_truth.fill(self.sim.truth()))
         set_stamp(self._out_clock.clock, self.sim.t_s)
         self.pub_clock.publish(self._out_clock)
         self._last_progress_wall_s = self._now_wall_s()
+        if self.schedule is not None:
+            self.schedule.sample_published(self._last_progress_wall_s)
 
     def _advance(self, u_theta_pwm: float, u_psi_pwm: float) -> None:
         try:
@@ -186,26 +270,36 @@ class PlantNode(FinishableNode):
         are published per step on /heli/timing and counted."""
         if self.exit_code is not None:
             return
-        assert self.pub_timing is not None  # created in __init__ in real time, the only mode with this tick
-        ts = self.p["ts_s"]
+        assert self.pub_timing is not None and self.schedule is not None  # real time, the only mode with this tick
         now = self._now_wall_s()
+        if self.schedule.rolling and not self._end_pre_roll(now):
+            return
         while self.exit_code is None and self.sim.step < self.n_steps:
-            due = self._schedule_t0_s + (self.sim.step + 1) * ts
+            due = self.schedule.due_s(self.sim.step)
             if now < due:
                 break
             missed = self._latest_command_step != self.sim.step
             self.deadline_misses += int(missed)
-            self.pub_timing.publish(self._timing_msg(now - due, missed))
+            self.pub_timing.publish(
+                self.schedule.message(self.sim.step, self.sim.t_s, now, due, self._latest_command_step, missed)
+            )
             self._advance(*self._latest_u)
+        gc_safe_point(self.get_name())  # sample k+1 is out: idle until the next tick (docs/decisions.md)
 
-    def _timing_msg(self, lateness_s: float, missed: bool):
-        msg = self._msg("StepTiming")()
-        set_stamp(msg.header.stamp, self.sim.t_s)
-        msg.step = self.sim.step
-        msg.lateness_s = lateness_s
-        msg.command_step = max(self._latest_command_step, 0)
-        msg.deadline_missed = missed
-        return msg
+    def _end_pre_roll(self, now: float) -> bool:
+        """Start-up of real time (:meth:`RealtimeSchedule.pre_roll`): True once the schedule runs."""
+        assert self.schedule is not None
+        nobody = self.sub_command.get_publisher_count() == 0  # a plant run by hand, without a controller
+        if self.schedule.pre_roll(now, self._latest_command_step >= 0 or nobody):
+            return False
+        waited = f"the loop answered sample 0 after {self.schedule.pre_roll_s:.3f} s"
+        if nobody:
+            self.get_logger().info("real time: no /heli/command publisher; the schedule starts at once")
+        elif self._latest_command_step < 0:
+            self.get_logger().warning(f"real time: no Command(0) within {self.schedule.limit_s} s; the schedule starts")
+        else:
+            self.get_logger().info(f"real time: {waited}; the schedule starts")
+        return True
 
     def destroy_node(self) -> None:
         # The step reached, in the log whatever ended the run (fault trials compare it with the bag).

@@ -27,6 +27,7 @@ from heli_common.model_file import RigModel
 from heli_common.model_params import NOMINAL_PARAMS, NOMINAL_PREFIX, nominal_parameters, plant_parameters
 from heli_common.params import PwmLimits
 from heli_common.paramspec import ParameterValidationError, ParamSpec, spec_defaults, validate_value
+from heli_common.realtime import RealtimeConfig, realtime_config
 from heli_common.schemes import SCHEME_FEEDFORWARD_ESTIMATES
 from heli_common.sensing import ACTUATOR_PARAMS, SENSOR_PARAMS, flatten, sensor_config
 from heli_common.timing import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_TS_S, is_whole_multiple
@@ -103,6 +104,7 @@ TOP_LEVEL_KEYS = {
     "shadow_estimators",
     "timeouts",
     "view",
+    "realtime",
 }
 
 
@@ -128,6 +130,7 @@ class Scenario:
     source_text: str = ""
     layout: str = LAYOUT_SEPARATE
     view: ViewConfig = ViewConfig()
+    realtime: RealtimeConfig = RealtimeConfig()  # the loop processes' scheduling, memory locking, gc, CPUs
 
     @property
     def ts_s(self) -> float:
@@ -646,6 +649,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         )
     try:
         view = view_config(mapping_field(data.get("view"), where, "view"))
+        realtime = realtime_config(data.get("realtime"))
     except ParameterValidationError as exc:
         raise _fail(where, str(exc)) from exc
     config = RunConfig(
@@ -676,6 +680,7 @@ def parse_scenario(data: Any, where: str = "<memory>", source_text: str = "") ->
         source_text,
         top["layout"],
         view,
+        realtime,
     )
 
 

@@ -1,0 +1,237 @@
+"""``python -m heli_bringup.bench_realtime``: how well real time holds — case 2 CNN, ``mode: realtime``, both
+layouts, without and with the real-time settings (``--rt``), idle and beside ``tools/cpu_load.py`` (one busy
+process per core), at Ts = 10 ms and 2 ms (Quanser's 500 Hz).
+
+    python -m heli_bringup.bench_realtime [--duration 60] [--runs 3] [--short] [--out runs/]
+
+Each row is one run through ``heli-sil run`` (a process of its own, as a user starts it): the step lateness
+p50 / p99 / p99.9 / max, the deadline misses and their causes (:mod:`heli_common.step_timing`), the loop nodes'
+compute p99, the 1-minute load average before and after the run (these machines are shared: a figure
+without its load means little) and the CPU time the hypervisor stole during it (``/proc/stat``). The idle
+Ts = 10 ms rows run ``--runs`` times (the target: 0 misses in each of 3 runs of 60 s, p99.9 <= 2 ms); the loaded
+and the 2 ms rows once. At Ts = 2 ms there is no CNN checkpoint: the rows use the truth oracle (said in the
+row), whose step costs less than the CNN's 0.1 ms.
+
+The table is printed (markdown, as docs/performance.md has it) and written as JSON
+(``runs/bench-realtime-<time>.json``). ``--short``: 10 s runs, one of each (what ``make bench`` runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from heli_common.command_line import parse_args, prog
+
+SCENARIO = "case2_feedforward_cnn"
+CPU_LOAD = Path(__file__).resolve().parents[2] / "tools" / "cpu_load.py"
+STARTUP_MARGIN_S = 180.0  # the load's own bound beyond the run's duration
+
+
+@dataclass(frozen=True)
+class Case:
+    layout: str
+    ts_s: float
+    rt: bool
+    loaded: bool
+    repeat: int = 0
+
+    @property
+    def label(self) -> str:
+        return (
+            f"{self.layout}, Ts = {self.ts_s * 1e3:g} ms, {'--rt' if self.rt else 'no --rt'}, "
+            f"{'beside cpu_load' if self.loaded else 'idle'}"
+        )
+
+
+def cases(runs: int, short: bool) -> list[Case]:
+    out: list[Case] = []
+    layouts = ("separate", "composed")
+    for layout in layouts:
+        for rt in (False, True):
+            out += [Case(layout, 0.01, rt, False, i) for i in range(1 if short else runs)]
+    for layout in layouts:
+        for rt in (False, True):
+            out.append(Case(layout, 0.01, rt, True))
+    for layout in layouts:
+        for rt in (False, True):
+            out += [Case(layout, 0.002, rt, False), Case(layout, 0.002, rt, True)]
+    return out
+
+
+def steal_s() -> float:
+    """CPU time the hypervisor took from this virtual machine so far, summed over its CPUs [s] (/proc/stat;
+    0 on bare metal): a vCPU the host did not run stalls whatever runs on it, real-time priority or not."""
+    try:
+        fields = Path("/proc/stat").read_text(encoding="ascii").splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def command(case: Case, duration_s: float, run_dir: Path, cpu_load: Path) -> list[str]:
+    run = [
+        sys.executable,
+        "-m",
+        "heli_bringup.run",
+        SCENARIO,
+        "--mode",
+        "realtime",
+        "--layout",
+        case.layout,
+        "--ts",
+        str(case.ts_s),
+        "--duration",
+        str(duration_s),
+        "--out",
+        str(run_dir),
+    ]
+    if case.ts_s != 0.01:
+        run += ["--estimator", "truth"]  # no CNN checkpoint at this Ts
+    if case.rt:
+        run.append("--rt")
+    if case.loaded:
+        return [sys.executable, str(cpu_load), "--limit-s", str(duration_s + STARTUP_MARGIN_S), "--", *run]
+    return run
+
+
+def measure(case: Case, duration_s: float, tmp: Path, cpu_load: Path) -> dict[str, Any]:
+    """One run of ``case``: its timing summary and the load around it."""
+    import numpy as np
+
+    from heli_common import topics
+    from heli_common.bags import read_bag
+    from heli_common.step_timing import summarise
+
+    run_dir = (
+        tmp
+        / f"{case.layout}-{case.ts_s}-{'rt' if case.rt else 'nort'}-{'load' if case.loaded else 'idle'}-{case.repeat}"
+    )
+    load_before, steal_before = os.getloadavg()[0], steal_s()
+    done = subprocess.run(
+        command(case, duration_s, run_dir, cpu_load),
+        capture_output=True,
+        text=True,
+        timeout=duration_s + 2 * STARTUP_MARGIN_S,
+        check=False,
+    )
+    load_after, steal_after = os.getloadavg()[0], steal_s()
+    row: dict[str, Any] = {
+        "case": case.label,
+        "layout": case.layout,
+        "ts_s": case.ts_s,
+        "rt": case.rt,
+        "loaded": case.loaded,
+        "repeat": case.repeat,
+        "estimator": "cnn" if case.ts_s == 0.01 else "truth",
+        "exit_code": done.returncode,
+        "load_before": load_before,
+        "load_after": load_after,
+        "steal_s": steal_after - steal_before,
+        "refused": [
+            line for line in done.stdout.splitlines() if "realtime (" in line and "refused nothing" not in line
+        ],
+    }
+    bag = run_dir / "bag"
+    if done.returncode != 0 or not (bag / "metadata.yaml").exists():
+        row["failure"] = (done.stdout + done.stderr).strip().splitlines()[-3:]
+        return row
+    wanted = [topics.TIMING, *topics.NODE_TIMING_TOPICS.values()]
+    data = read_bag(bag, wanted)
+    nodes = {name: data[t] for name, t in topics.NODE_TIMING_TOPICS.items() if t in data}
+    summary = summarise(data[topics.TIMING], case.ts_s, nodes)
+    s = summary.stats
+    row |= {
+        "steps": s.steps,
+        "p50_ms": s.p50_s * 1e3,
+        "p99_ms": s.p99_s * 1e3,
+        "p999_ms": s.p999_s * 1e3,
+        "max_ms": s.max_s * 1e3,
+        "misses": s.misses,
+        "later_than_half": s.later_than_half,
+        "by_cause": {k: v for k, v in summary.by_cause.items() if v},
+        "compute_p99_ms": {
+            n.name: float(np.percentile(n.compute_s, 99) * 1e3) for n in summary.nodes if n.compute_s.size
+        },
+    }
+    return row
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| case | runs | p50 ms | p99 ms | p99.9 ms | max ms | misses | causes | compute p99 ms (est / ctl) "
+        "| load (1 min) | steal s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(r["case"], []).append(r)
+    for label, rs in groups.items():
+        ok = [r for r in rs if "p50_ms" in r]
+        if not ok:
+            lines.append(f"| {label} | {len(rs)} | failed: {rs[0].get('failure')} | | | | | | | | |")
+            continue
+
+        def each(key: str, fmt: str = "{:.2f}", runs: list[dict[str, Any]] = ok) -> str:
+            return " / ".join(fmt.format(r[key]) for r in runs)
+
+        causes = "; ".join(", ".join(f"{k} {v}" for k, v in r["by_cause"].items()) or "-" for r in ok)
+        compute = " ; ".join(
+            " / ".join(f"{r['compute_p99_ms'].get(n, float('nan')):.2f}" for n in ("estimator", "controller"))
+            for r in ok
+        )
+        load = " / ".join(f"{r['load_before']:.1f}-{r['load_after']:.1f}" for r in ok)
+        steal = " / ".join(f"{r['steal_s']:.2f}" for r in ok)
+        est = "" if ok[0]["estimator"] == "cnn" else " (truth)"
+        lines.append(
+            f"| {label}{est} | {len(ok)} | {each('p50_ms')} | {each('p99_ms')} | {each('p999_ms')} | {each('max_ms')} "
+            f"| {each('misses', '{:d}')} of {ok[0]['steps']} | {causes} | {compute} | {load} | {steal} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog=prog("python -m heli_bringup.bench_realtime"), description=(__doc__ or "").split("\n\n")[0]
+    )
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds of each run (--short: 10)")
+    ap.add_argument("--runs", type=int, default=3, help="runs of each idle Ts = 10 ms case")
+    ap.add_argument("--short", action="store_true", help="10 s runs, one of each case (make bench)")
+    ap.add_argument("--only", default="", help="only the cases whose label contains this text (e.g. 'Ts = 10 ms')")
+    ap.add_argument("--cpu-load", type=Path, default=CPU_LOAD, help="the load generator (tools/cpu_load.py)")
+    ap.add_argument("--out", type=Path, default=Path("runs"), help="directory of the JSON table")
+    args = parse_args(ap, argv)
+    duration = 10.0 if args.short else args.duration
+    todo = [c for c in cases(args.runs, args.short) if args.only in c.label]
+    if any(c.loaded for c in todo) and not args.cpu_load.is_file():
+        ap.error(f"the load generator {args.cpu_load} is not there (--cpu-load PATH)")
+    rows = []
+    print(f"bench_realtime: {len(todo)} runs of {duration:g} s, {SCENARIO}, realtime", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for case in todo:
+            row = measure(case, duration, Path(tmp), args.cpu_load)
+            rows.append(row)
+            got = f"p99.9 {row['p999_ms']:.2f} ms, {row['misses']} misses" if "p50_ms" in row else "FAILED"
+            print(
+                f"  {case.label} #{case.repeat}: {got} (load {row['load_before']:.1f}-{row['load_after']:.1f})",
+                flush=True,
+            )
+    print()
+    print(table(rows))
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"bench-realtime-{datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
+    path.write_text(json.dumps({"duration_s": duration, "rows": rows}, indent=2), encoding="utf-8")
+    print(f"table written to {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
