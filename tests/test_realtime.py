@@ -124,7 +124,8 @@ def test_what_is_allowed_is_applied_and_said():
         import gc, json, os
         from heli_common.realtime import RealtimeConfig, apply_realtime
         cpu = min(os.sched_getaffinity(0))
-        print(apply_realtime(RealtimeConfig(gc_freeze=True, gc_safe_points=True, cpus=(cpu,)), "estimator").line("estimator"))
+        config = RealtimeConfig(gc_freeze=True, gc_safe_points=True, cpus=(cpu,))
+        print(apply_realtime(config, "estimator").line("estimator"))
         print(json.dumps([gc.get_freeze_count(), gc.isenabled(), sorted(os.sched_getaffinity(0)) == [cpu]]))
         """
     )
@@ -157,7 +158,8 @@ def test_safe_points_make_the_collection_the_automatic_collector_would_have_made
         for _ in range(FORCE_FACTOR * 100 + 10):
             Cycle()
         gc_safe_point("plant")  # far past due: collected anyway
-        print(json.dumps([before, after_other, after_owner, gc.get_count()[0], SAFE_POINTS.collections, gc.isenabled()]))
+        state = [before, after_other, after_owner, gc.get_count()[0], SAFE_POINTS.collections, gc.isenabled()]
+        print(json.dumps(state))
         """
     )
     before, after_other, after_owner, after_forced, collections, enabled = json.loads(state)

@@ -55,10 +55,10 @@ class RealtimeSchedule:
       creation, trailed the schedule by that time modulo Ts: every step of a run was that much late, e.g. a
       120 s run with a p50 of 5.26 ms and every step later than Ts/2.)
     * Start-up (:meth:`pre_roll`): the schedule begins once the loop has answered sample 0 — t0 moves on by
-      whole periods until Command(0) is in, at most ``limit_s`` (at once when no command publisher is matched). The first message over each connection is
-      slow (a first send; a reader that matches its writer after the writer matched it gets the samples from
-      the next heartbeat on: the controller's first input arrived 200 ms late), which cost the first 20-30
-      steps of every run before."""
+      whole periods until Command(0) is in, at most ``limit_s`` (at once when no command publisher is
+      matched). The first message over each connection is slow (a first send; a reader that matches its
+      writer after the writer matched it gets the samples from the next heartbeat on: the controller's first
+      input arrived 200 ms late), which cost the first 20-30 steps of every run before."""
 
     def __init__(self, ts_s: float, msg_cls: type, limit_s: float) -> None:
         self.ts_s = ts_s
