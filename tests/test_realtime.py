@@ -10,6 +10,7 @@ import json
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -178,5 +179,13 @@ def test_collections_are_timed_and_the_freeze_collection_is_not_a_step_s():
         with watch.ignored():
             gc.collect()
         assert delta.take() == (0.0, 0)
+        first = GcDelta(watch)  # a node's first step: only what came after it began
+        gc.collect()
+        began = time.monotonic()
+        gc.collect()
+        pause, count = first.take(first_since_s=began)
+        assert count == 1 and 0.0 < pause
+        gc.collect()
+        assert first.take(first_since_s=time.monotonic())[1] == 1  # from the second step on: every collection
     finally:
         gc.callbacks.remove(watch._on_gc)

@@ -36,34 +36,54 @@ CPU_LOAD = Path(__file__).resolve().parents[2] / "tools" / "cpu_load.py"
 STARTUP_MARGIN_S = 180.0  # the load's own bound beyond the run's duration
 
 
+# What a row sets (heli_common.realtime): nothing, the --rt profile, or the garbage-collector settings alone
+# (what they change, apart from the scheduler).
+SETTINGS = {
+    "no --rt": [],
+    "--rt": ["--rt"],
+    "gc frozen only": ["--set", "realtime.gc_freeze=true"],
+    "gc frozen + safe points only": ["--set", "realtime.gc_freeze=true", "--set", "realtime.gc_safe_points=true"],
+}
+
+
 @dataclass(frozen=True)
 class Case:
     layout: str
     ts_s: float
-    rt: bool
+    settings: str
     loaded: bool
     repeat: int = 0
 
     @property
+    def rt(self) -> bool:
+        return self.settings == "--rt"
+
+    @property
     def label(self) -> str:
-        return (
-            f"{self.layout}, Ts = {self.ts_s * 1e3:g} ms, {'--rt' if self.rt else 'no --rt'}, "
-            f"{'beside cpu_load' if self.loaded else 'idle'}"
-        )
+        where = "beside cpu_load" if self.loaded else "idle"
+        return f"{self.layout}, Ts = {self.ts_s * 1e3:g} ms, {self.settings}, {where}"
 
 
 def cases(runs: int, short: bool) -> list[Case]:
+    """Idle Ts = 10 ms with and without --rt (``runs`` times, alternating), then beside the load, then the gc
+    settings alone, then Ts = 2 ms idle and loaded."""
     out: list[Case] = []
     layouts = ("separate", "composed")
-    for layout in layouts:
-        for rt in (False, True):
-            out += [Case(layout, 0.01, rt, False, i) for i in range(1 if short else runs)]
-    for layout in layouts:
-        for rt in (False, True):
-            out.append(Case(layout, 0.01, rt, True))
-    for layout in layouts:
-        for rt in (False, True):
-            out += [Case(layout, 0.002, rt, False), Case(layout, 0.002, rt, True)]
+    for i in range(1 if short else runs):
+        out += [Case(layout, 0.01, settings, False, i) for layout in layouts for settings in ("no --rt", "--rt")]
+    out += [Case(layout, 0.01, settings, True) for layout in layouts for settings in ("no --rt", "--rt")]
+    if not short:
+        out += [
+            Case(layout, 0.01, settings, False)
+            for layout in layouts
+            for settings in ("gc frozen only", "gc frozen + safe points only")
+        ]
+    out += [
+        Case(layout, 0.002, settings, loaded)
+        for layout in layouts
+        for settings in ("no --rt", "--rt")
+        for loaded in (False, True)
+    ]
     return out
 
 
@@ -96,8 +116,7 @@ def command(case: Case, duration_s: float, run_dir: Path, cpu_load: Path) -> lis
     ]
     if case.ts_s != 0.01:
         run += ["--estimator", "truth"]  # no CNN checkpoint at this Ts
-    if case.rt:
-        run.append("--rt")
+    run += SETTINGS[case.settings]
     if case.loaded:
         return [sys.executable, str(cpu_load), "--limit-s", str(duration_s + STARTUP_MARGIN_S), "--", *run]
     return run
@@ -128,7 +147,7 @@ def measure(case: Case, duration_s: float, tmp: Path, cpu_load: Path) -> dict[st
         "case": case.label,
         "layout": case.layout,
         "ts_s": case.ts_s,
-        "rt": case.rt,
+        "settings": case.settings,
         "loaded": case.loaded,
         "repeat": case.repeat,
         "estimator": "cnn" if case.ts_s == 0.01 else "truth",
@@ -149,6 +168,7 @@ def measure(case: Case, duration_s: float, tmp: Path, cpu_load: Path) -> dict[st
     nodes = {name: data[t] for name, t in topics.NODE_TIMING_TOPICS.items() if t in data}
     summary = summarise(data[topics.TIMING], case.ts_s, nodes)
     s = summary.stats
+    gc_columns = {"plant": data[topics.TIMING]} | nodes
     row |= {
         "steps": s.steps,
         "p50_ms": s.p50_s * 1e3,
@@ -158,6 +178,15 @@ def measure(case: Case, duration_s: float, tmp: Path, cpu_load: Path) -> dict[st
         "misses": s.misses,
         "later_than_half": s.later_than_half,
         "by_cause": {k: v for k, v in summary.by_cause.items() if v},
+        "gc": {  # per process of the loop: collections during the run, their total and longest pause
+            name: {
+                "collections": int(np.sum(cols["gc_collections"])),
+                "total_ms": float(np.sum(cols["gc_s"]) * 1e3),
+                "max_ms": float(np.max(cols["gc_s"]) * 1e3),
+            }
+            for name, cols in gc_columns.items()
+            if "gc_s" in cols
+        },
         "compute_p99_ms": {
             n.name: float(np.percentile(n.compute_s, 99) * 1e3) for n in summary.nodes if n.compute_s.size
         },
@@ -165,11 +194,16 @@ def measure(case: Case, duration_s: float, tmp: Path, cpu_load: Path) -> dict[st
     return row
 
 
+def _gc_cell(gc: dict[str, dict[str, Any]]) -> str:
+    collections = sum(g["collections"] for g in gc.values())
+    return f"{collections}, {max((g['max_ms'] for g in gc.values()), default=0.0):.1f}"
+
+
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| case | runs | p50 ms | p99 ms | p99.9 ms | max ms | misses | causes | compute p99 ms (est / ctl) "
-        "| load (1 min) | steal s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| gc: collections, longest ms | load (1 min) | steal s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
@@ -177,7 +211,7 @@ def table(rows: list[dict[str, Any]]) -> str:
     for label, rs in groups.items():
         ok = [r for r in rs if "p50_ms" in r]
         if not ok:
-            lines.append(f"| {label} | {len(rs)} | failed: {rs[0].get('failure')} | | | | | | | | |")
+            lines.append(f"| {label} | {len(rs)} | failed: {rs[0].get('failure')} | | | | | | | | | |")
             continue
 
         def each(key: str, fmt: str = "{:.2f}", runs: list[dict[str, Any]] = ok) -> str:
@@ -190,10 +224,11 @@ def table(rows: list[dict[str, Any]]) -> str:
         )
         load = " / ".join(f"{r['load_before']:.1f}-{r['load_after']:.1f}" for r in ok)
         steal = " / ".join(f"{r['steal_s']:.2f}" for r in ok)
+        gcs = " / ".join(_gc_cell(r["gc"]) for r in ok)
         est = "" if ok[0]["estimator"] == "cnn" else " (truth)"
         lines.append(
             f"| {label}{est} | {len(ok)} | {each('p50_ms')} | {each('p99_ms')} | {each('p999_ms')} | {each('max_ms')} "
-            f"| {each('misses', '{:d}')} of {ok[0]['steps']} | {causes} | {compute} | {load} | {steal} |"
+            f"| {each('misses', '{:d}')} of {ok[0]['steps']} | {causes} | {compute} | {gcs} | {load} | {steal} |"
         )
     return "\n".join(lines)
 

@@ -41,6 +41,7 @@ import os
 import resource
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
@@ -325,13 +326,18 @@ def apply_realtime(config: RealtimeConfig, who: str = "") -> RealtimeReport:
 
 
 # --------------------------------------------------------------------------------- garbage collection
+RECENT_COLLECTIONS = 256  # collections whose end time is kept (GcDelta's first step)
+
+
 class GcWatch:
-    """Times every collection of this process (``gc.callbacks``): the total pause and the count, which the
-    loop nodes report per step (:class:`GcDelta`). Process-wide: one per process, installed once."""
+    """Times every collection of this process (``gc.callbacks``): the total pause and the count, and when each
+    recent one ended, which the loop nodes report per step (:class:`GcDelta`). Process-wide: one per process,
+    installed once."""
 
     def __init__(self) -> None:
         self.pause_s = 0.0
         self.collections = 0
+        self.recent: deque[tuple[float, float]] = deque(maxlen=RECENT_COLLECTIONS)  # (ended, pause) [s]
         self._started = 0.0
         self.installed = False
         self._ignoring = False
@@ -356,8 +362,10 @@ class GcWatch:
         if phase == "start":
             self._started = time.perf_counter()
         else:
-            self.pause_s += time.perf_counter() - self._started
+            pause = time.perf_counter() - self._started
+            self.pause_s += pause
             self.collections += 1
+            self.recent.append((time.monotonic(), pause))
 
 
 GC_WATCH = GcWatch()
@@ -372,11 +380,19 @@ class GcDelta:
         self._watch = watch
         self._pause_s = watch.pause_s
         self._collections = watch.collections
+        self._first = True
 
-    def take(self) -> tuple[float, int]:
-        """(pause [s], collections) since the previous call."""
-        pause, count = self._watch.pause_s, self._watch.collections
+    def take(self, first_since_s: float | None = None) -> tuple[float, int]:
+        """(pause [s], collections) since the previous call; at the first call with ``first_since_s`` (steady
+        clock), only those that ended after it: what came before a node's first step (the other nodes being
+        built, the start-up) is no step's."""
+        watch = self._watch
+        pause, count = watch.pause_s, watch.collections
         out = (pause - self._pause_s, count - self._collections)
+        if self._first and first_since_s is not None and out[1] <= len(watch.recent):
+            after = [p for ended, p in list(watch.recent)[len(watch.recent) - out[1] :] if ended >= first_since_s]
+            out = (sum(after), len(after))
+        self._first = False
         self._pause_s, self._collections = pause, count
         return out
 

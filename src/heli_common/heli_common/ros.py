@@ -314,7 +314,7 @@ class LoopStepTiming:
         msg.published_s = published_s
         msg.compute_s = computed_s - received_s
         msg.publish_s = published_s - publish_started_s
-        msg.gc_s, msg.gc_collections = self._gc.take()
+        msg.gc_s, msg.gc_collections = self._gc.take(first_since_s=received_s)
         self.publisher.publish(msg)
 
 
