@@ -39,7 +39,12 @@ from heli_sweep.spec import expand, load_sweep, parse_sweep
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "bringup" / "scenarios").glob("*.yaml"))
 EXAMPLE_SCENARIOS = sorted((ROOT / "examples").glob("*/*.yaml"))
-SWEEPS = sorted((ROOT / "sweeps").glob("*.yaml"))
+# The sweep files (tune files, sweeps/tune_*.yaml, and the plants they share, validation_plants.yaml, are no
+# sweeps: tests/test_tune_files.py reads them; controllers_tuned.yaml includes what `make tune` publishes).
+NOT_SWEEPS = {"validation_plants.yaml", "controllers_tuned.yaml"}
+SWEEPS = sorted(
+    p for p in (ROOT / "sweeps").glob("*.yaml") if not p.name.startswith("tune_") and p.name not in NOT_SWEEPS
+)
 SCRIPTS = [ROOT / "examples" / "bringup_script.py", ROOT / "bringup" / "demo.py", ROOT / "bringup" / "compare.py"]
 CASE2 = ROOT / "bringup" / "scenarios" / "case2_feedforward_cnn.yaml"
 CLI = [sys.executable, "-m", "heli_sil"]
@@ -215,8 +220,8 @@ def test_a_legacy_file_is_converted_with_one_warning_naming_the_file_and_the_rep
         assert s.mapping()["controller"] == {"name": IR, "options": {"theta_gains": {"k3": 11.0}}}
         assert s.config.controller.theta_gains.k3 == 11.0 and s.config.controller.scheme == IR
     # the legacy form's mistakes still name the field as written
-    path.write_text(LEGACY_FILE.replace("k3: 11.0", "k3: 1.0e5"))
-    with pytest.raises(ScenarioError, match=r"old.yaml: field 'controller.theta_gains.k3' = 100000.0 is above"):
+    path.write_text(LEGACY_FILE.replace("k3: 11.0", "k3: 1.0e8"))
+    with pytest.raises(ScenarioError, match=r"old.yaml: field 'controller.theta_gains.k3' = 100000000.0 is above"):
         load_scenario(path)
 
 

@@ -4,7 +4,7 @@
         [--sensors exact [realistic ...]] [--ts 0.01 [0.001 ...]] [--out DIR] [--data-dir DIR]
         [--data-source openloop|FILE.npz|BAGDIR ...] [--test-source openloop|FILE.npz|BAGDIR ...]
         [--lrs 1e-3 3e-3 1e-2] [--max-steps N | --epochs N] [--eval-every N] [--patience N] [--seed S]
-        [--loss mse|l1|huber] [--summary-only]
+        [--loss mse|l1|huber] [--orders THETA_R1 THETA_R2 PSI_R1 PSI_R2] [--summary-only]
 
 One checkpoint per (model, axis, sensor preset, Ts): every combination of ``--sensors`` × ``--ts`` is
 trained on its own open-loop DTR and tested on its own DTE (``make train``: exact and realistic sensors at
@@ -54,7 +54,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +67,7 @@ from heli_common.sensing import SENSOR_FAMILY_RANDOMISED, SENSOR_PRESET_EXACT, T
 from heli_common.timing import DEFAULT_TS_S, same_ts
 from heli_estimator.core.dataset import OPENLOOP_SENSOR_PRESETS, TEST, TRAIN, NarxDataset, load_openloop
 from heli_estimator.core.model import KINDS
-from heli_estimator.core.narx import AXES, axis_dataset, default_order
+from heli_estimator.core.narx import AXES, NarxOrder, axis_dataset, default_order
 from heli_estimator.core.paths import default_model_dir
 from heli_estimator.core.scaling import DEFAULT_TRANSFORM, TRANSFORMS
 from heli_estimator.training_checkpoint import write_checkpoint
@@ -139,10 +139,12 @@ __all__ = [
     "load_datasets",
     "main",
     "mse",
+    "parser",
     "plot_fig5",
     "predict",
     "summarize",
     "train_model",
+    "train_datasets",
     "train_set",
     "training_sensors",
     "tune_model",
@@ -150,7 +152,8 @@ __all__ = [
 
 
 # --- the CLI ------------------------------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
+def parser() -> argparse.ArgumentParser:
+    """The command line of the training (also the base of ``heli-sil train``, which adds ``--data``)."""
     ap = argparse.ArgumentParser(prog=prog("python -m heli_estimator.train"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", choices=list(KINDS) + ["all"], default="all")
     ap.add_argument("--axis", choices=list(AXES) + ["both"], default="both")
@@ -223,6 +226,15 @@ def _parser() -> argparse.ArgumentParser:
         default=DEFAULT_TRANSFORM,
         help="fixed regressor preprocessing D (core/scaling.py); 'raw' = paper-literal",
     )
+    ap.add_argument(
+        "--orders",
+        nargs=4,
+        type=int,
+        default=None,
+        metavar=("THETA_R1", "THETA_R2", "PSI_R1", "PSI_R2"),
+        help="eq. (10) orders r1, r2 of θ then ψ (default: the committed checkpoints' for the sensors and Ts, "
+        "heli_estimator.core.narx.default_order); each checkpoint stores its own",
+    )
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument(
         "--summary-only",
@@ -248,6 +260,41 @@ def train_set(
         )
     except (FileNotFoundError, ValueError) as exc:  # one line: which file, and the command that writes it
         raise SystemExit(str(exc)) from None
+    rows = train_datasets(
+        args,
+        out_dir,
+        train_sets,
+        test_sets,
+        sensor_preset,
+        ts_s,
+        kinds,
+        axes,
+        preset_tests=_preset_test_sets(args, sensor_preset, ts_s),
+    )
+    return rows, test_sets
+
+
+def train_datasets(
+    args: argparse.Namespace,
+    out_dir: Path,
+    train_sets: Sequence[NarxDataset],
+    test_sets: Sequence[NarxDataset],
+    sensor_preset: str,
+    ts_s: float,
+    kinds: Sequence[str],
+    axes: Sequence[str],
+    *,
+    preset_tests: Mapping[str, NarxDataset] | None = None,
+    sensors: Mapping[str, Any] | None = None,
+    params: Mapping[str, Any] | None = None,
+    target_friction: Mapping[str, float] | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Every requested model and axis trained on ``train_sets`` (validation split of them) and tested on
+    ``test_sets``, with the budget of ``args``; writes one checkpoint each and returns this run's rows.
+    ``sensors`` / ``params``: the checkpoints' records (default: the data sets'); ``target_friction``: {axis: B}
+    the targets were made with (the test velocity RMSE divides by it; default Table 4's); ``extra``: further
+    checkpoint metadata (a rig's model file and reference)."""
     train_ids = [r.dataset_id for r in train_sets]
     test_ids = [r.dataset_id for r in test_sets]
     overlap = sorted(set(train_ids) & set(test_ids))
@@ -255,12 +302,14 @@ def train_set(
         raise SystemExit(f"DTR and DTE share data set(s) {overlap} (Algorithm 1 needs DTR ≠ DTE)")
     fit_sets, val_sets = validation_split(train_sets)
     datasets = datasets_record(train_sets, test_sets, val_sets)
-    params = train_sets[0].meta.get("params", HeliParams().as_dict())
-    sensors = training_sensors(train_sets, sensor_preset)
-    preset_tests = _preset_test_sets(args, sensor_preset, ts_s)
+    if params is None:
+        params = train_sets[0].meta.get("params", HeliParams().as_dict())
+    if sensors is None:
+        sensors = training_sensors(train_sets, sensor_preset)
+    preset_tests = preset_tests or {}
     results = []
     for axis in axes:
-        order = default_order(axis, ts_s, sensor_preset)
+        order = _order(args, axis, ts_s, sensor_preset)
         fit_xy = axis_dataset(fit_sets, axis, order)
         val_xy = axis_dataset(val_sets, axis, order)
         test_xy = axis_dataset(test_sets, axis, order)
@@ -268,6 +317,7 @@ def train_set(
         max_steps = args.max_steps or (
             math.ceil(args.epochs * fit_xy[0].shape[0] / args.batch_size) if args.epochs else DEFAULT_MAX_STEPS
         )
+        b_target = (target_friction or {}).get(axis)
         for kind in kinds:
             cfg = TrainConfig(
                 max_steps=max_steps,
@@ -283,7 +333,8 @@ def train_set(
             )
             tuned = tune_model(kind, axis, fit_xy, val_xy, cfg, args.lrs, order=order, progress=not args.no_progress)
             res = tuned.best
-            metrics = {**res.metrics, **evaluate_test(res.net, axis, test_xy), "tuning": tuned.grid}
+            tested = evaluate_test(res.net, axis, test_xy, b_nms_rad=b_target)
+            metrics = {**res.metrics, **tested, "tuning": tuned.grid}
             if preset_xy:  # the randomised family on every preset's DTE too (Table 2's extra columns)
                 metrics["test_mse_by_dte_nm2"] = {
                     sensor_preset: metrics["test_mse_nm2"],
@@ -303,6 +354,7 @@ def train_set(
                 params=params,
                 sensor_preset=sensor_preset,
                 sensors=sensors,
+                extra=extra,
             )
             m = metrics
             print(
@@ -321,7 +373,18 @@ def train_set(
                     **{k: v for k, v in m.items() if k != "tuning"},
                 }
             )
-    return results, test_sets
+    return results
+
+
+def _order(args: argparse.Namespace, axis: str, ts_s: float, sensor_preset: str) -> NarxOrder:
+    """The eq. (10) orders of ``axis``: ``--orders`` when given, else :func:`default_order`."""
+    given = getattr(args, "orders", None)
+    if not given:
+        return default_order(axis, ts_s, sensor_preset)
+    try:
+        return NarxOrder(*given[:2]) if axis == AXES[0] else NarxOrder(*given[2:])
+    except ValueError as exc:
+        raise SystemExit(f"--orders: {exc}") from None
 
 
 def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float) -> dict[str, NarxDataset]:
@@ -340,7 +403,7 @@ def _preset_test_sets(args: argparse.Namespace, sensor_preset: str, ts_s: float)
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """The training CLI (module docstring); returns the summary (Table 2 rows and this run's metrics)."""
-    args = parse_args(_parser(), argv)
+    args = parse_args(parser(), argv)
     torch.set_num_threads(args.threads)
     out_dir = Path(args.out) if args.out else default_model_dir()
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -4,9 +4,12 @@
     heli-sil replay BAG --estimator NAME [--set KEY=VALUE] ...       a recorded bag into other estimators
     heli-sil report BAG... --out DIR                 metrics, tables and figures from bags
     heli-sil train [--model cnn] ...                 train the learned estimators
+    heli-sil train --data BAG... --model-file M --out DIR   ... on a rig's own bags
     heli-sil data [--out DIR] ...                    generate the identification data sets
+    heli-sil identify BAG... --out MODEL.yaml        a rig's model (eq. (6) + rotor lag) from its bags
     heli-sil bench [--steps N]                       lockstep speed against the transport floor
     heli-sil sweep run SWEEP.yaml | sweep report DIR  hundreds of runs, results table, statistics
+    heli-sil tune TUNE.yaml [--out DIR] [--trials N]  tune a controller on validation plants (Optuna)
     heli-sil bag info DIR | bag recover DIR          inspect / repair a rosbag2 directory
     heli-sil topic list | echo TOPIC | hz TOPIC      look at a running graph (ros2cli stand-in)
     heli-sil param get | set | describe NODE NAME    a node's parameters, live (ros2cli stand-in)
@@ -49,12 +52,16 @@ VERBS: dict[str, Verb] = {
     "run": Verb("heli_bringup.run", "run one scenario through the ROS graph", exit_at_once=True),
     "replay": Verb("heli_bringup.replay", "replay a recorded bag into other estimators", exit_at_once=True),
     "report": Verb("heli_analysis.report", "metrics, tables and figures from bags"),
-    "train": Verb("heli_estimator.train", "train the learned estimators (CNN, MLP, DNN)"),
+    "train": Verb(
+        "heli_sim.rig_training", "train the learned estimators (CNN, MLP, DNN); --data BAG...: on a rig's bags"
+    ),
     "data": Verb("heli_sim.identification", "generate the identification data sets DTR / DTE"),
+    "identify": Verb("heli_sim.identify_cli", "fit eq. (6) and the rotor lag to recorded bags: a rig's model file"),
     "bench": Verb("heli_bringup.bench", "lockstep speed against the bare transport"),
     "topic": Verb("heli_bringup.topic_tools", "topic list | echo | hz on the running graph (ros2cli stand-in)"),
     "param": Verb("heli_bringup.param_tools", "param get | set | describe on a running node (ros2cli stand-in)"),
     "view": Verb("heli_bringup.view", "serve a recorded bag to Foxglove / PlotJuggler (Foxglove WebSocket)"),
+    "tune": Verb("heli_sweep.tune", "tune a controller's options on validation plants (Optuna TPE, resumable)"),
 }
 # Verbs with verbs of their own.
 GROUPS: dict[str, tuple[str, dict[str, Verb]]] = {

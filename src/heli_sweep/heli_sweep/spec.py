@@ -23,12 +23,16 @@ mistake one line naming the file and the field.
     repeats: 100                           # seeds per point (or seeds: [1, 2, 3])
     seed: 1                                # the seed of repeat r: derived from (seed, r), the same for every point
     keep: {trajectories: 2, bags: none}    # none | all | N (the first N runs) | {where: {axis: label}, first: N}
-    metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricSettings fields
+    metrics: {window_start_s: 45}          # heli_sim.batched_metrics.MetricOptions fields
     report: {group_by: [method, plant.disturbance_case], curve: friction_scale,
              compare: {a: cnn, b: integral_reconstructor},   # kind: study (default) | compare (make compare)
              pairwise: [cnn, kalman, pid+kalman]}   # every pair of these methods, same seed (optional)
     backend: batched                       # batched | inprocess | graph (the command line wins)
     engine: {exact_learned: false}         # true: the batched learned forward pass bitwise the scalar one
+
+Any mapping of overrides (``set``, ``base``, a choice of a choice axis) may name a scenario fragment with
+``include: FILE`` (relative to this file), e.g. a tuned controller ``{include: tuned/pid_kalman.yaml}``: the
+fragment's fields, the mapping's own merged over them (:func:`heli_sim.scenario.resolve_include`).
 
 An axis is a scenario field (dotted), the virtual ``friction_scale`` (the TRUE plant friction B_θ, B_ψ as a
 multiple of the nominal B̄ of Table 4 / HeliParams; estimators and controller keep B̄), or a choice axis whose
@@ -55,7 +59,7 @@ import itertools
 import json
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -65,7 +69,7 @@ import numpy as np
 from heli_common.model_file import ACTUATOR_FIELDS, PARAMETER_NAMES, RigModel
 from heli_common.model_params import PLANT_FLAT_FIELDS
 from heli_common.params import B_PSI_NMS_RAD, B_THETA_NMS_RAD
-from heli_sim.batched_metrics import MetricSettings
+from heli_sim.batched_metrics import MetricOptions
 from heli_sim.scenario import (
     Scenario,
     ScenarioError,
@@ -75,6 +79,8 @@ from heli_sim.scenario import (
     merge_overrides,
     parse_scenario,
     read_text,
+    reject_unknown,
+    resolve_include,
     upgrade_controller,
 )
 from heli_sim.scenario_models import (
@@ -173,7 +179,7 @@ class SweepSpec:
     seeds: list[int]
     keep_trajectories: Selector
     keep_bags: Selector
-    metrics: MetricSettings
+    metrics: MetricOptions
     report: ReportSpec
     backend: str | None
     source: dict[str, Any] = field(default_factory=dict)
@@ -216,21 +222,30 @@ def _fail(where: str, message: str) -> SweepError:
     return SweepError(f"sweep {where}: {message}")
 
 
-def _mapping(value: Any, where: str, name: str) -> dict[str, Any]:
-    return mapping_field(value, where, name, _fail)
+def _mapping(value: Any, where: str, name: str, known: Iterable[str] | None = None) -> dict[str, Any]:
+    return mapping_field(value, where, name, _fail, known)
 
 
-def _number(value: Any, where: str, name: str) -> float:
+def number_field(value: Any, where: str, name: str, fail: Callable[[str, str], Exception] = _fail) -> float:
+    """A finite number (a sweep file's, or a tune file's with its ``fail``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(where, f"field '{name}' must be a finite number, got {value!r}")
+        raise fail(where, f"field '{name}' must be a finite number, got {value!r}")
     return float(value)
 
 
-def _integer(value: Any, where: str, name: str, low: int = 0, high: int | None = None) -> int:
+def integer_field(
+    value: Any,
+    where: str,
+    name: str,
+    low: int = 0,
+    high: int | None = None,
+    fail: Callable[[str, str], Exception] = _fail,
+) -> int:
+    """An integer in [low, high] (a sweep file's, or a tune file's with its ``fail``)."""
     if isinstance(value, bool) or not isinstance(value, int):
-        raise _fail(where, f"field '{name}' must be an integer, got {value!r}")
+        raise fail(where, f"field '{name}' must be an integer, got {value!r}")
     if value < low or (high is not None and value > high):
-        raise _fail(where, f"field '{name}' = {value} must be in [{low}, {high if high is not None else '∞'}]")
+        raise fail(where, f"field '{name}' = {value} must be in [{low}, {high if high is not None else '∞'}]")
     return int(value)
 
 
@@ -297,7 +312,12 @@ def _scaled(axis: str, factor: float, reference: float) -> dict[str, Any]:
     return {axis: float(factor) * reference}
 
 
-def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: str) -> Axis:
+def _overrides(value: Any, where: str, name: str, base_dir: Path | None) -> dict[str, Any]:
+    """A mapping of scenario overrides, its ``include: FILE`` resolved (:func:`heli_sim.scenario.resolve_include`)."""
+    return resolve_include(_mapping(value, where, name), base_dir, where, name, _fail)
+
+
+def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: str, base_dir: Path | None) -> Axis:
     labels, overrides = [], []
     for label, ov in value.items():
         if not isinstance(ov, Mapping):
@@ -306,7 +326,7 @@ def _choice_axis(name: str, value: Mapping[str, Any], where: str, field_name: st
                 f"field '{field_name}.{label}' must be a mapping of scenario overrides (a choice axis), got {ov!r}",
             )
         labels.append(label)
-        overrides.append(_mapping(ov, where, f"{field_name}.{label}"))
+        overrides.append(_overrides(ov, where, f"{field_name}.{label}", base_dir))
     if not labels:
         raise _fail(where, f"field '{field_name}' has no choices")
     return Axis(name, tuple(labels), tuple(overrides), choice=True)
@@ -325,20 +345,20 @@ def _values(spec: Any, where: str, name: str) -> list[Any]:
         raise _fail(
             where, f"field '{name}.{kind}' must be a list [start, stop, {'step' if kind == 'range' else 'count'}]"
         )
-    start, stop = _number(args[0], where, f"{name}.{kind}[0]"), _number(args[1], where, f"{name}.{kind}[1]")
+    start, stop = number_field(args[0], where, f"{name}.{kind}[0]"), number_field(args[1], where, f"{name}.{kind}[1]")
     if kind == "range":
-        step = _number(args[2], where, f"{name}.range[2]")
+        step = number_field(args[2], where, f"{name}.range[2]")
         if step <= 0.0 or stop < start:
             raise _fail(where, f"field '{name}.range' needs start <= stop and step > 0, got {args}")
         count = int(math.floor((stop - start) / step + 1e-9)) + 1
         if count > MAX_POINTS:
             raise _fail(where, f"field '{name}.range' has {count} values (more than {MAX_POINTS})")
         return [round(start + i * step, 12) for i in range(count)]
-    count = _integer(args[2], where, f"{name}.linspace[2]", 1, MAX_POINTS)
+    count = integer_field(args[2], where, f"{name}.linspace[2]", 1, MAX_POINTS)
     return [float(v) for v in np.linspace(start, stop, count)]
 
 
-def _grid(value: Any, where: str, models: tuple[RigModel, RigModel] | None = None) -> list[Axis]:
+def _grid(value: Any, where: str, base_dir: Path | None, models: tuple[RigModel, RigModel] | None = None) -> list[Axis]:
     axes = []
     for name, spec in _mapping(value, where, "grid").items():
         field_name = f"grid.{name}"
@@ -363,7 +383,7 @@ def _grid(value: Any, where: str, models: tuple[RigModel, RigModel] | None = Non
         if isinstance(spec, Mapping) and len(spec) == 1 and next(iter(spec)) in NUMERIC_SPECS:
             values = _values(dict(spec), where, field_name)
         elif isinstance(spec, Mapping):
-            axes.append(_choice_axis(name, spec, where, field_name))
+            axes.append(_choice_axis(name, spec, where, field_name, base_dir))
             continue
         elif isinstance(spec, list):
             values = _values(spec, where, field_name)
@@ -385,9 +405,7 @@ def _relative_random(
     name: str, spec: Mapping[str, Any], where: str, field_name: str, models: tuple[RigModel, RigModel] | None
 ) -> RandomAxis:
     """``{relative: [a, b], distribution: uniform | loguniform | normal}``: a factor drawn per run."""
-    unknown = sorted(set(spec) - {RELATIVE, "distribution"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'{field_name}.{k}' for k in unknown]}; known: relative, distribution")
+    reject_unknown(spec, (RELATIVE, "distribution"), where, field_name, _fail)
     dist = spec.get("distribution", "uniform")
     if dist not in RELATIVE_DISTRIBUTIONS:
         raise _fail(
@@ -396,7 +414,7 @@ def _relative_random(
     args = spec[RELATIVE]
     if not isinstance(args, list) or len(args) != 2:
         raise _fail(where, f"field '{field_name}.{RELATIVE}' must be a list of two numbers, got {args!r}")
-    a, b = (_number(v, where, f"{field_name}.{RELATIVE}[{i}]") for i, v in enumerate(args))
+    a, b = (number_field(v, where, f"{field_name}.{RELATIVE}[{i}]") for i, v in enumerate(args))
     if dist in ("uniform", "loguniform") and not a <= b:
         raise _fail(where, f"field '{field_name}.{RELATIVE}' needs low <= high, got {args}")
     if dist == "loguniform" and a <= 0.0:
@@ -407,16 +425,13 @@ def _relative_random(
 
 
 def _random(
-    value: Any, where: str, models: tuple[RigModel, RigModel] | None = None
+    value: Any, where: str, base_dir: Path | None, models: tuple[RigModel, RigModel] | None = None
 ) -> tuple[list[RandomAxis], int, int]:
-    data = _mapping(value, where, "random")
+    data = _mapping(value, where, "random", known=("samples", "seed", "axes"))
     if not data:
         return [], 1, 0
-    unknown = sorted(set(data) - {"samples", "seed", "axes"})
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'random.{k}' for k in unknown]}; known: samples, seed, axes")
-    samples = _integer(data.get("samples", 1), where, "random.samples", 1, MAX_POINTS)
-    seed = _integer(data.get("seed", 0), where, "random.seed", 0, 2**63 - 1)
+    samples = integer_field(data.get("samples", 1), where, "random.samples", 1, MAX_POINTS)
+    seed = integer_field(data.get("seed", 0), where, "random.seed", 0, 2**63 - 1)
     axes = []
     for name, spec in _mapping(data.get("axes"), where, "random.axes").items():
         field_name = f"random.axes.{name}"
@@ -433,14 +448,17 @@ def _random(
         dist, args = next(iter(spec.items()))
         if dist == "choice":
             if isinstance(args, Mapping):
-                axis = _choice_axis(name, args, where, f"{field_name}.choice")
+                axis = _choice_axis(name, args, where, f"{field_name}.choice", base_dir)
                 axes.append(RandomAxis(name, dist, axis.labels, axis.overrides))
             else:
                 axes.append(RandomAxis(name, dist, tuple(_values(args, where, f"{field_name}.choice"))))
             continue
         if not isinstance(args, list) or len(args) != 2:
             raise _fail(where, f"field '{field_name}.{dist}' must be a list of two numbers, got {args!r}")
-        a, b = _number(args[0], where, f"{field_name}.{dist}[0]"), _number(args[1], where, f"{field_name}.{dist}[1]")
+        a, b = (
+            number_field(args[0], where, f"{field_name}.{dist}[0]"),
+            number_field(args[1], where, f"{field_name}.{dist}[1]"),
+        )
         if dist in ("uniform", "loguniform", "integers") and not a <= b:
             raise _fail(where, f"field '{field_name}.{dist}' needs low <= high, got {args}")
         if dist == "loguniform" and a <= 0.0:
@@ -449,8 +467,8 @@ def _random(
             raise _fail(where, f"field '{field_name}.normal' needs stddev >= 0, got {args}")
         if dist == "integers":
             a, b = (
-                _integer(args[0], where, f"{field_name}.integers[0]", -(2**62)),
-                _integer(args[1], where, f"{field_name}.integers[1]", -(2**62)),
+                integer_field(args[0], where, f"{field_name}.integers[0]", -(2**62)),
+                integer_field(args[1], where, f"{field_name}.integers[1]", -(2**62)),
             )
         axes.append(RandomAxis(name, dist, (a, b)))
     if not axes:
@@ -464,13 +482,10 @@ def _selector(value: Any, where: str, name: str) -> Selector:
     if value == "all" or value is True:
         return Selector("all")
     if isinstance(value, int) and not isinstance(value, bool):
-        return Selector("first", _integer(value, where, name))
+        return Selector("first", integer_field(value, where, name))
     if isinstance(value, Mapping):
-        data = _mapping(value, where, name)
-        unknown = sorted(set(data) - {"where", "first"})
-        if unknown:
-            raise _fail(where, f"unknown field(s) {[f'{name}.{k}' for k in unknown]}; known: where, first")
-        first = _integer(data["first"], where, f"{name}.first") if "first" in data else None
+        data = _mapping(value, where, name, known=("where", "first"))
+        first = integer_field(data["first"], where, f"{name}.first") if "first" in data else None
         cond = tuple(
             (k, _plain(v, where, f"{name}.where.{k}"))
             for k, v in _mapping(data.get("where"), where, f"{name}.where").items()
@@ -479,17 +494,13 @@ def _selector(value: Any, where: str, name: str) -> Selector:
     raise _fail(where, f"field '{name}' must be none, all, a number of runs or {{where: ..., first: N}}, got {value!r}")
 
 
-def _metrics(value: Any, where: str) -> MetricSettings:
-    data = _mapping(value, where, "metrics")
-    known = {f.name for f in fields(MetricSettings)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise _fail(where, f"unknown field(s) {[f'metrics.{k}' for k in unknown]}; known: {sorted(known)}")
-    values = {k: _number(v, where, f"metrics.{k}") for k, v in data.items()}
+def _metrics(value: Any, where: str) -> MetricOptions:
+    data = _mapping(value, where, "metrics", known=[f.name for f in fields(MetricOptions)])
+    values = {k: number_field(v, where, f"metrics.{k}") for k, v in data.items()}
     for k, v in values.items():
         if v < 0.0:
             raise _fail(where, f"field 'metrics.{k}' must be >= 0, got {v}")
-    return MetricSettings(**values)
+    return MetricOptions(**values)
 
 
 def derive_seed(sweep_seed: int, repeat: int) -> int:
@@ -521,12 +532,12 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
             base = load_yaml(text, str(path))
         except ScenarioError as exc:
             raise _fail(where, f"field 'base': {exc}") from exc
-        base = _mapping(base, where, "base")
+        base = resolve_include(_mapping(base, where, "base"), path.parent, where, "base", _fail)
         base_source = str(path.resolve())
         where_base = str(path)
         base_files: Path | None = path.parent
     elif isinstance(base_value, Mapping):
-        base, text, where_base = _mapping(base_value, where, "base"), "", f"{where}: base"
+        base, text, where_base = _overrides(base_value, where, "base", base_dir), "", f"{where}: base"
         base_files = base_dir
     else:
         raise _fail(where, f"field 'base' is required: a scenario file or a scenario mapping, got {base_value!r}")
@@ -538,10 +549,10 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         base = embed_model_files(base, base_files)
     except ModelSectionError as exc:
         raise _fail(where, f"field 'base': {exc}") from exc
-    overrides = _mapping(data.get("set"), where, "set")
+    overrides = _overrides(data.get("set"), where, "set", base_dir)
     models = _base_models(base, overrides, where, base_dir) if _has_relative(data) else None
-    grid = _grid(data.get("grid"), where, models)
-    random_axes, samples, random_seed = _random(data.get("random"), where, models)
+    grid = _grid(data.get("grid"), where, base_dir, models)
+    random_axes, samples, random_seed = _random(data.get("random"), where, base_dir, models)
     names = [a.name for a in grid] + [a.name for a in random_axes]
     if len(set(names)) != len(names):
         raise _fail(where, f"an axis appears twice: {names}")
@@ -551,19 +562,13 @@ def parse_sweep(data: Any, where: str = "<memory>", base_dir: Path | None = None
         raw = data["seeds"]
         if not isinstance(raw, list) or not raw:
             raise _fail(where, "field 'seeds' must be a non-empty list of integers")
-        seeds = [_integer(s, where, f"seeds[{i}]", 0, 2**31 - 1) for i, s in enumerate(raw)]
+        seeds = [integer_field(s, where, f"seeds[{i}]", 0, 2**31 - 1) for i, s in enumerate(raw)]
     else:
-        repeats = _integer(data.get("repeats", 1), where, "repeats", 1, MAX_POINTS)
-        sweep_seed = _integer(data.get("seed", 0), where, "seed", 0, 2**63 - 1)
+        repeats = integer_field(data.get("repeats", 1), where, "repeats", 1, MAX_POINTS)
+        sweep_seed = integer_field(data.get("seed", 0), where, "seed", 0, 2**63 - 1)
         seeds = [derive_seed(sweep_seed, r) for r in range(repeats)]
-    keep = _mapping(data.get("keep"), where, "keep")
-    bad = sorted(set(keep) - {"trajectories", "bags"})
-    if bad:
-        raise _fail(where, f"unknown field(s) {[f'keep.{k}' for k in bad]}; known: bags, trajectories")
-    engine = _mapping(data.get("engine"), where, "engine")
-    bad_engine = sorted(set(engine) - {"exact_learned"})
-    if bad_engine:
-        raise _fail(where, f"unknown field(s) {[f'engine.{k}' for k in bad_engine]}; known: exact_learned")
+    keep = _mapping(data.get("keep"), where, "keep", known=("trajectories", "bags"))
+    engine = _mapping(data.get("engine"), where, "engine", known=("exact_learned",))
     exact_learned = engine.get("exact_learned", False)
     if not isinstance(exact_learned, bool):
         raise _fail(where, f"field 'engine.exact_learned' must be true or false, got {exact_learned!r}")
