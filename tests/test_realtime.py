@@ -187,5 +187,9 @@ def test_collections_are_timed_and_the_freeze_collection_is_not_a_step_s():
         assert count == 1 and 0.0 < pause
         gc.collect()
         assert first.take(first_since_s=time.monotonic())[1] == 1  # from the second step on: every collection
+        none = GcDelta(watch)
+        gc.collect()
+        pause, count = none.take(first_since_s=time.monotonic())  # none ended after the step began
+        assert (pause, count) == (0.0, 0) and type(pause) is float  # NodeTiming.gc_s takes a float only
     finally:
         gc.callbacks.remove(watch._on_gc)

@@ -391,7 +391,7 @@ class GcDelta:
         out = (pause - self._pause_s, count - self._collections)
         if self._first and first_since_s is not None and out[1] <= len(watch.recent):
             after = [p for ended, p in list(watch.recent)[len(watch.recent) - out[1] :] if ended >= first_since_s]
-            out = (sum(after), len(after))
+            out = (float(sum(after, 0.0)), len(after))  # a float even when none: a message's float64 field
         self._first = False
         self._pause_s, self._collections = pause, count
         return out
