@@ -1,7 +1,8 @@
 """The real-time settings (heli_common.realtime): the scenario field and ``--rt`` validated like other fields,
 the one line a process writes about what it applied and what was refused and why (refusals forced in a child
 process: an impossible priority, then no privilege and zero rlimits), and the garbage collector frozen and kept
-to the safe points. Settings that change a process are applied in child processes only, never in pytest's."""
+to the safe points; the real-time bench's runs (the combinations of its options, alternated, and the command
+each runs). Settings that change a process are applied in child processes only, never in pytest's."""
 
 from __future__ import annotations
 
@@ -193,3 +194,44 @@ def test_collections_are_timed_and_the_freeze_collection_is_not_a_step_s():
         assert (pause, count) == (0.0, 0) and type(pause) is float  # NodeTiming.gc_s takes a float only
     finally:
         gc.callbacks.remove(watch._on_gc)
+
+
+# ---------------------------------------------------------------------------- the real-time bench's runs
+def test_the_bench_alternates_every_combination_of_its_options():
+    from heli_bringup.bench_realtime import SETTINGS, cases
+
+    got = cases(2, ("separate", "composed"), (0.01, 0.002), load="both", rt="both")
+    assert len(got) == 2 * 2 * 2 * 2 * 2 and len({c.slug for c in got}) == len(got)  # one directory each
+    assert [c.settings for c in got[:4]] == ["no --rt", "--rt"] * 2  # the pair compared runs side by side
+    assert [c.loaded for c in got[:4]] == [False, False, True, True]
+    assert [c.repeat for c in got] == [0] * 16 + [1] * 16  # repeat outermost: no case runs twice in a row
+    assert {c.settings for c in cases(1, rt="all")} == set(SETTINGS) >= {"no --rt", "--rt", "--rt, all threads"}
+    assert all(SETTINGS[c.settings] for c in cases(1, rt="threads"))  # both with --rt
+    assert [(c.layout, c.loaded, c.settings) for c in cases(1, ("composed",), load="on", rt="on")] == [
+        ("composed", True, "--rt")
+    ]
+
+
+def test_the_bench_runs_heli_sil_run_with_the_case_s_options(tmp_path):
+    from heli_bringup.bench_realtime import Case, command
+
+    load = tmp_path / "cpu_load.py"
+    idle = command(Case("composed", 0.01, "--rt", False), 60.0, tmp_path / "run", load)
+    assert idle[1:4] == ["-m", "heli_bringup.run", SCENARIO] and "--rt" in idle and "truth" not in idle
+    flags = dict(zip(idle[4::2], idle[5::2], strict=False))
+    assert flags["--mode"] == "realtime" and flags["--layout"] == "composed" and flags["--duration"] == "60.0"
+    loaded = command(Case("separate", 0.002, "no --rt", True), 60.0, tmp_path / "run", load)
+    assert loaded[1:4] == [str(load), "--limit-s", "240.0"] and loaded[4] == "--"  # bounded beyond the run
+    assert "--rt" not in loaded and loaded[loaded.index("--estimator") + 1] == "truth"  # no CNN at Ts = 2 ms
+    assert loaded[loaded.index("--ts") + 1] == "0.002"
+
+
+@pytest.mark.parametrize("argv", [["--runs", "0"], ["--ts", "0"], ["--layout", "both", "--load", "sometimes"]])
+def test_the_bench_refuses_a_bad_option_in_one_line(argv, capsys):
+    from heli_bringup.bench_realtime import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and "error:" in err[-1], err

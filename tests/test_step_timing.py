@@ -27,6 +27,7 @@ from heli_common.step_timing import (
     attribute_misses,
     histogram,
     lateness_stats,
+    loop_parts,
     misses_by_cause,
     summarise,
 )
@@ -139,6 +140,32 @@ def test_without_the_new_fields_the_lateness_alone_attributes():
     causes = {m.step: m.cause for m in attribute_misses(PlantTiming.from_columns(old), TS)}
     assert causes[STARTUP_K] == CAUSE_STARTUP and causes[PLANT_LATE_K] == CAUSE_PLANT_LATE
     assert {causes[k] for k in (PLANT_GC_K, NODE_GC_K, PUBLISH_K, SLOW_K)} == {CAUSE_LATE_COMMAND}
+
+
+def test_the_loop_parts_say_where_each_step_s_time_went():
+    plant_cols, node_cols = series()
+    plant = PlantTiming.from_columns(plant_cols)
+    nodes = [NodeTiming.from_columns(name, cols) for name, cols in node_cols.items()]
+    parts = loop_parts(plant, nodes[::-1])  # in the loop's order whatever the order given
+    assert list(parts) == [
+        "plant publish",
+        "estimator delivery",
+        "estimator compute",
+        "estimator publish",
+        "controller delivery",
+        "controller compute",
+        "controller publish",
+        "slack to the tick",
+    ]
+    assert np.allclose(parts["estimator delivery"], 2e-4) and np.allclose(parts["controller delivery"], 2e-4)
+    assert parts["estimator compute"][SLOW_K] == pytest.approx(0.012)
+    assert parts["slack to the tick"][SLOW_K] < 0 < parts["slack to the tick"][SLOW_K - 1]  # the slow step's came late
+    without = loop_parts(
+        PlantTiming.from_columns({k: plant_cols[k] for k in ("step", "lateness_s", "deadline_missed")}), nodes[:1]
+    )
+    assert list(without) == ["estimator compute", "estimator publish"]
+    missing = NodeTiming.from_columns("controller", {k: v[:10] for k, v in node_cols["controller"].items()})
+    assert np.isnan(loop_parts(plant, [missing])["controller compute"][10:]).all()
 
 
 def test_the_histogram_counts_every_step():

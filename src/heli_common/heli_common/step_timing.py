@@ -204,6 +204,38 @@ def attribute_misses(plant: PlantTiming, ts_s: float, nodes: Sequence[NodeTiming
     return out
 
 
+def loop_parts(plant: PlantTiming, nodes: Sequence[NodeTiming]) -> dict[str, np.ndarray]:
+    """Where each step's time in the loop went, per step the plant advanced [s]: the plant's publish of sample
+    k, each loop node's wait for its input (from the upstream publish's end to its step's start: the delivery
+    through DDS and the executor's wake-up) and its compute, and the slack from the command's publish to the
+    plant's tick (negative: the command came too late). Parts that a bag cannot give are left out; a step a
+    node has no row for is NaN. What limits a real-time run: the largest of these at its tail."""
+    out: dict[str, np.ndarray] = {}
+    if plant.publish_s is not None:
+        out["plant publish"] = plant.publish_s
+    by_node = {n.name: n for n in nodes}
+    upstream = plant.sample_published_s
+    for name in LOOP_NODES:
+        node = by_node.get(name)
+        if node is None:
+            continue
+        rows = node.rows(plant.step)
+        have = rows >= 0
+
+        def column(values: np.ndarray, rows: np.ndarray = rows, have: np.ndarray = have) -> np.ndarray:
+            return np.where(have, values[np.maximum(rows, 0)], np.nan) if values.size else np.full(rows.shape, np.nan)
+
+        received = column(node.received_s)
+        if upstream is not None:
+            out[f"{name} delivery"] = received - upstream
+        out[f"{name} compute"] = column(node.compute_s)
+        out[f"{name} publish"] = column(node.publish_s)
+        upstream = column(node.published_s)
+    if upstream is not None and plant.tick_s is not None and by_node:
+        out["slack to the tick"] = plant.tick_s - upstream
+    return out
+
+
 def misses_by_cause(misses: Sequence[Miss]) -> dict[str, int]:
     """Counts per cause, every cause listed (in :data:`CAUSES` order)."""
     counts = dict.fromkeys(CAUSES, 0)
