@@ -128,6 +128,11 @@ def test_each_miss_gets_the_cause_that_made_it():
     assert misses[PLANT_LATE_K].detail.startswith("the loop had ")
     assert misses[SLOW_K].detail.startswith("estimator computed 12.00 ms")
     assert misses[SLOW_K].t_s == pytest.approx(SLOW_K * TS)
+    lost = {k: v.copy() for k, v in plant_cols.items()}
+    lost["tick_s"][PUBLISH_K] += 0.006  # the command out 5+ ms before the tick, and not in: its delivery
+    lost["publish_s"][PUBLISH_K] = 1e-4
+    detail = next(m.detail for m in attribute_misses(PlantTiming.from_columns(lost), TS, nodes) if m.step == PUBLISH_K)
+    assert detail.startswith("the plant's delivery of the command took over ") and "went out" not in detail, detail
     counts = misses_by_cause(list(misses.values()))
     assert list(counts) == list(CAUSES) and sum(counts.values()) == 6
 

@@ -18,7 +18,8 @@ A miss at step k means the plant advanced k → k+1 without Command(k). Its caus
 4. **plant tick late** — sample k went out so late that the loop had less than Ts/2 before the tick (the tick
    before was late and this one caught up);
 5. **late command** — none of these: the loop took longer than its budget (the detail names the largest part:
-   a node's wait for its input — the delivery of a message, which waits for a DDS thread — or its compute).
+   a node's wait for its input — the delivery of a message, which waits for a DDS thread — or its compute, or,
+   when the command went out before the tick and still was not in at it, the plant's delivery of it).
 """
 
 from __future__ import annotations
@@ -153,10 +154,13 @@ def _largest_part(k: int, tick_s: float, published_s: float, rows: Sequence[tupl
         upstream = node.published_s[row]
     if not parts:
         return ""
+    early = tick_s - upstream if np.isfinite(upstream) and np.isfinite(tick_s) else float("nan")
+    if early > 0:  # out before the tick, not in at it: the plant's delivery of the command took longer than that
+        parts.append((early, "the plant's delivery of the command took over"))
     seconds, what = max(parts)
     detail = f"{what} {seconds * 1e3:.2f} ms"
-    if np.isfinite(upstream) and np.isfinite(tick_s) and upstream < tick_s:
-        detail += f"; the command went out {1e3 * (tick_s - upstream):.2f} ms before the tick"
+    if early > 0 and seconds > early:
+        detail += f"; the command went out {1e3 * early:.2f} ms before the tick"
     return detail
 
 
