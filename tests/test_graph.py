@@ -184,6 +184,25 @@ def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_
     assert "deadline misses of 300 steps" in summary and "average rate" in summary, summary
 
 
+def test_rt_settings_reach_every_loop_process_and_the_summary_attributes_the_steps(tmp_path):
+    """``realtime: true`` (what --rt sets) in the separate layout: each loop process says in one line what it
+    applied and what was refused; the loop nodes record their steps; the summary gives p99.9 and the misses."""
+    n_steps = 200
+    s = scenario("case1_feedforward_truth", mode="realtime", duration_s=n_steps * 0.01, realtime=True)
+    result = run(s, tmp_path)
+    assert result.exit_code == 0, result.summary()
+    for topic in (topics.TIMING, *topics.NODE_TIMING_TOPICS.values()):
+        assert result.counts[topic] == n_steps, (topic, result.counts)
+    summary = result.summary()
+    for who in ("plant", "estimator", "controller"):
+        line = next((x for x in summary.splitlines() if f"realtime ({who}): applied " in x), "")
+        assert " | refused " in line, summary  # what was refused (or "nothing") said on the same line
+    assert "p99.9" in summary and f"deadline misses of {n_steps} steps" in summary, summary
+    timing = read_bag(result.bag_path, [topics.NODE_TIMING_TOPICS["controller"]])
+    controller = timing[topics.NODE_TIMING_TOPICS["controller"]]
+    assert list(controller["step"]) == list(range(n_steps)) and min(controller["compute_s"]) > 0.0
+
+
 def test_missing_weights_file_stops_start_up_naming_the_file(tmp_path):
     missing = tmp_path / "no_such_cnn_theta.pt"
     s = scenario(
