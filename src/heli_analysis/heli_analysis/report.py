@@ -13,7 +13,9 @@ moved there); PWM statistics; for runs in ``mode: realtime``, the step lateness,
 misses by cause (:mod:`heli_analysis.lateness`); paper claims with verdicts computed from the numbers
 (:mod:`heli_analysis.paper`).
 Numbers: :mod:`heli_analysis.run_metrics`; tables: :mod:`heli_analysis.tables`; figures:
-:mod:`heli_analysis.figures`.
+:mod:`heli_analysis.figures`. A bag without ``/heli/plant_truth`` (a rig's) gets its tracking metrics as any
+run and its estimator errors against the offline reference (RTS) of its measurement, said under "Runs" and in
+every velocity table, heading and figure (docs/decisions.md#bags-without-truth).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from heli_analysis.run_metrics import (
     compute_run_metrics,
     convergence_entries,
     mean_cells,
+    versus_labels,
 )
 from heli_analysis.runs import bag_label, load_replay, load_run, split_replays
 from heli_common.bags import ParameterChange, read_parameter_changes
@@ -128,6 +131,17 @@ def render_markdown(
         "",
         tables.runs_table(results) if results else "No closed-loop run.",
     ]
+    notes = tables.reference_notes(results, replays)
+    if notes:
+        parts += [
+            "",
+            "Without plant truth (a rig's bag): tracking metrics as for any run; every velocity and friction error "
+            "below is against the offline reference (RTS) — a smoother over the whole record from the measured "
+            "angles, the applied PWM and the run's nominal model, with an error of its own "
+            "(docs/decisions.md#bags-without-truth) — and labelled so.",
+            "",
+            *notes,
+        ]
     if results:
         for windowed, title in ((False, "whole run"), (True, window)):
             for number, metric in zip((5, 6, 7), mt.TRACKING_METRIC_NAMES, strict=True):
@@ -142,11 +156,12 @@ def render_markdown(
     parts += list(table2_parts)
     fig7 = [p for p in figures if p.name.startswith("fig7_")]
     tol = options.convergence_tolerance_rad_s
+    versus = versus_labels(results)
     parts += [
         "",
-        "## Velocity estimates vs truth (cf. Fig. 7)",
+        f"## Velocity estimates vs {versus} (cf. Fig. 7)",
         "",
-        f"Convergence time t_c: the first time after the start of the run from which |estimate − truth| stays "
+        f"Convergence time t_c: the first time after the start of the run from which |estimate − {versus}| stays "
         f'below {tol:g} rad/s for the rest of the run ("not converged": still outside at the end). The '
         f"paper: the CNN converges in about {PAPER_CONVERGENCE_S:g} s. Figures: CNN-scheme runs "
         "(/heli/estimate and shadow estimators); the per-case figures further down show every run.",
@@ -159,7 +174,8 @@ def render_markdown(
         parts.append("No run with plant truth and an estimate.")
     parts += [
         "",
-        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)",
+        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)"
+        + ("" if versus == "truth" else f", vs {versus}"),
         "",
         tables.velocity_table(results, options)
         if any(r.velocity for r in results)
@@ -174,7 +190,12 @@ def render_markdown(
             "Each replay bag feeds the measurements of one recorded run to several estimators at once "
             "(`heli_bringup.replay`); errors against the recorded plant truth, after a "
             f"{options.velocity_warmup_s:g} s warm-up; β̂ is compared with the true friction torque "
-            "(friction_theta_nm / friction_psi_nm).",
+            "(friction_theta_nm / friction_psi_nm)"
+            + (
+                "."
+                if versus_labels(replays) == "truth"
+                else f"; a bag without plant truth against the offline reference instead ({versus_labels(replays)})."
+            ),
             "",
             tables.replay_table(replays, options),
             "",

@@ -33,7 +33,7 @@ from rcl_interfaces.msg import SetParametersResult
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
 from heli_common.params import PwmLimits
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_publisher_specs, min_subscriber_specs
 from heli_common.realtime import gc_safe_point
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
@@ -83,6 +83,7 @@ COMMON_PARAMS = [
     ),
     ParamSpec("timing_topic", "", "real-time runs: topic of this node's heli_msgs/NodeTiming per step ('' for none)"),
 ] + min_subscriber_specs(("command", "tracking", "timing"))
+COMMON_PARAMS += min_publisher_specs(("measurement",))  # an external plant's topics (docs/plant.md)
 
 
 def scheme_spec() -> ParamSpec:
@@ -140,10 +141,12 @@ class ControllerNode(FinishableNode):
         self.sub_estimate = None
         if self.core.reads_estimate:
             self.sub_estimate = self.create_subscription(EstimateMsg, topics.ESTIMATE, self._on_estimate, STEP_DATA_QOS)
+        self.step_timing = LoopStepTiming(self, self.p["timing_topic"]) if self.p["timing_topic"] else None
         sources = {}
         if self.sub_estimate is not None and self.p["min_publishers.estimate"] > 0:
             sources["estimate (external estimator)"] = (self.sub_estimate, self.p["min_publishers.estimate"])
-        self.step_timing = LoopStepTiming(self, self.p["timing_topic"]) if self.p["timing_topic"] else None
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
         self.gate = ReadinessGate(
             self,
             {

@@ -15,7 +15,7 @@ from typing import Any
 
 from heli_common import topics
 from heli_common.model_params import NOMINAL_PARAMS, nominal_from_parameters
-from heli_common.paramspec import ParamSpec, min_subscriber_specs
+from heli_common.paramspec import ParamSpec, min_publisher_specs, min_subscriber_specs
 from heli_common.realtime import gc_safe_point
 from heli_common.ros import (
     EXIT_RUNTIME_FAULT,
@@ -55,6 +55,7 @@ ESTIMATOR_PARAMS = [
     ParamSpec("timing_topic", "", "real-time runs: topic of this node's heli_msgs/NodeTiming per step ('' for none)"),
     *NOMINAL_PARAMS,  # the nominal model (B̄ of eq. (7), a filter's model): heli_common.model_params
 ] + min_subscriber_specs(("estimate", "timing"))
+ESTIMATOR_PARAMS += min_publisher_specs(("measurement", "truth"))  # an external plant's topics (docs/plant.md)
 
 
 class EstimatorNode(FinishableNode):
@@ -96,6 +97,11 @@ class EstimatorNode(FinishableNode):
         if self.core.needs_truth:
             self.sub_truth = self.create_subscription(TruthMsg, topics.PLANT_TRUTH, self._on_truth, STEP_DATA_QOS)
         self.step_timing = LoopStepTiming(self, self.p["timing_topic"]) if self.p["timing_topic"] else None
+        sources = {}  # an external plant's topics: this node waits to have matched its publishers
+        if self.p["min_publishers.measurement"] > 0:
+            sources["measurement (external plant)"] = (self.sub_measurement, self.p["min_publishers.measurement"])
+        if self.sub_truth is not None and self.p["min_publishers.truth"] > 0:
+            sources["truth (external plant)"] = (self.sub_truth, self.p["min_publishers.truth"])
         self.gate = ReadinessGate(
             self,
             {"estimate": (self.pub_estimate, self.p["min_subscribers.estimate"])}
@@ -104,6 +110,7 @@ class EstimatorNode(FinishableNode):
                 if self.step_timing is not None
                 else {}
             ),
+            sources,
         )
         self.get_logger().info(f"estimator {self.core.name!r} publishing on {self.p['output_topic']}")
         choice = getattr(self.core, "checkpoint_choice", None)  # a learned estimator: which checkpoints, why
