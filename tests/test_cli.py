@@ -4,6 +4,8 @@ the command as typed, and shell completion (argcomplete) of verbs and options.""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -23,7 +25,21 @@ CLI = [sys.executable, "-m", "heli_sil"]
 
 
 def heli_sil(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=120, env=env)
+    """`heli-sil ARGS`: in this process (``heli_sil.cli.main(argv)``: the same dispatch, without the process
+    start, ~1.5 CPU s each), or as a process when ``env`` is given. The process path (exit code, streams,
+    prompt exit) is tested by test_a_run_from_the_command_line_exits_when_its_main_returns and the others
+    below that start ``python -m heli_sil``."""
+    if env is not None:
+        return subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=120, env=env)
+    from heli_sil.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as stop:  # argparse's usage errors
+            code = stop.code if isinstance(stop.code, int) else 1
+    return subprocess.CompletedProcess(CLI + list(args), code, out.getvalue(), err.getvalue())
 
 
 def one_error_line(proc: subprocess.CompletedProcess) -> str:
