@@ -202,3 +202,18 @@ def test_report_numbers_and_files(bags, tmp_path):
     # the paper's values sit beside ours
     assert f"{PAPER_TABLES['IAE'][1]['cnn'][0]:.4f}" in md
     assert f"{PAPER_TABLES['MSE'][3]['reconstructor'][1]:.3e}" in md
+
+
+def test_a_run_directory_stands_for_its_bag_and_anything_else_is_one_line(bags, tmp_path, capsys):
+    """``heli-sil report runs/<run>`` (the directory ``heli-sil run`` wrote, its bag in ``bag/``) reports that
+    bag; a directory without a bag is one line, exit 3, nothing written."""
+    run_dir = tmp_path / "a_run"
+    run_dir.mkdir()
+    first = next(iter(bags.values()))[0]
+    (run_dir / "bag").symlink_to(first)
+    assert main([str(run_dir), "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "report.md").is_file()
+    capsys.readouterr()
+    assert main([str(tmp_path / "empty"), "--out", str(tmp_path / "out2")]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a bag" in err[0] and not (tmp_path / "out2").exists()

@@ -314,9 +314,26 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def bag_dir(path: str | Path) -> Path:
+    """The bag of ``path``: a bag directory (its ``metadata.yaml``) or a run directory holding one in ``bag/``
+    (what ``heli-sil run`` writes); anything else is a :class:`ValueError` naming it."""
+    path = Path(path)
+    for candidate in (path, path / "bag"):
+        if (candidate / "metadata.yaml").is_file():
+            return candidate
+    raise ValueError(f"{path} is not a bag (no metadata.yaml in it or in {path / 'bag'})")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``heli_report`` command line (module docstring)."""
     args = parse_args(_parser(), argv)
+    try:
+        args.runs = [str(bag_dir(p)) for p in args.runs]
+        args.replay = [str(bag_dir(p)) for p in args.replay]
+    except ValueError as error:
+        name = prog("python -m heli_analysis.report")
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 3
     options = ReportOptions(
         window_start_s=args.window_start,
         velocity_warmup_s=args.velocity_warmup,
