@@ -164,7 +164,9 @@ def test_ctrl_c_leaves_a_complete_readable_bag(tmp_path):
 
 def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_path):
     n_steps, ts_s = 300, 0.01
-    s = scenario(OPENLOOP, mode="realtime", duration_s=n_steps * ts_s, layout="composed")
+    s = scenario(
+        OPENLOOP, mode="realtime", duration_s=n_steps * ts_s, layout="composed", timeouts={"watchdog_s": 1.0}
+    )  # the watchdog is not this test's subject
     result = run(s, tmp_path)
     assert result.exit_code == 0, result.summary()
     assert result.counts == dict.fromkeys((*PER_STEP, topics.TIMING), n_steps)
@@ -182,6 +184,25 @@ def test_realtime_mode_steps_on_the_wall_clock_and_holds_the_latest_command(tmp_
     assert list(held[1:]) == list(timing["deadline_missed"][1:])
     summary = result.summary()
     assert "deadline misses of 300 steps" in summary and "average rate" in summary, summary
+
+
+def test_rt_settings_reach_every_loop_process_and_the_summary_attributes_the_steps(tmp_path):
+    """``realtime: true`` (what --rt sets) in the separate layout: each loop process says in one line what it
+    applied and what was refused; the loop nodes record their steps; the summary gives p99.9 and the misses."""
+    n_steps = 200
+    s = scenario("case1_feedforward_truth", mode="realtime", duration_s=n_steps * 0.01, realtime=True)
+    result = run(s, tmp_path)
+    assert result.exit_code == 0, result.summary()
+    for topic in (topics.TIMING, *topics.NODE_TIMING_TOPICS.values()):
+        assert result.counts[topic] == n_steps, (topic, result.counts)
+    summary = result.summary()
+    for who in ("plant", "estimator", "controller"):
+        line = next((x for x in summary.splitlines() if f"realtime ({who}): applied " in x), "")
+        assert " | refused " in line, summary  # what was refused (or "nothing") said on the same line
+    assert "p99.9" in summary and f"deadline misses of {n_steps} steps" in summary, summary
+    timing = read_bag(result.bag_path, [topics.NODE_TIMING_TOPICS["controller"]])
+    controller = timing[topics.NODE_TIMING_TOPICS["controller"]]
+    assert list(controller["step"]) == list(range(n_steps)) and min(controller["compute_s"]) > 0.0
 
 
 def test_missing_weights_file_stops_start_up_naming_the_file(tmp_path):

@@ -33,6 +33,9 @@ pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "bringup" / "foxglove" / "heli_sil_layout.json"
 TRUTH_SCENARIO = "case2_feedforward_truth"
+# Real-time runs here are not about the plant's command watchdog (2·Ts by default; tests/test_graph_rig.py):
+# a bound the load of a shared machine never reaches.
+CALM = {"timeouts": {"watchdog_s": 1.0}}
 # Real time: the client gets and sets every parameter within ~1.1 s of the run's start (2-core machine, load 2.4),
 # and the run must go on meanwhile; 10 s leave a wide margin for a loaded machine (the fixture says so if not).
 LIVE_DURATION_S = 10.0
@@ -93,6 +96,7 @@ def live_run(tmp_path_factory) -> LiveRun:
         duration_s=LIVE_DURATION_S,
         mode="realtime",
         layout="composed",
+        **CALM,
         **{"view.enabled": True, "view.port": 0, "view.parameter_writes": True},
     )
     runner = RunInThread(s, tmp)

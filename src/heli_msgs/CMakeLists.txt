@@ -12,6 +12,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Estimate.msg"
   "msg/Tracking.msg"
   "msg/StepTiming.msg"
+  "msg/NodeTiming.msg"
+  "msg/SafetyEvent.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -9,9 +9,13 @@ docs/results.md, :mod:`heli_analysis.readme_results`). Runs are grouped by (case
 cell). Sections: runs; IE / IAE / MSE (Tables 5–7, whole run and tracking window); Table 2 (training summary,
 Fig. 5) when a summary is given; velocity estimates vs truth (Fig. 7) with convergence times; velocity and
 friction-estimate errors; estimators on the same recorded data (replay bags; a replay bag given as a run is
-moved there); PWM statistics; paper claims with verdicts computed from the numbers (:mod:`heli_analysis.paper`).
+moved there); PWM statistics; for runs in ``mode: realtime``, the step lateness, its histogram and the deadline
+misses by cause (:mod:`heli_analysis.lateness`); paper claims with verdicts computed from the numbers
+(:mod:`heli_analysis.paper`).
 Numbers: :mod:`heli_analysis.run_metrics`; tables: :mod:`heli_analysis.tables`; figures:
-:mod:`heli_analysis.figures`.
+:mod:`heli_analysis.figures`. A bag without ``/heli/plant_truth`` (a rig's) gets its tracking metrics as any
+run and its estimator errors against the offline reference (RTS) of its measurement, said under "Runs" and in
+every velocity table, heading and figure (docs/decisions.md#bags-without-truth).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from heli_analysis import lateness, paper, readme_results, tables
 from heli_analysis import metrics as mt
-from heli_analysis import paper, readme_results, tables
 from heli_analysis.figures import make_figures
 from heli_analysis.run_metrics import (
     MetricOptions,
@@ -36,6 +40,7 @@ from heli_analysis.run_metrics import (
     compute_run_metrics,
     convergence_entries,
     mean_cells,
+    versus_labels,
 )
 from heli_analysis.runs import bag_label, load_replay, load_run, split_replays
 from heli_common.bags import ParameterChange, read_parameter_changes
@@ -108,6 +113,7 @@ def render_markdown(
     claims: Sequence[paper.Claim] = (),
     table2_parts: Sequence[str] = (),
     parameter_changes: Mapping[str, Sequence[ParameterChange]] | None = None,
+    realtime_parts: Sequence[str] = (),
 ) -> str:
     """The whole ``report.md``: sections in order, figures linked by file name."""
     replays = list(replays)
@@ -125,6 +131,17 @@ def render_markdown(
         "",
         tables.runs_table(results) if results else "No closed-loop run.",
     ]
+    notes = tables.reference_notes(results, replays)
+    if notes:
+        parts += [
+            "",
+            "Without plant truth (a rig's bag): tracking metrics as for any run; every velocity and friction error "
+            "below is against the offline reference (RTS) — a smoother over the whole record from the measured "
+            "angles, the applied PWM and the run's nominal model, with an error of its own "
+            "(docs/decisions.md#bags-without-truth) — and labelled so.",
+            "",
+            *notes,
+        ]
     if results:
         for windowed, title in ((False, "whole run"), (True, window)):
             for number, metric in zip((5, 6, 7), mt.TRACKING_METRIC_NAMES, strict=True):
@@ -139,11 +156,12 @@ def render_markdown(
     parts += list(table2_parts)
     fig7 = [p for p in figures if p.name.startswith("fig7_")]
     tol = options.convergence_tolerance_rad_s
+    versus = versus_labels(results)
     parts += [
         "",
-        "## Velocity estimates vs truth (cf. Fig. 7)",
+        f"## Velocity estimates vs {versus} (cf. Fig. 7)",
         "",
-        f"Convergence time t_c: the first time after the start of the run from which |estimate − truth| stays "
+        f"Convergence time t_c: the first time after the start of the run from which |estimate − {versus}| stays "
         f'below {tol:g} rad/s for the rest of the run ("not converged": still outside at the end). The '
         f"paper: the CNN converges in about {PAPER_CONVERGENCE_S:g} s. Figures: CNN-scheme runs "
         "(/heli/estimate and shadow estimators); the per-case figures further down show every run.",
@@ -156,7 +174,8 @@ def render_markdown(
         parts.append("No run with plant truth and an estimate.")
     parts += [
         "",
-        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)",
+        f"## Velocity- and friction-estimate error (after {options.velocity_warmup_s:g} s warm-up)"
+        + ("" if versus == "truth" else f", vs {versus}"),
         "",
         tables.velocity_table(results, options)
         if any(r.velocity for r in results)
@@ -171,7 +190,12 @@ def render_markdown(
             "Each replay bag feeds the measurements of one recorded run to several estimators at once "
             "(`heli_bringup.replay`); errors against the recorded plant truth, after a "
             f"{options.velocity_warmup_s:g} s warm-up; β̂ is compared with the true friction torque "
-            "(friction_theta_nm / friction_psi_nm).",
+            "(friction_theta_nm / friction_psi_nm)"
+            + (
+                "."
+                if versus_labels(replays) == "truth"
+                else f"; a bag without plant truth against the offline reference instead ({versus_labels(replays)})."
+            ),
             "",
             tables.replay_table(replays, options),
             "",
@@ -179,6 +203,7 @@ def render_markdown(
         parts += [f"![{p.stem}]({p.name})" for p in replay_figs]
     if results:
         parts += ["", "## PWM statistics (controller command)", "", tables.pwm_table(results)]
+    parts += list(realtime_parts)
     if claims:
         counts = paper.verdict_counts(claims)
         parts += [
@@ -194,7 +219,7 @@ def render_markdown(
             "",
             paper.claims_markdown(claims),
         ]
-    others = [p for p in figures if p not in fig7 and p not in replay_figs]
+    others = [p for p in figures if p not in fig7 and p not in replay_figs and p.name != lateness.FIGURE_FILE]
     parts += ["", "## Figures", ""]
     parts += [f"![{p.stem}]({p.name})" for p in others]
     return "\n".join(parts) + "\n"
@@ -239,8 +264,11 @@ def build_report(
     claims = paper_claims(results, replays, summary, options)
     md_path = out / REPORT_FILE
     changes = {bag_label(d): read_parameter_changes(d) for d in run_dirs}
+    realtime_parts, realtime_figures = lateness.realtime_section({bag_label(d): Path(d) for d in run_dirs}, out)
+    figures += realtime_figures
     md_path.write_text(
-        render_markdown(results, figures, options, replays, claims, table2_parts, changes), encoding="utf-8"
+        render_markdown(results, figures, options, replays, claims, table2_parts, changes, realtime_parts),
+        encoding="utf-8",
     )
     results_path = out / readme_results.RESULTS_FILE
     numbers = readme_results.results_numbers(results, replays, summary, options)
@@ -286,9 +314,26 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def bag_dir(path: str | Path) -> Path:
+    """The bag of ``path``: a bag directory (its ``metadata.yaml``) or a run directory holding one in ``bag/``
+    (what ``heli-sil run`` writes); anything else is a :class:`ValueError` naming it."""
+    path = Path(path)
+    for candidate in (path, path / "bag"):
+        if (candidate / "metadata.yaml").is_file():
+            return candidate
+    raise ValueError(f"{path} is not a bag (no metadata.yaml in it or in {path / 'bag'})")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``heli_report`` command line (module docstring)."""
     args = parse_args(_parser(), argv)
+    try:
+        args.runs = [str(bag_dir(p)) for p in args.runs]
+        args.replay = [str(bag_dir(p)) for p in args.replay]
+    except ValueError as error:
+        name = prog("python -m heli_analysis.report")
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 3
     options = ReportOptions(
         window_start_s=args.window_start,
         velocity_warmup_s=args.velocity_warmup,

@@ -33,6 +33,7 @@ from heli_common.execution import EXECUTOR_CHOICES, PARENT_PID_ENV
 from heli_common.faults import InjectedFaults, injected_faults
 from heli_common.faults import kill_self_at as kill_self_at  # for the nodes
 from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.realtime import GcDelta, RealtimeConfig, apply_realtime, realtime_from_argv
 from heli_common.signals import Estimate, Measurement, PlantTruth, attribute_getter
 from heli_common.timing import NS_PER_S
 
@@ -214,6 +215,24 @@ READY_READER_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+# Safety topics (docs/plant.md#stale-command-and-e-stop). /heli/estop and /heli/safety are written latched
+# (reliable, transient local): a reader that joins late still gets the e-stop or the plant's action while its
+# writer lives. Readers of /heli/estop are volatile (ESTOP_READER_QOS), so that they match any reliable writer
+# - `ros2 topic pub /heli/estop std_msgs/msg/String` too, whose default is volatile: an e-stop must never be
+# lost to a QoS mismatch. The recorder reads both as event topics (reliable, volatile).
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+ESTOP_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 
 class ReadinessGate:
     """Answers ``~/ready`` (std_srvs/Trigger): success once every listed publisher has at least its
@@ -286,6 +305,45 @@ class ReadinessGate:
         return response
 
 
+# -------------------------------------------------------------------------------------- step timing
+class LoopStepTiming:
+    """Real-time runs: a loop node's ``heli_msgs/NodeTiming`` for each of its steps, on its timing topic
+    (``/heli/timing/estimator``, ``/heli/timing/controller``): when the step began and published, how long the
+    core's step and the output's publish took, and the gc pause of its process since its step before — what
+    :mod:`heli_common.step_timing` attributes the plant's deadline misses with. One reusable message."""
+
+    def __init__(self, node: Node, topic: str) -> None:
+        from heli_msgs.msg import NodeTiming
+
+        self.publisher = node.create_publisher(NodeTiming, topic, STEP_DATA_QOS)
+        self._msg = NodeTiming()
+        self._stamp = self._msg.header.stamp
+        self._gc = GcDelta()
+
+    def publish(
+        self, step: int, t_s: float, received_s: float, computed_s: float, publish_started_s: float, published_s: float
+    ) -> None:
+        """Times on the steady clock (``time.monotonic()``): the step began, the core's step ended, the output's
+        publish began and returned."""
+        msg = self._msg
+        set_stamp(self._stamp, t_s)
+        msg.step = step
+        msg.received_s = received_s
+        msg.published_s = published_s
+        msg.compute_s = computed_s - received_s
+        msg.publish_s = published_s - publish_started_s
+        msg.gc_s, msg.gc_collections = self._gc.take(first_since_s=received_s)
+        self.publisher.publish(msg)
+
+
+def apply_process_realtime(config: RealtimeConfig, who: str) -> None:
+    """A loop process's real-time settings (:mod:`heli_common.realtime`), applied once its nodes are built and
+    warmed up and before its executor exists, from the thread that will spin it; ONE line in its log says what
+    was applied and what was refused and why (the run summary repeats it)."""
+    if config.enabled:
+        print(f"[INFO] {apply_realtime(config, who).line(who)}", file=sys.stderr, flush=True)
+
+
 # ----------------------------------------------------------------------------------------- executors
 
 
@@ -317,6 +375,9 @@ class FinishableNode(Node):
         self.exit_code: int | None = None
         self.exit_reason = ""
         self._finish_future = rclpy.task.Future()
+        # Set by a node that ends its run because a reader died (a plant whose watchdog applied zero PWM): it
+        # waits the short interrupt budget for acknowledgements, not the full bound a dead reader never meets.
+        self.prompt_exit = False
 
     def finish(self, exit_code: int, reason: str) -> None:
         if self.exit_code is not None:
@@ -378,6 +439,7 @@ def run_node(
         except RunFault as exc:
             print(f"[ERROR] {exc}", file=sys.stderr, flush=True)
             return exc.exit_code
+        apply_process_realtime(realtime_from_argv(argv), node.get_name())
         executor = make_executor(executor_kind_from_argv(argv))
         executor.add_node(node)
         # Bounded slices: the EventsExecutor never returns from an unbounded spin_until_future_complete,
@@ -393,7 +455,8 @@ def run_node(
             trace.mark("drain")
         # A node told to stop (or orphaned) waits a short total budget: a reader that died never acknowledges,
         # and the run must stop within a second; a node that finished by itself waits the full bound.
-        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if interrupted else ACK_TIMEOUT_S, interrupted)
+        prompt = bool(interrupted) or node.prompt_exit
+        wait_for_acks(node.publishers, INTERRUPT_ACK_BUDGET_S if prompt else ACK_TIMEOUT_S, interrupted)
         trace.mark("acks")
         code = node.exit_code if node.exit_code is not None else EXIT_OK
         if code != EXIT_OK:
