@@ -21,6 +21,7 @@ import yaml
 import heli_sil
 from heli_bringup import run as run_cli
 from heli_bringup.graph import build_graph
+from heli_common.model_file import FORMAT
 from heli_controller.core.controller import ControllerConfig
 from heli_sim.config import ControllerChoice
 from heli_sim.scenario import (
@@ -38,7 +39,12 @@ from heli_sweep.spec import expand, load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "bringup" / "scenarios").glob("*.yaml"))
-EXAMPLE_SCENARIOS = sorted((ROOT / "examples").glob("*/*.yaml"))
+# the examples' YAML files but model files (heli_common.model_file: a rig's parameters, not a scenario)
+EXAMPLE_SCENARIOS = sorted(
+    p
+    for p in (ROOT / "examples").glob("*/*.yaml")
+    if yaml.safe_load(p.read_text(encoding="utf-8")).get("format") != FORMAT
+)
 # The sweep files (tune files, sweeps/tune_*.yaml, and the plants they share, validation_plants.yaml, are no
 # sweeps: tests/test_tune_files.py reads them; controllers_tuned.yaml includes what `make tune` publishes).
 NOT_SWEEPS = {"validation_plants.yaml", "controllers_tuned.yaml"}
