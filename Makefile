@@ -68,9 +68,11 @@ tune: setup
 	  python -m heli_sweep.tune $$f --out runs/tune-$$m --publish sweeps/tuned/$$m.yaml $(TUNE_ARGS) || exit $$?; done
 
 # the controller study with the tuned methods (make tune first) and the paper's Table 1 gains as one more row
-# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report
+# (sweeps/controllers_tuned.yaml, 1200 runs, batched engine) -> runs/study-controllers-tuned/report, then its
+# results into sweeps/results/controllers_tuned.json and the generated blocks of docs/studies.md and README.md
 study-controllers-tuned: tune
-	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned
+	@$(ENV) python -m heli_sweep run sweeps/controllers_tuned.yaml --out runs/study-controllers-tuned \
+	  && python -m heli_sweep.readme runs/study-controllers-tuned --tunings runs
 
 # the sensor generalisation study (sweeps/sensor_generalisation.yaml, 1440 runs, batched engine), then the
 # headline block of docs/studies.md regenerated from it (and sweeps/results/sensor_generalisation.json)

@@ -1,6 +1,7 @@
 # Tuning the feedforward-GPI (25) + (26) fed by the Kalman filter: the poles of (33) of both axes (a fast and a slow pair per axis, always Hurwitz,
 # docs/decisions.md#gpi-pole-parametrisation), over the ParamSpec ranges, on the validation plants every tune
-# file shares, with the budget every tune file has (200 trials x 24 plants).
+# file shares, with the budget every tune file has (200 trials x 24 plants; docs/decisions.md#controller-tuning
+# says how the shipped tunings reached it).
 #   make tune  (= heli-sil tune sweeps/tune_ff_gpi_kalman.yaml --out runs/tune-ff_gpi_kalman --publish sweeps/tuned/ff_gpi_kalman.yaml, and the others)
 name: ff_gpi_kalman
 description: the feedforward-GPI (25) + (26) fed by the Kalman filter, tuned by the poles of (33).

@@ -1,6 +1,7 @@
 # Tuning Section V's GPI (26) with the integral reconstructor's velocities: the poles of (33) of both axes (a fast and a slow pair per axis, always Hurwitz,
 # docs/decisions.md#gpi-pole-parametrisation), over the ParamSpec ranges, on the validation plants every tune
-# file shares, with the budget every tune file has (200 trials x 24 plants).
+# file shares, with the budget every tune file has (200 trials x 24 plants; docs/decisions.md#controller-tuning
+# says how the shipped tunings reached it).
 #   make tune  (= heli-sil tune sweeps/tune_gpi_reconstructor.yaml --out runs/tune-gpi_reconstructor --publish sweeps/tuned/gpi_reconstructor.yaml, and the others)
 name: gpi_reconstructor
 description: Section V's GPI (26) with the integral reconstructor's velocities, tuned by the poles of (33).

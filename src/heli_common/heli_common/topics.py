@@ -9,6 +9,10 @@ ESTIMATE = "/heli/estimate"
 TRACKING = "/heli/tracking"
 CLOCK = "/clock"
 TIMING = "/heli/timing"  # real-time mode: the plant's schedule, one StepTiming per step
+# real-time mode: each loop node's step timing, one NodeTiming per step (heli_common.step_timing)
+ESTIMATOR_TIMING = "/heli/timing/estimator"
+CONTROLLER_TIMING = "/heli/timing/controller"
+NODE_TIMING_TOPICS = {"estimator": ESTIMATOR_TIMING, "controller": CONTROLLER_TIMING}
 # Safety (docs/plant.md#stale-command-and-e-stop): the plant's watchdog or e-stop action, once, when it applies
 # zero PWM; and the e-stop itself, any message on it (std_msgs/String: who and why), latched. Recorded as events.
 SAFETY = "/heli/safety"
@@ -30,13 +34,24 @@ MSG_TYPES = {
     TRACKING: "heli_msgs/msg/Tracking",
     CLOCK: "rosgraph_msgs/msg/Clock",
     TIMING: "heli_msgs/msg/StepTiming",
+    ESTIMATOR_TIMING: "heli_msgs/msg/NodeTiming",
+    CONTROLLER_TIMING: "heli_msgs/msg/NodeTiming",
     SAFETY: "heli_msgs/msg/SafetyEvent",
     ESTOP: "std_msgs/msg/String",
 }
 # Topics recorded as they come, not counted (no fixed number per run): the recorder's event topics.
 EVENT_TOPICS = (PARAMETER_EVENTS, SAFETY, ESTOP)
 
-HELI_MSG_NAMES = ("Measurement", "PlantTruth", "Command", "Estimate", "Tracking", "StepTiming", "SafetyEvent")
+HELI_MSG_NAMES = (
+    "Measurement",
+    "PlantTruth",
+    "Command",
+    "Estimate",
+    "Tracking",
+    "StepTiming",
+    "NodeTiming",
+    "SafetyEvent",
+)
 
 
 def shadow_estimate_topic(estimator_name: str) -> str:
