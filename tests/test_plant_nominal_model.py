@@ -32,6 +32,8 @@ SCENARIOS = ROOT / "bringup" / "scenarios"
 CASE2 = SCENARIOS / "case2_feedforward_truth.yaml"
 GOLDEN = Path(__file__).parent / "data" / "shipped_node_parameters_c100fbc.json"
 NEW_PLANT_PARAMETERS = {PLANT_NAMES[f] for f in PARAMETER_NAMES} | {s.name for s in NOMINAL_PARAMS}
+# added since c100fbc beside the models: the plant's command watchdog (docs/plant.md), checked by test_plant_safety
+SAFETY_PARAMETERS = {"watchdog_s"}
 
 
 def _rig(name: str, **values: float) -> RigModel:
@@ -80,7 +82,7 @@ def test_every_shipped_scenario_gives_the_nodes_what_it_gave_them_before(path, t
     for node, before in golden.items():
         now = nodes[node]
         assert {k: now.get(k) for k in before} == before, node
-        new = set(now) - set(before)
+        new = set(now) - set(before) - SAFETY_PARAMETERS
         assert new <= NEW_PLANT_PARAMETERS, (node, sorted(new - NEW_PLANT_PARAMETERS))
         for name in new:
             field = name.removeprefix("nominal.").removeprefix("actuators.")
