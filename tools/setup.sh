@@ -25,6 +25,12 @@ if [[ ! -x "$VENV/bin/python" || "$(cat "$STAMPS/venv" 2>/dev/null)" != "$venv_h
   "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check --no-compile -q -r "$ROOT/requirements.txt" \
     -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   "$VENV/bin/python" "$ROOT/tools/fix_ros_wheels.py"
+  # ...and byte-compile them here, once, on both cores: a machine may set PYTHONDONTWRITEBYTECODE (the CI
+  # machines do), and then no process writes a .pyc on import and every process compiles every module it
+  # imports from source, every time (numba, scipy, rclpy: 1.3-1.8 s of each node's start-up, measured). Python
+  # reads the caches whatever that variable says. One py3.12-only test file of torch's does not compile: ignored.
+  "$VENV/bin/python" -m compileall -q -j 0 "$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
+    > "$STAMPS/compileall.log" 2>&1 || echo "[setup] byte-compiled the venv (files that do not compile: .stamps/compileall.log)"
   echo "$venv_hash" > "$STAMPS/venv"
   rm -f "$STAMPS/workspace"   # the underlay changed: rebuild the overlay
   echo "[setup] venv ready in $((SECONDS - start)) s"
@@ -55,3 +61,8 @@ if [[ ! -f "$ROOT/ros2_ws/install/local_setup.bash" || "$(cat "$STAMPS/workspace
   echo "$ws_hash" > "$STAMPS/workspace"
   echo "[setup] workspace built in $((SECONDS - start)) s"
 fi
+
+# ---- 3. byte-compiled workspace sources ---------------------------------------------------------------
+# As for the venv (above): with PYTHONDONTWRITEBYTECODE set, an import never writes a cache, so the sources'
+# caches are written here, on every set-up (every make target): only modules changed since are compiled.
+"$VENV/bin/python" -m compileall -q -j 0 "$ROOT/src" "$ROOT/bringup" "$ROOT/ros2_ws/install/heli_msgs"
