@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -372,6 +373,17 @@ def test_the_viewers_estop_parameter_when_writes_are_enabled(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------- Ctrl-C, again
+def _wait_for_a_flushed_chunk(mcap: Path, run: subprocess.Popen, within_s: float = 60.0) -> None:
+    """Until the recorder's MCAP has grown past what it held when the graph connected (header, schemas and
+    channels): its first chunk is on disk. Polled: a file's growth has no event here; bounded."""
+    deadline = time.monotonic() + within_s
+    first = mcap.stat().st_size if mcap.exists() else 0
+    while not mcap.exists() or mcap.stat().st_size <= first:
+        assert run.poll() is None, "the run ended before its first chunk"
+        assert time.monotonic() < deadline, f"no chunk in {mcap} within {within_s} s"
+        time.sleep(0.02)
+
+
 @pytest.mark.parametrize("presses", [2, 3])
 def test_ctrl_c_while_the_run_stops_is_one_line_then_a_kill(tmp_path, presses):
     """SIGINT, and once the bringup says it is stopping, SIGINT again (and a third time): one line each, no
@@ -380,6 +392,9 @@ def test_ctrl_c_while_the_run_stops_is_one_line_then_a_kill(tmp_path, presses):
     run, lines = _start_cli_run(tmp_path, free_domain())
     try:
         children = run_children(run.pid)
+        # The kill must find something on disk to recover: a SIGKILLed recorder loses its open chunk, and a
+        # bag killed before its first chunk holds no message ("nothing recoverable", said in one line).
+        _wait_for_a_flushed_chunk(tmp_path / "run" / "bag" / "bag.mcap", run)
         run.send_signal(signal.SIGINT)
         for line in run.stdout:
             lines.append(line)
