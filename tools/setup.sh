@@ -20,20 +20,23 @@ if [[ ! -x "$VENV/bin/python" || "$(cat "$STAMPS/venv" 2>/dev/null)" != "$venv_h
   if [[ ! -x "$VENV/bin/python" ]]; then
     "$PYTHON" -m venv "$VENV"
   fi
-  # --no-compile: pip would byte-compile every module of every wheel (torch, sympy, scipy, dask: tens of
-  # seconds of a fresh set-up); Python compiles what is imported, once, on first import.
+  # --no-compile: pip's own byte-compile of every module of every wheel is serial (over a minute here); it is
+  # done below, on every core, beside the workspace build.
   "$VENV/bin/python" -m pip install --no-input --disable-pip-version-check --no-compile -q -r "$ROOT/requirements.txt" \
     -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   "$VENV/bin/python" "$ROOT/tools/fix_ros_wheels.py"
-  # ...and byte-compile them here, once, on both cores: a machine may set PYTHONDONTWRITEBYTECODE (the CI
-  # machines do), and then no process writes a .pyc on import and every process compiles every module it
-  # imports from source, every time (numba, scipy, rclpy: 1.3-1.8 s of each node's start-up, measured). Python
-  # reads the caches whatever that variable says. One py3.12-only test file of torch's does not compile: ignored.
-  "$VENV/bin/python" -m compileall -q -j 0 "$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
-    > "$STAMPS/compileall.log" 2>&1 || echo "[setup] byte-compiled the venv (files that do not compile: .stamps/compileall.log)"
-  echo "$venv_hash" > "$STAMPS/venv"
+  # ...and byte-compile them, once, on every core: a machine may set PYTHONDONTWRITEBYTECODE (the CI machines
+  # do), and then no process writes a .pyc on import and every process compiles every module it imports from
+  # source, every time (numba, scipy, rclpy: 1.3-1.8 s of each node's start-up, measured). Python reads the
+  # caches whatever that variable says. Not the wheels' own test suites nor pip (nothing imports them). It runs
+  # beside the workspace build (below), which leaves a core idle most of its time; the venv's stamp is written
+  # once it has finished. One py3.12-only file of torch's does not compile: ignored.
+  purelib="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+  "$VENV/bin/python" -m compileall -q -j 0 -x '/tests?/|/site-packages/pip/' "$purelib" > "$STAMPS/compileall.log" 2>&1 &
+  compile_pid=$!
+  venv_start=$start
   rm -f "$STAMPS/workspace"   # the underlay changed: rebuild the overlay
-  echo "[setup] venv ready in $((SECONDS - start)) s"
+  echo "[setup] venv installed in $((SECONDS - start)) s"
 fi
 
 # ---- 2. colcon workspace ----------------------------------------------------------------------------
@@ -60,6 +63,12 @@ if [[ ! -f "$ROOT/ros2_ws/install/local_setup.bash" || "$(cat "$STAMPS/workspace
   )
   echo "$ws_hash" > "$STAMPS/workspace"
   echo "[setup] workspace built in $((SECONDS - start)) s"
+fi
+
+if [[ -n "${compile_pid:-}" ]]; then
+  wait "$compile_pid" || echo "[setup] (files of the venv that do not compile: .stamps/compileall.log)"
+  echo "$venv_hash" > "$STAMPS/venv"
+  echo "[setup] venv ready (installed, byte-compiled) $((SECONDS - venv_start)) s after it began"
 fi
 
 # ---- 3. byte-compiled workspace sources ---------------------------------------------------------------
