@@ -25,13 +25,13 @@ import pytest
 from foxglove_client import FoxgloveClient, wait_for_endpoint
 from graph_util import assert_readable, scenario
 from heli_analysis.report import build_report
+from heli_bringup.fault_trials import run_children
 from heli_bringup.graph import VIEWER_ENDPOINT_FILE, scenario_plan
 from heli_bringup.replay import replay_plan
 from heli_bringup.supervisor import Runner, RunResult, run_scenario
 from heli_common import topics
 from heli_common.bags import read_bag
 from heli_common.domains import DomainLease
-from heli_common.execution import PARENT_PID_ENV
 from heli_common.faults import FAULTS_ENV
 from heli_plant.core.safety import EXIT_ESTOP, EXIT_WATCHDOG
 from heli_sim.scenario import estimator_choice, load_scenario
@@ -52,20 +52,6 @@ def free_domain() -> int:
     domain = lease.domain_id
     lease.release()
     return domain
-
-
-def run_children(parent_pid: int) -> list[int]:
-    """Live processes a bringup started (marked in their environment)."""
-    marker = f"{PARENT_PID_ENV}={parent_pid}".encode()
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if marker in (entry / "environ").read_bytes().split(b"\0"):
-                    found.append(int(entry.name))
-            except OSError:
-                pass
-    return found
 
 
 class Emulator:
