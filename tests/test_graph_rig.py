@@ -45,6 +45,7 @@ STOP_WAIT_S = 60.0
 # default; a loaded 2-core machine lags a CNN chain by 2 periods now and then, and the watchdog rightly stops).
 CALM = {"timeouts": {"watchdog_s": 1.0}}
 CALM_RIG = ("-p", "watchdog_s:=1.0")
+RIG_MEASUREMENT_READERS = 4
 
 
 def free_domain() -> int:
@@ -60,7 +61,10 @@ class Emulator:
     def __init__(self, domain: int, *ros_args: str, environ: dict[str, str] | None = None):
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         env.update(environ or {})
-        cmd = [sys.executable, str(EXAMPLE / "rig_emulator_node.py")] + (["--ros-args", *ros_args] if ros_args else [])
+        # Measurement(0) once the run's 4 readers of /heli/measurement (recorder, estimator, controller, monitor)
+        # are matched to the emulator's publisher: the graph alone may not show the last one yet (docs/plant.md)
+        readers = ("-p", f"measurement_subscribers:={RIG_MEASUREMENT_READERS}")
+        cmd = [sys.executable, str(EXAMPLE / "rig_emulator_node.py"), "--ros-args", *readers, *ros_args]
         self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.log = ""
 

@@ -6,7 +6,8 @@
 
 It publishes one ``std_msgs/String`` (the reason, and who sent it) on ``/heli/estop``, latched (reliable,
 transient local), waits (bounded, ``--wait``) until a reader has matched and acknowledged it, and then for the
-plant's answer on ``/heli/safety`` (``heli_msgs/SafetyEvent``: zero PWM from step k). The same topic is what the
+plant's answer on ``/heli/safety`` (``heli_msgs/SafetyEvent``: zero PWM from step k), and sends it once more
+to a reader that its writer matched only after the last send (the recorder, for the bag). The same topic is what the
 live viewer's ``/viewer.estop`` parameter and ``ros2 topic pub --once /heli/estop std_msgs/msg/String`` send
 (docs/plant.md#stale-command-and-e-stop).
 
@@ -59,12 +60,27 @@ def send_estop(reason: str, wait_s: float = WAIT_S) -> tuple[bool, list[str]]:
         # Readers are volatile (an e-stop must match any writer): one that matched after a publish missed it, so
         # the e-stop is sent again every REPEAT_S until a plant answers (a plant acts on the first it gets).
         acked = False
-        while not answers and time.monotonic() < deadline:
+        sent_to = 0  # the readers matched at the last publish: each of them has it (reliable, acknowledged)
+
+        def send() -> None:
+            nonlocal acked, sent_to
+            sent_to = pub.get_subscription_count()
             pub.publish(String(data=reason))
             acked = pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic()))) or acked
+
+        while not answers and time.monotonic() < deadline:
+            send()
             repeat = min(deadline, time.monotonic() + REPEAT_S)
             while not answers and time.monotonic() < repeat:
                 rclpy.spin_once(node, timeout_sec=SPIN_SLICE_S)
+        # Answered: a reader this writer matched only after the last publish (discovery is not symmetric: the
+        # recorder may know this writer before the writer knows it) has not got it; once more for it, so the
+        # bag records the e-stop too. Bounded by REPEAT_S; a plant acts on the first it gets.
+        follow_up = min(deadline, time.monotonic() + REPEAT_S)
+        while answers and time.monotonic() < follow_up:
+            if pub.get_subscription_count() > sent_to:
+                send()
+            rclpy.spin_once(node, timeout_sec=SPIN_SLICE_S)
         return acked, answers
     finally:
         node.destroy_node()

@@ -34,6 +34,7 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,6 +50,8 @@ from heli_plant.core import PlantConfig, PlantSimulator
 from heli_plant.core.safety import CommandSafety, SafetyStop, watchdog_bound_s
 
 HERE = Path(__file__).resolve().parent
+START_MATCH_WAIT_S = 5.0  # ~/start's wait for the measurement subscribers to be matched (begin_when_matched)
+START_SETTLE_S = 0.3  # without measurement_subscribers: no new subscriber for this long once all seen match
 STEP_QOS = QoSProfile(  # the per-step topics: reliable, keep-all, volatile (docs/plant.md#the-contract)
     history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
 )
@@ -80,6 +83,9 @@ class RigEmulator(Node):
         self.declare_parameter("counts_psi", 4096)
         self.declare_parameter("watchdog_s", 0.0)
         self.declare_parameter("theta0_rad", 0.92)
+        # How many /heli/measurement subscribers to wait for at ~/start (0: as many as the graph shows, held
+        # for START_SETTLE_S): the run's readers (recorder, estimator, controller, monitor: 4 for rig_cnn.yaml).
+        self.declare_parameter("measurement_subscribers", 0)
         p = {name: self.get_parameter(name).value for name in self._parameters}
         self.ts_s = float(p["ts_s"])
         model = read_model(p["model_file"])  # a mistake: one line (ModelFileError) naming the file and field
@@ -97,16 +103,24 @@ class RigEmulator(Node):
         # in, Table 4 here (the run's nominal model by default), not the emulated rig's true K.
         self.nominal = HeliParams()
         self.watchdog_s = watchdog_bound_s(float(p["watchdog_s"]), self.ts_s)
+        self.measurement_subscribers = int(p["measurement_subscribers"])
         # One throwaway period: the RK4 kernel's load (seconds under load) happens here, not in the first step.
         PlantSimulator(model.params, self.config, None, self.nominal).advance(0.0, 0.0)
         self.faults = injected_faults(self.get_name())  # test-only (HELI_SIL_TEST_FAULTS), none in a real run
-        self.pub_measurement = self.create_publisher(Measurement, "/heli/measurement", STEP_QOS)
+        self.pub_measurement = self.create_publisher(
+            Measurement,
+            "/heli/measurement",
+            STEP_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=lambda _status: self.begin_when_matched()),
+        )
         self.pub_safety = self.create_publisher(SafetyEvent, "/heli/safety", LATCHED_QOS)
         self.create_subscription(Command, "/heli/command", self.on_command, STEP_QOS)
         self.create_subscription(String, "/heli/estop", self.on_estop, ESTOP_QOS)
         self.create_service(Trigger, "~/start", self.on_start)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer: Any = None
+        self.match_deadline: float | None = None  # set by ~/start until Measurement(0) is out
+        self.match_timer: Any = None
         self.amplifier = False
         self.sim: PlantSimulator | None = None
         self.get_logger().info(
@@ -117,7 +131,7 @@ class RigEmulator(Node):
 
     # ------------------------------------------------------------------------------ start and stop
     def on_start(self, request: Any, response: Any) -> Any:
-        if self.timer is not None:
+        if self.timer is not None or self.match_deadline is not None:
             response.success, response.message = True, "already running"
             return response
         self.sim = PlantSimulator(self.model.params, self.config, None, self.nominal)
@@ -125,15 +139,60 @@ class RigEmulator(Node):
         self.latest_u, self.latest_step = (0.0, 0.0), -1
         self.lateness_s: list[float] = []
         self.amplifier = True
-        self.get_logger().info("amplifier enabled; sampling")
-        self.t0 = time.monotonic()
-        self.publish_measurement()
-        self.timer = self.create_timer(self.ts_s, self.on_tick, clock=self.steady)
+        self.get_logger().info("amplifier enabled")
+        # Measurement(0) once the measurement publisher has matched every subscriber this node can see: DDS
+        # discovery is not symmetric, a reader can know this writer before the writer knows the reader, and a
+        # volatile sample published in between never reaches it (the bringup's monitor would then see
+        # Measurement(1) first and stop the run). Bounded: after START_MATCH_WAIT_S it samples anyway, saying so.
+        self.match_deadline = time.monotonic() + START_MATCH_WAIT_S
+        self.match_since: tuple[int, float] | None = None  # (count, since when) all seen subscribers matched
+        self.match_timer = self.create_timer(0.05, self.begin_when_matched, clock=self.steady)
+        self.begin_when_matched()
         response.success, response.message = True, "started"
         return response
 
+    def begin_when_matched(self) -> None:
+        """Start sampling (Measurement(0), then the period timer) once every subscriber of /heli/measurement
+        that the graph shows is matched to this publisher, or at the bound of ~/start's wait."""
+        if self.match_deadline is None:
+            return
+        now = time.monotonic()
+        matched = self.pub_measurement.get_subscription_count()
+        seen = self.count_subscribers("/heli/measurement")
+        if self.measurement_subscribers > 0:
+            needed = self.measurement_subscribers
+            ready = matched >= needed
+        else:  # the graph may not show a subscriber yet: all it shows matched, and no new one for a while
+            needed = max(1, seen)
+            if matched < needed:
+                self.match_since = None
+            elif self.match_since is None or self.match_since[0] != matched:
+                self.match_since = (matched, now)
+            ready = self.match_since is not None and now - self.match_since[1] >= START_SETTLE_S
+        timed_out = now >= self.match_deadline
+        if not ready and not timed_out:
+            return
+        if not ready:
+            self.get_logger().warning(
+                f"sampling after {START_MATCH_WAIT_S:g} s with {matched} of {needed} measurement subscribers matched"
+            )
+        self.match_deadline = None
+        if self.match_timer is not None:
+            self.match_timer.cancel()
+            self.destroy_timer(self.match_timer)
+            self.match_timer = None
+        self.get_logger().info(f"sampling ({matched} measurement subscribers matched)")
+        self.t0 = time.monotonic()
+        self.publish_measurement()
+        self.timer = self.create_timer(self.ts_s, self.on_tick, clock=self.steady)
+
     def stop_rotors(self, why: str) -> None:
         """Zero PWM written, the amplifier disabled, the loop stopped (until ~/start)."""
+        self.match_deadline = None
+        if self.match_timer is not None:
+            self.match_timer.cancel()
+            self.destroy_timer(self.match_timer)
+            self.match_timer = None
         if self.timer is not None:
             self.timer.cancel()
             self.destroy_timer(self.timer)

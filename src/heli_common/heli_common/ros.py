@@ -557,7 +557,11 @@ def wait_for_acks(
     deadline = time.monotonic() + timeout_s
     cut = bool(interrupted)
     ok = True
-    for publisher in publishers:
+    # The latched event topics first (/heli/safety: why the run stopped): a per-step publisher with a dead
+    # reader (a SIGKILLed controller) never gets its acknowledgement and would spend the whole budget before
+    # the event's turn, and the process would exit before the recorder has the event.
+    ordered = sorted(publishers, key=lambda pub: pub.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL)
+    for publisher in ordered:
         while True:
             if not cut and interrupted:
                 cut = True
