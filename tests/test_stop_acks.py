@@ -8,6 +8,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
+from rclpy.qos import DurabilityPolicy
 
 from heli_common import ros
 
@@ -24,12 +25,24 @@ class FakePublisher:
     """Never acknowledged (a dead reader) unless ``acked``; each wait moves the fake clock by its timeout;
     ``signal_at`` (fake seconds after the start) appends a SIGINT to ``interrupted`` on the first wait past it."""
 
-    def __init__(self, clock: FakeClock, interrupted: list[int], acked: bool = False, signal_at: float | None = None):
+    def __init__(
+        self,
+        clock: FakeClock,
+        interrupted: list[int],
+        acked: bool = False,
+        signal_at: float | None = None,
+        latched: bool = False,
+    ):
         self.clock, self.interrupted, self.acked, self.signal_at = clock, interrupted, acked, signal_at
+        durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+        self.qos_profile = SimpleNamespace(durability=durability)
         self.start = clock.now
         self.waited = 0.0
+        self.waited_from: float | None = None  # the fake time of its first wait
 
     def wait_for_all_acked(self, duration) -> bool:
+        if self.waited_from is None:
+            self.waited_from = self.clock.now
         if self.acked:
             return True
         seconds = duration.nanoseconds / 1e9
@@ -77,3 +90,14 @@ def test_a_node_already_told_to_stop_waits_the_budget_only(clock):
     dead = FakePublisher(clock, interrupted)
     assert ros.wait_for_acks([dead], ros.INTERRUPT_ACK_BUDGET_S, interrupted) is False
     assert dead.waited == pytest.approx(ros.INTERRUPT_ACK_BUDGET_S, abs=1e-9)
+
+
+def test_the_latched_event_publishers_are_waited_for_first(clock):
+    """A SIGKILLed controller never acknowledges the measurements: had their publisher gone first it would have
+    spent the whole budget, and the node exited before the recorder had /heli/safety (seen in the suite)."""
+    interrupted = [15]
+    dead_step_topic = FakePublisher(clock, interrupted)
+    safety = FakePublisher(clock, interrupted, acked=True, latched=True)
+    assert ros.wait_for_acks([dead_step_topic, safety], ros.INTERRUPT_ACK_BUDGET_S, interrupted) is False
+    assert safety.waited_from == 100.0 and dead_step_topic.waited_from == 100.0  # the event first, at once
+    assert dead_step_topic.waited == pytest.approx(ros.INTERRUPT_ACK_BUDGET_S, abs=1e-9)
