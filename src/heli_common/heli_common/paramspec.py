@@ -56,6 +56,24 @@ def validate_value(spec: ParamSpec, value: object, where: str = "parameter") -> 
     return value
 
 
+def validate_section(section: str, values: Mapping[str, Any], specs: Mapping[str, ParamSpec]) -> dict[str, Any]:
+    """A scenario section (``view``, ``realtime``) checked against its specs by name: unknown keys, then each
+    value (:func:`validate_value`); a mistake raises :class:`ParameterValidationError` naming the field as
+    ``<section>.<name>``. Returns the checked values."""
+    unknown = sorted(str(k) for k in set(values) - set(specs))
+    if unknown:
+        raise ParameterValidationError(
+            f"unknown field(s) {[f'{section}.' + k for k in unknown]}; known: {sorted(specs)}"
+        )
+    checked: dict[str, Any] = {}
+    for key, value in values.items():
+        try:
+            checked[key] = validate_value(specs[key], value, where="field")
+        except ParameterValidationError as exc:
+            raise ParameterValidationError(str(exc).replace("field '", f"field '{section}.", 1)) from exc
+    return checked
+
+
 def resolve_options(
     specs: Iterable[ParamSpec], options: Mapping[str, Any] | None, kind: str, name: str, where: str = "options"
 ) -> dict[str, Any]:

@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_section
 
 SCHEDULER_OTHER = "other"  # the process's policy is left as it is
 SCHEDULERS = (SCHEDULER_OTHER, "fifo", "rr")
@@ -151,17 +151,7 @@ def realtime_config(value: Any) -> RealtimeConfig:
         return RT_PROFILE
     if not isinstance(value, Mapping):
         raise ParameterValidationError(f"field 'realtime' must be true, false or a mapping, got {value!r}")
-    unknown = sorted(str(k) for k in set(value) - set(REALTIME_SPECS))
-    if unknown:
-        raise ParameterValidationError(
-            f"unknown field(s) {['realtime.' + k for k in unknown]}; known: {sorted(REALTIME_SPECS)}"
-        )
-    checked: dict[str, Any] = {}
-    for key, item in value.items():
-        try:
-            checked[key] = validate_value(REALTIME_SPECS[key], item, where="field")
-        except ParameterValidationError as exc:
-            raise ParameterValidationError(str(exc).replace("field '", "field 'realtime.", 1)) from exc
+    checked = validate_section("realtime", value, REALTIME_SPECS)
     cpus = checked.get("cpus", [])
     for cpu in cpus:
         if isinstance(cpu, bool) or not isinstance(cpu, int) or not 0 <= cpu <= MAX_CPU:

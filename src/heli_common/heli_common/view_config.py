@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from heli_common.paramspec import ParameterValidationError, ParamSpec, validate_value
+from heli_common.paramspec import ParamSpec, validate_section
 
 DEFAULT_VIEW_PORT = 8765
 LOCAL_HOST = "127.0.0.1"
@@ -49,15 +49,4 @@ def view_config(values: Mapping[str, Any] | None) -> ViewConfig:
     """Validate a ``view`` mapping (unknown keys, types, ranges); raises ParameterValidationError naming the
     field as ``view.<name>``."""
     values = dict(values or {})
-    unknown = sorted(set(values) - set(VIEW_SPECS))
-    if unknown:
-        raise ParameterValidationError(
-            f"unknown field(s) {['view.' + str(k) for k in unknown]}; known: {sorted(VIEW_SPECS)}"
-        )
-    checked: dict[str, Any] = {}
-    for key, value in values.items():
-        try:
-            checked[key] = validate_value(VIEW_SPECS[key], value, where="field")
-        except ParameterValidationError as exc:
-            raise ParameterValidationError(str(exc).replace("field '", "field 'view.", 1)) from exc
-    return ViewConfig(**checked)
+    return ViewConfig(**validate_section("view", values, VIEW_SPECS))
