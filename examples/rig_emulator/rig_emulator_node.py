@@ -119,8 +119,8 @@ class RigEmulator(Node):
         self.create_service(Trigger, "~/start", self.on_start)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer: Any = None
-        self.match_deadline: float | None = None  # set by ~/start until Measurement(0) is out
-        self.match_timer: Any = None
+        self.match_timer: Any = None  # from ~/start until Measurement(0) is out (begin_when_matched)
+        self.match_deadline = 0.0
         self.amplifier = False
         self.sim: PlantSimulator | None = None
         self.get_logger().info(
@@ -131,7 +131,7 @@ class RigEmulator(Node):
 
     # ------------------------------------------------------------------------------ start and stop
     def on_start(self, request: Any, response: Any) -> Any:
-        if self.timer is not None or self.match_deadline is not None:
+        if self.timer is not None or self.match_timer is not None:
             response.success, response.message = True, "already running"
             return response
         self.sim = PlantSimulator(self.model.params, self.config, None, self.nominal)
@@ -154,7 +154,7 @@ class RigEmulator(Node):
     def begin_when_matched(self) -> None:
         """Start sampling (Measurement(0), then the period timer) once every subscriber of /heli/measurement
         that the graph shows is matched to this publisher, or at the bound of ~/start's wait."""
-        if self.match_deadline is None:
+        if self.match_timer is None:
             return
         now = time.monotonic()
         matched = self.pub_measurement.get_subscription_count()
@@ -176,27 +176,24 @@ class RigEmulator(Node):
             self.get_logger().warning(
                 f"sampling after {START_MATCH_WAIT_S:g} s with {matched} of {needed} measurement subscribers matched"
             )
-        self.match_deadline = None
-        if self.match_timer is not None:
-            self.match_timer.cancel()
-            self.destroy_timer(self.match_timer)
-            self.match_timer = None
+        self._drop_timer(self.match_timer)
+        self.match_timer = None
         self.get_logger().info(f"sampling ({matched} measurement subscribers matched)")
         self.t0 = time.monotonic()
         self.publish_measurement()
         self.timer = self.create_timer(self.ts_s, self.on_tick, clock=self.steady)
 
+    def _drop_timer(self, timer: Any) -> None:
+        """Cancel and destroy ``timer`` (None: nothing)."""
+        if timer is not None:
+            timer.cancel()
+            self.destroy_timer(timer)
+
     def stop_rotors(self, why: str) -> None:
         """Zero PWM written, the amplifier disabled, the loop stopped (until ~/start)."""
-        self.match_deadline = None
-        if self.match_timer is not None:
-            self.match_timer.cancel()
-            self.destroy_timer(self.match_timer)
-            self.match_timer = None
-        if self.timer is not None:
-            self.timer.cancel()
-            self.destroy_timer(self.timer)
-            self.timer = None
+        self._drop_timer(self.match_timer)
+        self._drop_timer(self.timer)
+        self.match_timer = self.timer = None
         if self.amplifier or why == "exit":  # at exit always, as Quanser's terminate() writes 0 V and disables
             if self.amplifier:
                 self.get_logger().info(self.lateness_line())
